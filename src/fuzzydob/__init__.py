@@ -1,0 +1,48 @@
+"""fuzzydob: disturbance-observer-based adaptive fuzzy control with non-smooth disturbances.
+
+Implements Lv, Baldi and Liu, "The non-smoothness problem in disturbance observer design: a
+set-invariance-based adaptive fuzzy control method", IEEE Trans. Fuzzy Systems 27(3), 2019.
+"""
+
+__version__ = "0.1.0"
+
+from .closed_loop import SIGNALS, ClosedLoop
+from .controller import AdaptiveFuzzyController
+from .disturbances import DeadZoneDisturbance, JumpDisturbance, SinusoidalDisturbance, TrigTerm
+from .filtered_error import FilteredError
+from .fuzzy import FuzzyBasis, gaussmf
+from .metrics import metrics
+from .observers import OBSERVERS, ConstantGainObserver, NoObserver, SetInvarianceObserver, StateGainObserver
+from .paper import Airframe, paper_example
+from .plants import Example1Plant, LinearPlant
+from .references import SinusoidReference
+from .result import Result, Status
+from .simulate import Settings, simulate
+
+__all__ = [
+    "SIGNALS",
+    "OBSERVERS",
+    "AdaptiveFuzzyController",
+    "Airframe",
+    "ClosedLoop",
+    "ConstantGainObserver",
+    "DeadZoneDisturbance",
+    "Example1Plant",
+    "FilteredError",
+    "FuzzyBasis",
+    "JumpDisturbance",
+    "LinearPlant",
+    "NoObserver",
+    "Result",
+    "SetInvarianceObserver",
+    "Settings",
+    "SinusoidReference",
+    "SinusoidalDisturbance",
+    "StateGainObserver",
+    "Status",
+    "TrigTerm",
+    "gaussmf",
+    "metrics",
+    "paper_example",
+    "simulate",
+]

@@ -1,0 +1,148 @@
+"""Turn a :class:`~fuzzydob.closed_loop.ClosedLoop` into a compiled step loop.
+
+Each component names its numba kernels (``component.kernels()``) and packs its numbers into a
+float array (``component.params()``).  The *structure* of a loop is the set of kernels; this
+module renders ``_loop_template.py`` with their imports into a small module in the kernel cache
+directory, named by a hash of everything it depends on, and imports it.  Because the module is a
+real file, numba's ``cache=True`` stores the machine code beside it: a second process, or a
+sweep over gains, initial conditions, horizons and step sizes, loads it instead of compiling.
+
+The cache lives in ``$FUZZYDOB_CACHE_DIR``, else ``$XDG_CACHE_HOME/fuzzydob``, else
+``~/.cache/fuzzydob``.  Deleting it is always safe.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib
+import importlib.util
+import inspect
+import os
+import sys
+import tempfile
+from importlib import resources
+from pathlib import Path
+from types import ModuleType
+
+import numba
+import numpy as np
+
+from . import __version__
+
+ROLES = (
+    "plant_f",
+    "plant_g",
+    "dist_eta_dot",
+    "dist_d",
+    "dist_D",
+    "dist_phi",
+    "dist_phi_dot",
+    "dist_branch",
+    "reference",
+    "basis",
+    "obs_gain",
+    "obs_d_hat",
+    "obs_z_dot",
+)
+MARKER = "# @@STRUCTURE@@"
+
+_loaded: dict[str, ModuleType] = {}
+
+
+def cache_dir() -> Path:
+    """Directory holding the generated loop modules and numba's cache of them."""
+    root = os.environ.get("FUZZYDOB_CACHE_DIR")
+    if not root:
+        base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+        root = os.path.join(base, "fuzzydob")
+    return Path(root)
+
+
+def structure(loop) -> dict[str, str]:
+    """The kernels (``"module:function"``) of each role: what compilation depends on."""
+    names: dict[str, str] = {}
+    for component in (loop.plant, loop.disturbance, loop.reference, loop.basis, loop.observer):
+        names.update(component.kernels())
+    missing = [r for r in ROLES if r not in names]
+    if missing:
+        raise ValueError(f"loop: components provide no kernel for {', '.join(missing)}")
+    return {r: names[r] for r in ROLES}
+
+
+def _source(names: dict[str, str]) -> str:
+    template = resources.files("fuzzydob").joinpath("_loop_template.py").read_text()
+    lines = [f"from {names[r].split(':')[0]} import {names[r].split(':')[1]} as {r}" for r in ROLES]
+    return template.replace(MARKER, "\n".join(lines))
+
+
+def _fingerprint(source: str, names: dict[str, str]) -> str:
+    h = hashlib.sha256()
+    # numba does not notice when a called kernel changes, so the kernels' sources are hashed too
+    for module in sorted({v.split(":")[0] for v in names.values()}):
+        h.update(inspect.getsource(importlib.import_module(module)).encode())
+    h.update(source.encode())
+    h.update(f"{__version__} {numba.__version__} {np.__version__} {sys.version}".encode())
+    return h.hexdigest()[:16]
+
+
+def _write(path: Path, text: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
+    with os.fdopen(fd, "w") as fh:
+        fh.write(text)
+    os.replace(tmp, path)  # atomic: concurrent processes write the same text
+
+
+def load(loop) -> ModuleType:
+    """The compiled module (``evaluate``, ``integrate``) for ``loop``'s structure."""
+    names = structure(loop)
+    source = _source(names)
+    key = _fingerprint(source, names)
+    module = _loaded.get(key)
+    if module is not None:
+        return module
+    path = cache_dir() / f"loop_{key}.py"
+    if not path.exists() or path.read_text() != source:
+        try:
+            _write(path, source)
+        except OSError:
+            path = Path(tempfile.gettempdir()) / "fuzzydob" / path.name
+            _write(path, source)
+    name = f"fuzzydob_loop_{key}"
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module
+    spec.loader.exec_module(module)
+    _loaded[key] = module
+    return module
+
+
+def pack(loop, g_min: float) -> tuple:
+    """The run-time data of ``loop``: ``(dims, pp, dp, rp, bp, cp, Gm, op)``."""
+    ctrl = loop.controller
+    G = ctrl.Gamma_matrix
+    Gamma_s = 0.0 if G is not None else ctrl.Gamma
+    cp = np.array([ctrl.c1, ctrl.gamma, Gamma_s, g_min, *loop.filtered_error.lambdas])
+    Gm = np.zeros((0, 0)) if G is None else np.ascontiguousarray(G, dtype=float)
+    return (
+        np.array(loop.dims, dtype=np.int64),
+        loop.plant.params().astype(float),
+        loop.disturbance.params().astype(float),
+        loop.reference.params().astype(float),
+        loop.basis.params().astype(float),
+        cp,
+        Gm,
+        loop.observer.params().astype(float),
+    )
+
+
+def evaluate(loop, t: float, s, g_min: float = 0.0) -> tuple[int, np.ndarray, np.ndarray]:
+    """One compiled evaluation: ``(status, s', signals)``; the twin of ``ClosedLoop.evaluate``."""
+    module = load(loop)
+    s = np.ascontiguousarray(s, dtype=float)
+    n, _, N, _ = loop.dims
+    ds = np.empty_like(s)
+    sig = np.empty(module.N_SIG + n)
+    wk = np.empty(n + 1 + N)
+    status = module.evaluate(float(t), s, *pack(loop, g_min), wk, ds, sig)
+    return int(status), ds, sig

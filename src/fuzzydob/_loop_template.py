@@ -1,0 +1,160 @@
+# Template of the compiled closed loop.  fuzzydob._compile writes one copy of this file per loop
+# structure (which plant, disturbance, reference, basis and observer kernels), replacing the
+# marker line below by the imports of those kernels, and imports it.  Every number (gains,
+# initial conditions, horizon, step) is an argument, so each structure compiles once and numba's
+# on-disk cache serves every later process.
+#
+# State layout s = [x (n) | eta (n_eta) | W_hat (N) | z (n_z)]; dims = (n, n_eta, N, n_z).
+# cp = [c1, gamma, Gamma (scalar), g_min, lambda_1, ..., lambda_(n-1)]; Gm is the Gamma matrix,
+# or 0x0 when Gamma is a scalar.  Signals follow fuzzydob.closed_loop.SIGNALS, then e_1..e_n.
+import math
+
+import numpy as np
+from numba import njit
+
+# @@STRUCTURE@@
+
+OK = 0
+DIVERGED = 1
+SINGULAR_GAIN = 2
+N_SIG = 10
+
+
+@njit(cache=True)
+def evaluate(t, s, dims, pp, dp, rp, bp, cp, Gm, op, wk, ds, sig):
+    n, n_eta, N, n_z = dims[0], dims[1], dims[2], dims[3]
+    x = s[0:n]
+    eta = s[n : n + n_eta]
+    W = s[n + n_eta : n + n_eta + N]
+    z = s[n + n_eta + N : n + n_eta + N + n_z]
+    yd = wk[0 : n + 1]
+    ph = wk[n + 1 : n + 1 + N]
+
+    reference(t, rp, yd)
+    # errors (3), filtered error (4) and Y_d of (7)
+    e_f = x[n - 1] - yd[n - 1]
+    Y_d = -yd[n]
+    for i in range(n - 1):
+        e_f += cp[4 + i] * (x[i] - yd[i])
+        Y_d += cp[4 + i] * (x[i + 1] - yd[i + 1])
+    basis(x, bp, ph)
+    W_phi = 0.0
+    w2 = 0.0
+    for j in range(N):
+        W_phi += W[j] * ph[j]
+        w2 += W[j] * W[j]
+    phi = dist_phi(x, dp)
+    D_hat = obs_d_hat(z, x, e_f, phi, op)
+    g = plant_g(x, pp)
+    if not abs(g) >= cp[3]:
+        return SINGULAR_GAIN
+    # control law (8)
+    u = (-cp[0] * e_f - W_phi - D_hat - Y_d) / g
+    d = dist_d(x, t, eta, dp)
+    # plant (1)
+    for i in range(n - 1):
+        ds[i] = x[i + 1]
+    ds[n - 1] = plant_f(x, pp) + g * u + d
+    dist_eta_dot(x, t, eta, dp, ds[n : n + n_eta])
+    # adaptation law (9)
+    o = n + n_eta
+    if Gm.shape[0] == 0:
+        for j in range(N):
+            ds[o + j] = cp[2] * (e_f * ph[j] - cp[1] * W[j])
+    else:
+        for j in range(N):
+            acc = 0.0
+            for l in range(N):
+                acc += Gm[j, l] * (e_f * ph[l] - cp[1] * W[l])
+            ds[o + j] = acc
+    obs_z_dot(z, x, e_f, phi, dist_phi_dot(x, dp), W_phi, g * u, Y_d, op, ds[o + N : o + N + n_z])
+
+    sig[0] = yd[0]
+    sig[1] = e_f
+    sig[2] = u
+    sig[3] = d
+    sig[4] = dist_D(x, t, eta, dp)
+    sig[5] = D_hat
+    sig[6] = math.sqrt(w2)
+    sig[7] = obs_gain(phi, op)
+    sig[8] = dist_branch(x, t, eta, dp)
+    sig[9] = g
+    for i in range(n):
+        sig[N_SIG + i] = x[i] - yd[i]
+    return OK
+
+
+@njit(cache=True)
+def integrate(s0, t0, dt, n_steps, rec_every, method, bound, dims, pp, dp, rp, bp, cp, Gm, op, rec, s_fail):
+    """Fixed-step integration (method 0: classical RK4, 1: explicit Euler).
+
+    Writes one row [t, s, signals] into rec every rec_every steps, counts changes of the
+    disturbance's branch between consecutive steps, and stops at the first non-finite or
+    out-of-bound state (DIVERGED) or vanishing |g| (SINGULAR_GAIN), leaving the offending state
+    in s_fail.  Returns (status, rows written, switching events, time of the failure).
+    """
+    m = s0.size
+    n, N = dims[0], dims[2]
+    s = s0.copy()
+    k1 = np.empty(m)
+    k2 = np.empty(m)
+    k3 = np.empty(m)
+    k4 = np.empty(m)
+    tmp = np.empty(m)
+    sig = np.empty(N_SIG + n)
+    scratch = np.empty(N_SIG + n)
+    wk = np.empty(n + 1 + N)
+    n_rec = 0
+    switches = 0
+    branch = 0.0
+    status = OK
+    t_fail = t0
+    for step in range(n_steps + 1):
+        t = t0 + step * dt
+        status = evaluate(t, s, dims, pp, dp, rp, bp, cp, Gm, op, wk, k1, sig)
+        if status != OK:
+            t_fail = t
+            s_fail[:] = s
+            break
+        if step > 0 and sig[8] != branch:
+            switches += 1
+        branch = sig[8]
+        if step % rec_every == 0:
+            rec[n_rec, 0] = t
+            rec[n_rec, 1 : 1 + m] = s
+            rec[n_rec, 1 + m :] = sig
+            n_rec += 1
+        if step == n_steps:
+            break
+        if method == 0:
+            h2 = 0.5 * dt
+            for i in range(m):
+                tmp[i] = s[i] + h2 * k1[i]
+            status = evaluate(t + h2, tmp, dims, pp, dp, rp, bp, cp, Gm, op, wk, k2, scratch)
+            if status == OK:
+                for i in range(m):
+                    tmp[i] = s[i] + h2 * k2[i]
+                status = evaluate(t + h2, tmp, dims, pp, dp, rp, bp, cp, Gm, op, wk, k3, scratch)
+            if status == OK:
+                for i in range(m):
+                    tmp[i] = s[i] + dt * k3[i]
+                status = evaluate(t + dt, tmp, dims, pp, dp, rp, bp, cp, Gm, op, wk, k4, scratch)
+            if status != OK:
+                t_fail = t
+                s_fail[:] = tmp
+                break
+            h6 = dt / 6.0
+            for i in range(m):
+                s[i] += h6 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+        else:
+            for i in range(m):
+                s[i] += dt * k1[i]
+        for i in range(m):
+            if not abs(s[i]) <= bound:
+                status = DIVERGED
+                break
+        if status != OK:
+            t_fail = t + dt
+            s_fail[:] = s
+            break
+    return status, n_rec, switches, t_fail

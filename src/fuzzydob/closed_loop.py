@@ -1,0 +1,155 @@
+"""The closed loop as data: components, initial conditions, state layout, and a plain evaluation.
+
+The closed-loop state is one vector ``s = [x (n) | eta (n_eta) | W_hat (N) | z (n_z)]``: plant
+states, the disturbance's internal states (its integrals), the fuzzy weights and the observer's
+states.  :meth:`ClosedLoop.evaluate` is the plain numpy evaluation of its right-hand side, built
+from each component's own methods; the compiled kernel (``fuzzydob._compile``) must agree with it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .controller import AdaptiveFuzzyController
+from .filtered_error import FilteredError
+from .fuzzy import FuzzyBasis
+from .references import SinusoidReference
+
+#: Algebraic signals computed with the state derivative, in this order (then ``e1..en``).
+SIGNALS = ("y_d", "e_f", "u", "d", "D", "d_hat", "w_norm", "k", "branch", "g")
+
+
+@dataclass(frozen=True)
+class ClosedLoop:
+    """Plant (1), disturbance (2), reference, fuzzy basis (6), filtered error (4), controller
+    (8)-(9) and observer, with the initial plant state ``x0`` and weights ``W_hat0``.
+
+    The disturbance's and the observer's initial states are their own fields (``eta0``,
+    ``zeta_hat0``...).  ``W_hat0`` defaults to zero.
+    """
+
+    plant: Any
+    disturbance: Any
+    observer: Any
+    x0: tuple[float, ...]
+    controller: AdaptiveFuzzyController
+    filtered_error: FilteredError
+    reference: SinusoidReference = field(default_factory=SinusoidReference)
+    basis: FuzzyBasis = field(default_factory=FuzzyBasis)
+    W_hat0: tuple[float, ...] | None = None
+
+    def __post_init__(self):
+        x0 = tuple(float(v) for v in np.atleast_1d(self.x0))
+        object.__setattr__(self, "x0", x0)
+        n = self.plant.n
+        if len(x0) != n:
+            raise ValueError(f"x0: the plant has n = {n} states, got {len(x0)} initial values {x0}")
+        if not all(math.isfinite(v) for v in x0):
+            raise ValueError(f"x0: must be finite, got {x0}")
+        if self.filtered_error.n != n:
+            raise ValueError(
+                f"filtered_error.lambdas: need n - 1 = {n - 1} values for n = {n}, "
+                f"got {len(self.filtered_error.lambdas)}"
+            )
+        N = self.basis.n_rules(n)
+        G = self.controller.Gamma_matrix
+        if G is not None and G.shape != (N, N):
+            raise ValueError(f"controller.Gamma: must be {N}x{N} for this basis, got {G.shape[0]}x{G.shape[1]}")
+        if self.W_hat0 is not None:
+            W0 = tuple(float(v) for v in self.W_hat0)
+            if len(W0) != N:
+                raise ValueError(f"W_hat0: the basis has {N} rules, got {len(W0)} values")
+            object.__setattr__(self, "W_hat0", W0)
+        if self.observer.uses_phi and self.disturbance.phi_depends_on_last_state(n):
+            raise ValueError(
+                "observer: the state-gain observer needs k_dot, and phi(x) depends on x_n "
+                f"(n = {n}), so it has no closed form; a differentiator is required (Remark 5)"
+            )
+
+    # --- layout ---------------------------------------------------------------------------
+    @property
+    def n(self) -> int:
+        return self.plant.n
+
+    @property
+    def dims(self) -> tuple[int, int, int, int]:
+        """``(n, n_eta, N, n_z)``: sizes of the four blocks of the state vector."""
+        return (self.n, self.disturbance.n_eta, self.basis.n_rules(self.n), self.observer.n_z)
+
+    @property
+    def state_names(self) -> tuple[str, ...]:
+        n, _, N, _ = self.dims
+        return (
+            *(f"x{i + 1}" for i in range(n)),
+            *self.disturbance.state_names,
+            *(f"W{j + 1}" for j in range(N)),
+            *self.observer.state_names,
+        )
+
+    @property
+    def signal_names(self) -> tuple[str, ...]:
+        return (*SIGNALS, *(f"e{i + 1}" for i in range(self.n)))
+
+    def split(self, s):
+        """``(x, eta, W_hat, z)`` views of a state vector."""
+        n, n_eta, N, _ = self.dims
+        return s[:n], s[n : n + n_eta], s[n + n_eta : n + n_eta + N], s[n + n_eta + N :]
+
+    def initial_state(self) -> np.ndarray:
+        N = self.dims[2]
+        W0 = np.zeros(N) if self.W_hat0 is None else np.asarray(self.W_hat0)
+        return np.concatenate([self.x0, self.disturbance.initial_state(), W0, self.observer.initial_state()])
+
+    # --- plain evaluation -----------------------------------------------------------------
+    def evaluate(self, t: float, s) -> tuple[np.ndarray, dict[str, float]]:
+        """State derivative and algebraic signals at ``(t, s)``, in plain numpy.
+
+        Errors (3), filtered error (4), ``Y_d`` of (7), control (8), adaptation (9), the
+        observer's equations and the plant (1) with the disturbance (2).
+        """
+        s = np.asarray(s, dtype=float)
+        n = self.n
+        x, eta, W_hat, z = self.split(s)
+        dist, obs, ctrl = self.disturbance, self.observer, self.controller
+        yd = self.reference.derivatives(t, n)
+        e = x - yd[:n]
+        e_f = self.filtered_error.e_f(e)
+        Y_d = self.filtered_error.Y_d(e, yd[n])
+        phi_x = self.basis.evaluate(x)
+        W_phi = float(W_hat @ phi_x)
+        phi, phi_dot = dist.phi(x), dist.phi_dot(x)
+        D_hat = obs.d_hat(z, x, e_f, phi)
+        g = self.plant.g(x)
+        u = ctrl.u(e_f, W_phi, D_hat, Y_d, g)
+        d = dist.d(x, t, eta)
+        x_dot = np.append(x[1:], self.plant.f(x) + g * u + d)
+        ds = np.concatenate(
+            [
+                x_dot,
+                dist.eta_dot(x, t, eta),
+                ctrl.W_hat_dot(e_f, phi_x, W_hat),
+                obs.z_dot(z, x, e_f, phi, phi_dot, W_phi, g * u, Y_d),
+            ]
+        )
+        signals = {
+            "y_d": yd[0],
+            "e_f": e_f,
+            "u": u,
+            "d": d,
+            "D": dist.D(x, t, eta),
+            "d_hat": D_hat,
+            "w_norm": float(np.linalg.norm(W_hat)),
+            "k": obs.gain(phi),
+            "branch": float(dist.branch(x, t, eta)),
+            "g": g,
+            **{f"e{i + 1}": e[i] for i in range(n)},
+        }
+        return ds, signals
+
+    def rhs(self, t: float, s) -> np.ndarray:
+        """The closed-loop vector field ``s' = F(t, s)``."""
+        return self.evaluate(t, s)[0]

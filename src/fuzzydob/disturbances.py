@@ -1,0 +1,382 @@
+"""Compounded disturbances ``d(x, t)`` satisfying Assumption 1.
+
+Each disturbance is split as ``d = D + eps`` (2): ``D`` smooth with ``|D'| <= phi(x)`` and
+``eps`` bounded.  The non-smooth ones below carry an internal state ``eta = int_0^t P(x_1) dtau``
+(the ``g(x_1, t)`` of (44), the ``mu(theta)`` of (46), the ``mu``/``g`` of Remark 2), which is a
+state of the closed loop.  With ``D = m eta`` we get ``D' = m P(x_1)`` exactly, so
+``phi(x) = |m P(x_1)|`` is the tight bound, and the regime (``branch``) that selects ``eps`` is
+reported so that switching events can be counted.
+
+``phi_dot`` is the exact time derivative of ``phi(x(t))`` along the plant's known chain
+``x_1' = x_2``; it is what the state-gain observer (14) needs as ``k_dot`` (Remark 5).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import ClassVar
+
+import numpy as np
+from numba import njit
+
+
+@dataclass(frozen=True)
+class TrigTerm:
+    """``offset + amplitude * sin(omega t)^sin_power * cos(omega t)^cos_power``.
+
+    One vocabulary for every bounded term ``eps`` of the paper: ``0.5 cos^2(t)``,
+    ``sin^3(t)``, ``cos(t) sin(t)``, ``cos^2(t) + 1.5``, ``0.5 cos^3(2 t)``.
+    """
+
+    amplitude: float = 0.0
+    sin_power: int = 0
+    cos_power: int = 0
+    omega: float = 1.0
+    offset: float = 0.0
+
+    kind: ClassVar[str] = "trig"
+
+    def __post_init__(self):
+        for name in ("sin_power", "cos_power"):
+            v = getattr(self, name)
+            if int(v) != v or v < 0:
+                raise ValueError(f"trig.{name}: must be a non-negative integer, got {v}")
+            object.__setattr__(self, name, int(v))
+        if not all(math.isfinite(v) for v in (self.amplitude, self.omega, self.offset)):
+            raise ValueError("trig: amplitude, omega and offset must be finite")
+
+    def __call__(self, t: float) -> float:
+        wt = self.omega * t
+        return self.offset + self.amplitude * math.sin(wt) ** self.sin_power * math.cos(wt) ** self.cos_power
+
+    def bound(self) -> float:
+        """``sup_t |term|``, an upper estimate of its contribution to ``eps^*``."""
+        return abs(self.offset) + abs(self.amplitude)
+
+    def params(self) -> list[float]:
+        return [self.offset, self.amplitude, self.omega, float(self.sin_power), float(self.cos_power)]
+
+
+def _check_integrand(coeffs) -> tuple[float, ...]:
+    coeffs = tuple(float(c) for c in coeffs)
+    if len(coeffs) == 0 or not all(math.isfinite(c) for c in coeffs):
+        raise ValueError(f"disturbance.integrand: must be finite polynomial coefficients, got {coeffs}")
+    return coeffs
+
+
+class _IntegralDisturbance:
+    """Shared evaluation of the disturbances driven by ``eta' = P(x_1)`` and ``D = m eta``."""
+
+    n_eta: ClassVar[int] = 1
+
+    @property
+    def state_names(self) -> tuple[str, ...]:
+        return (self.state_name,)
+
+    def initial_state(self) -> np.ndarray:
+        return np.array([self.eta0])
+
+    def P(self, x1: float) -> float:
+        return float(np.polynomial.polynomial.polyval(x1, self.integrand))
+
+    def eta_dot(self, x, t, eta) -> np.ndarray:
+        return np.array([self.P(x[0])])
+
+    def D(self, x, t, eta) -> float:
+        """The smooth part ``D = m eta`` of (2)."""
+        return self.m * eta[0]
+
+    def phi(self, x) -> float:
+        """``phi(x) = |m P(x_1)|``, which equals ``|D'|`` (Assumption 1)."""
+        return abs(self.m * self.P(x[0]))
+
+    def phi_dot(self, x) -> float:
+        """``d phi / dt = sign(m P) m P'(x_1) x_2``, exact when ``n >= 2``."""
+        dP = np.polynomial.polynomial.polyder(self.integrand)
+        slope = float(np.polynomial.polynomial.polyval(x[0], dP)) if len(dP) else 0.0
+        return float(np.sign(self.m * self.P(x[0])) * self.m * slope * x[1])
+
+    def phi_depends_on_last_state(self, n: int) -> bool:
+        return n == 1 and len(self.integrand) > 1
+
+
+@dataclass(frozen=True)
+class JumpDisturbance(_IntegralDisturbance):
+    """Piecewise disturbance with a jump at ``eta = threshold``: (44) and Remark 2's Case 2.
+
+    ``d = m eta + below(t)`` when ``eta < threshold``, else ``m eta + above(t)``, with
+    ``eta' = P(x_1) = sum_k integrand[k] x_1^k``.  Example 1 (44) is ``m = 1.5``,
+    ``threshold = 0.5``, ``P = x_1^3``, ``below = 0.5 cos^2 t``, ``above = 0.5 sin^3 t``.
+    """
+
+    m: float
+    threshold: float
+    integrand: tuple[float, ...]
+    below: TrigTerm = field(default_factory=TrigTerm)
+    above: TrigTerm = field(default_factory=TrigTerm)
+    eta0: float = 0.0
+    state_name: str = "eta"
+
+    kind: ClassVar[str] = "jump"
+
+    def __post_init__(self):
+        object.__setattr__(self, "integrand", _check_integrand(self.integrand))
+        if not all(math.isfinite(v) for v in (self.m, self.threshold, self.eta0)):
+            raise ValueError("disturbance: m, threshold and eta0 must be finite")
+
+    def branch(self, x, t, eta) -> int:
+        return 0 if eta[0] < self.threshold else 1
+
+    def d(self, x, t, eta) -> float:
+        """The compounded disturbance ``d(x, t)``."""
+        term = self.below if eta[0] < self.threshold else self.above
+        return self.m * eta[0] + term(t)
+
+    def kernels(self) -> dict[str, str]:
+        return _kernel_names("jump")
+
+    def params(self) -> np.ndarray:
+        return np.array([self.m, self.threshold, *self.below.params(), *self.above.params(), *self.integrand])
+
+
+@dataclass(frozen=True)
+class DeadZoneDisturbance(_IntegralDisturbance):
+    """Dead-zone disturbance: (46) and Remark 2's Case 1.
+
+    ``d = m (eta - b0) + upper(t)`` when ``eta >= b0``; ``0`` when ``-a0 < eta < b0``;
+    ``m (eta + a0) + lower(t)`` when ``eta <= -a0``; ``eta' = P(x_1)``, ``D = m eta``.
+    Example 2 (46) is ``m = 1.5``, ``b0 = 1.5``, ``a0 = 1.2``, ``P = theta``,
+    ``upper = sin^2 t``, ``lower = 0.5 cos^3(2 t)``.
+    """
+
+    m: float
+    a0: float
+    b0: float
+    integrand: tuple[float, ...]
+    upper: TrigTerm = field(default_factory=TrigTerm)
+    lower: TrigTerm = field(default_factory=TrigTerm)
+    eta0: float = 0.0
+    state_name: str = "eta"
+
+    kind: ClassVar[str] = "dead-zone"
+
+    def __post_init__(self):
+        object.__setattr__(self, "integrand", _check_integrand(self.integrand))
+        if not all(math.isfinite(v) for v in (self.m, self.a0, self.b0, self.eta0)):
+            raise ValueError("disturbance: m, a0, b0 and eta0 must be finite")
+        if -self.a0 >= self.b0:
+            raise ValueError(f"disturbance: the dead zone needs -a0 < b0, got a0={self.a0}, b0={self.b0}")
+
+    def branch(self, x, t, eta) -> int:
+        if eta[0] >= self.b0:
+            return 1
+        return -1 if eta[0] <= -self.a0 else 0
+
+    def d(self, x, t, eta) -> float:
+        """The compounded disturbance ``d(x, t)``."""
+        if eta[0] >= self.b0:
+            return self.m * (eta[0] - self.b0) + self.upper(t)
+        if eta[0] <= -self.a0:
+            return self.m * (eta[0] + self.a0) + self.lower(t)
+        return 0.0
+
+    def kernels(self) -> dict[str, str]:
+        return _kernel_names("dead_zone")
+
+    def params(self) -> np.ndarray:
+        return np.array([self.m, self.a0, self.b0, *self.upper.params(), *self.lower.params(), *self.integrand])
+
+
+@dataclass(frozen=True)
+class SinusoidalDisturbance:
+    """A smooth, known disturbance ``d = D = amplitude sin(omega t + phase)`` (``eps = 0``).
+
+    ``phi = |amplitude omega|`` bounds ``|D'|``; it has no internal state and one regime.
+    Useful for checking observers against a disturbance whose estimate is predictable.
+    """
+
+    amplitude: float = 1.0
+    omega: float = 1.0
+    phase: float = 0.0
+
+    kind: ClassVar[str] = "sinusoid"
+    n_eta: ClassVar[int] = 0
+    state_names: ClassVar[tuple[str, ...]] = ()
+
+    def __post_init__(self):
+        if not all(math.isfinite(v) for v in (self.amplitude, self.omega, self.phase)):
+            raise ValueError("disturbance: amplitude, omega and phase must be finite")
+
+    def initial_state(self) -> np.ndarray:
+        return np.zeros(0)
+
+    def eta_dot(self, x, t, eta) -> np.ndarray:
+        return np.zeros(0)
+
+    def d(self, x, t, eta) -> float:
+        return self.amplitude * math.sin(self.omega * t + self.phase)
+
+    def D(self, x, t, eta) -> float:
+        return self.d(x, t, eta)
+
+    def phi(self, x) -> float:
+        return abs(self.amplitude * self.omega)
+
+    def phi_dot(self, x) -> float:
+        return 0.0
+
+    def phi_depends_on_last_state(self, n: int) -> bool:
+        return False
+
+    def branch(self, x, t, eta) -> int:
+        return 0
+
+    def kernels(self) -> dict[str, str]:
+        return _kernel_names("sinusoid")
+
+    def params(self) -> np.ndarray:
+        return np.array([self.amplitude, self.omega, self.phase])
+
+
+DISTURBANCES = {cls.kind: cls for cls in (JumpDisturbance, DeadZoneDisturbance, SinusoidalDisturbance)}
+
+_ROLES = ("eta_dot", "d", "D", "phi", "phi_dot", "branch")
+
+
+def _kernel_names(prefix: str) -> dict[str, str]:
+    return {f"dist_{role}": f"fuzzydob.disturbances:_{prefix}_{role}" for role in _ROLES}
+
+
+# --- compiled kernels ----------------------------------------------------------------------
+# Parameter layouts: jump [m, threshold, below(5), above(5), P...];
+# dead zone [m, a0, b0, upper(5), lower(5), P...]; sinusoid [amplitude, omega, phase].
+# A trig term's five numbers are [offset, amplitude, omega, sin_power, cos_power].
+
+
+@njit(cache=True)
+def _trig(t, p, i):
+    wt = p[i + 2] * t
+    return p[i] + p[i + 1] * math.sin(wt) ** p[i + 3] * math.cos(wt) ** p[i + 4]
+
+
+@njit(cache=True)
+def _poly(p, i0, x1):
+    acc = 0.0
+    for k in range(p.size - 1, i0 - 1, -1):
+        acc = acc * x1 + p[k]
+    return acc
+
+
+@njit(cache=True)
+def _poly_slope(p, i0, x1):
+    acc = 0.0
+    for k in range(p.size - 1, i0, -1):
+        acc = acc * x1 + (k - i0) * p[k]
+    return acc
+
+
+@njit(cache=True)
+def _phi_dot(x, m, p, i0):
+    mp = m * _poly(p, i0, x[0])
+    if mp == 0.0 or x.size < 2:
+        return 0.0
+    return math.copysign(1.0, mp) * m * _poly_slope(p, i0, x[0]) * x[1]
+
+
+@njit(cache=True)
+def _jump_eta_dot(x, t, eta, dp, out):
+    out[0] = _poly(dp, 12, x[0])
+
+
+@njit(cache=True)
+def _jump_d(x, t, eta, dp):
+    if eta[0] < dp[1]:
+        return dp[0] * eta[0] + _trig(t, dp, 2)
+    return dp[0] * eta[0] + _trig(t, dp, 7)
+
+
+@njit(cache=True)
+def _jump_D(x, t, eta, dp):
+    return dp[0] * eta[0]
+
+
+@njit(cache=True)
+def _jump_phi(x, dp):
+    return abs(dp[0] * _poly(dp, 12, x[0]))
+
+
+@njit(cache=True)
+def _jump_phi_dot(x, dp):
+    return _phi_dot(x, dp[0], dp, 12)
+
+
+@njit(cache=True)
+def _jump_branch(x, t, eta, dp):
+    return 0.0 if eta[0] < dp[1] else 1.0
+
+
+@njit(cache=True)
+def _dead_zone_eta_dot(x, t, eta, dp, out):
+    out[0] = _poly(dp, 13, x[0])
+
+
+@njit(cache=True)
+def _dead_zone_d(x, t, eta, dp):
+    if eta[0] >= dp[2]:
+        return dp[0] * (eta[0] - dp[2]) + _trig(t, dp, 3)
+    if eta[0] <= -dp[1]:
+        return dp[0] * (eta[0] + dp[1]) + _trig(t, dp, 8)
+    return 0.0
+
+
+@njit(cache=True)
+def _dead_zone_D(x, t, eta, dp):
+    return dp[0] * eta[0]
+
+
+@njit(cache=True)
+def _dead_zone_phi(x, dp):
+    return abs(dp[0] * _poly(dp, 13, x[0]))
+
+
+@njit(cache=True)
+def _dead_zone_phi_dot(x, dp):
+    return _phi_dot(x, dp[0], dp, 13)
+
+
+@njit(cache=True)
+def _dead_zone_branch(x, t, eta, dp):
+    if eta[0] >= dp[2]:
+        return 1.0
+    return -1.0 if eta[0] <= -dp[1] else 0.0
+
+
+@njit(cache=True)
+def _sinusoid_eta_dot(x, t, eta, dp, out):
+    pass
+
+
+@njit(cache=True)
+def _sinusoid_d(x, t, eta, dp):
+    return dp[0] * math.sin(dp[1] * t + dp[2])
+
+
+@njit(cache=True)
+def _sinusoid_D(x, t, eta, dp):
+    return dp[0] * math.sin(dp[1] * t + dp[2])
+
+
+@njit(cache=True)
+def _sinusoid_phi(x, dp):
+    return abs(dp[0] * dp[1])
+
+
+@njit(cache=True)
+def _sinusoid_phi_dot(x, dp):
+    return 0.0
+
+
+@njit(cache=True)
+def _sinusoid_branch(x, t, eta, dp):
+    return 0.0

@@ -1,0 +1,45 @@
+"""Scalar performance measures of a :class:`~fuzzydob.result.Result`.
+
+All are computed on the record grid (``record_dt``), integrals by the trapezoidal rule, except
+``switch_events``, which the integrator counts at every step.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .result import Result
+
+
+def _trapz(y: np.ndarray, t: np.ndarray) -> float:
+    return float(np.trapezoid(y, t)) if len(t) > 1 else 0.0
+
+
+def metrics(result: Result, window: float = 10.0) -> dict[str, float | int | str]:
+    """Tracking and effort measures; ``window`` is the final interval for the ``last`` ones.
+
+    ``rms_e1_last10s`` and ``max_abs_e1_last10s`` keep their names whatever the window
+    (``window`` is reported beside them).  For a run that stopped early the window ends at
+    the last recorded row.
+    """
+    if not (np.isfinite(window) and window > 0):
+        raise ValueError(f"window: must be > 0, got {window}")
+    t, e1, u = result.t, result["e1"], result["u"]
+    out: dict[str, float | int | str] = {"status": result.status.value, "message": result.message, "t_end": result.t_end}
+    if len(t) == 0:
+        nan = float("nan")
+        out.update(window=window, rms_e1_last10s=nan, max_abs_e1_last10s=nan, iae_e1=nan, max_abs_u=nan,
+                   control_energy=nan, switch_events=result.switch_events, final_D_error=nan)
+        return out
+    last = t >= t[-1] - window - 1e-12
+    out.update(
+        window=window,
+        rms_e1_last10s=float(np.sqrt(np.mean(e1[last] ** 2))),
+        max_abs_e1_last10s=float(np.max(np.abs(e1[last]))),
+        iae_e1=_trapz(np.abs(e1), t),
+        max_abs_u=float(np.max(np.abs(u))),
+        control_energy=_trapz(u**2, t),
+        switch_events=result.switch_events,
+        final_D_error=float(result["d_hat"][-1] - result["D"][-1]),
+    )
+    return out

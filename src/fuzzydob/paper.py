@@ -1,0 +1,136 @@
+"""The paper's Examples 1 and 2 (Section V) as ready closed loops.
+
+Numbers the paper omits follow the project's reading notes: the five-rule diagonal fuzzy basis
+with centres ``-2..2`` and ``exp(-(x_i - c)^2 / 4)``, scalar ``Gamma``, ``W_hat(0) = 0``,
+``zeta_hat(0) = 10`` (the paper's ``D_hat(0) = zeta_hat(0) = 10`` cannot both hold when
+``e_f(0) != 0``), and the constant-gain baseline with ``L = k0`` and ``z(0) = 10``.  See
+``docs/reproduction.md``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import ClassVar
+
+from .closed_loop import ClosedLoop
+from .controller import AdaptiveFuzzyController
+from .disturbances import DeadZoneDisturbance, JumpDisturbance, TrigTerm
+from .filtered_error import FilteredError
+from .fuzzy import FuzzyBasis
+from .observers import OBSERVERS, ConstantGainObserver, NoObserver, SetInvarianceObserver, StateGainObserver
+from .plants import Example1Plant, LinearPlant
+from .references import SinusoidReference
+
+EXAMPLES = (1, 2)
+
+
+@dataclass(frozen=True)
+class Airframe:
+    """Longitudinal pitch model of (45): ``q' = f0 + f1 q + f2 theta + f3 u``.
+
+    ``f0 = qbar S c_A Cm0 / I_y``, ``f1 = qbar S c_A Cmq / I_y * (c_A / V)``,
+    ``f2 = qbar S c_A Cm_theta / I_y``, ``f3 = qbar S c_A Cm_delta / I_y``, ``qbar = rho V^2 / 2``.
+
+    The paper prints ``f1`` without the factor that makes the pitch rate dimensionless; here it
+    is ``c_A / V``, the convention of the source of the defaults.  The defaults are a published
+    cargo-drop longitudinal model of a Tu-154-class transport at 600 m: ``V = 97.2`` m/s,
+    ``rho = 1.167`` kg/m^3, ``S = 201.45`` m^2, ``c_A = 5.285`` m, ``Cmq = -13``,
+    ``Cm_theta = -1.83`` (read as ``Cm_alpha``), ``Cm_delta = -0.96``, ``Cm0 = 0.2``.  The source
+    gives ``qbar S c_A / I_y = 0.907`` s^-2, from which ``I_y`` below is derived.  ``trimmed``
+    sets ``f0 = 0`` (the default; ``0.181`` untrimmed).
+    """
+
+    V: float = 97.2
+    rho: float = 1.167
+    S: float = 201.45
+    c_A: float = 5.285
+    I_y: float = 0.5 * 1.167 * 97.2**2 * 201.45 * 5.285 / 0.907
+    Cm0: float = 0.2
+    Cmq: float = -13.0
+    Cm_theta: float = -1.83
+    Cm_delta: float = -0.96
+    trimmed: bool = True
+
+    kind: ClassVar[str] = "airframe"
+
+    def __post_init__(self):
+        for name in ("V", "rho", "S", "c_A", "I_y"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"airframe.{name}: must be > 0, got {v}")
+        if self.Cm_delta == 0:
+            raise ValueError("airframe.Cm_delta: must be nonzero (it sets the control gain f3), got 0")
+
+    def coefficients(self) -> tuple[float, float, float, float]:
+        """``(f0, f1, f2, f3)`` of (45)."""
+        scale = 0.5 * self.rho * self.V**2 * self.S * self.c_A / self.I_y
+        f0 = 0.0 if self.trimmed else scale * self.Cm0
+        return (f0, scale * self.Cmq * self.c_A / self.V, scale * self.Cm_theta, scale * self.Cm_delta)
+
+    def plant(self) -> LinearPlant:
+        f0, f1, f2, f3 = self.coefficients()
+        return LinearPlant(a=(f2, f1), b=f3, a0=f0)
+
+
+#: Example 2's default coefficients (NOTES section 3): f0..f3 = 0, -0.64, -1.66, -0.87.
+EXAMPLE2_COEFFICIENTS = (0.0, -0.64, -1.66, -0.87)
+
+
+def example2_plant(f0=0.0, f1=-0.64, f2=-1.66, f3=-0.87) -> LinearPlant:
+    """The aircraft pitch plant (45) from its coefficients (defaults: the rounded airframe)."""
+    return LinearPlant(a=(f2, f1), b=f3, a0=f0)
+
+
+def _observer(name: str, k0: float, c2: float):
+    if name not in OBSERVERS:
+        raise ValueError(f"observer: must be one of {', '.join(OBSERVERS)}, got {name!r}")
+    return {
+        "state-gain": lambda: StateGainObserver(k0=k0, zeta_hat0=10.0),
+        "set-invariance": lambda: SetInvarianceObserver(c2=c2, zeta_hat0=10.0),
+        "constant-gain": lambda: ConstantGainObserver(L=k0, z0=10.0),
+        "none": NoObserver,
+    }[name]()
+
+
+def paper_example(number: int, observer: str = "state-gain", basis: str = "diagonal", airframe: Airframe | None = None) -> ClosedLoop:
+    """Example 1 ((43)-(44)) or Example 2 ((45)-(46)) with the chosen observer and rule base.
+
+    Example 1: ``x(0) = (0.5, 1, 0.5)``, ``g(x_1, 0) = 1``, ``c1 = 3.5``, ``Lambda = (1, 1.5)``,
+    ``gamma = Gamma = 1.5``, ``k = 5.5 + 1.5 |x_1^3|``, ``c2 = 5.5``.
+    Example 2: ``(theta, q)(0) = (0.5, 0)``, ``mu(0) = 0``, ``c1 = 2.5``, ``lambda_1 = 0.5``,
+    ``gamma = 1.5``, ``Gamma = 2``, ``k = 7.5 + 1.5 |theta|``, ``c2 = 7.5``.  ``airframe``
+    replaces the default coefficients of (45) by those of another aircraft.
+    """
+    fuzzy = FuzzyBasis(rules=basis)
+    if number == 1:
+        return ClosedLoop(
+            plant=Example1Plant(),
+            disturbance=JumpDisturbance(
+                m=1.5, threshold=0.5, integrand=(0.0, 0.0, 0.0, 1.0),
+                below=TrigTerm(amplitude=0.5, cos_power=2), above=TrigTerm(amplitude=0.5, sin_power=3),
+                eta0=1.0, state_name="g_x1",
+            ),
+            observer=_observer(observer, k0=5.5, c2=5.5),
+            x0=(0.5, 1.0, 0.5),
+            controller=AdaptiveFuzzyController(c1=3.5, gamma=1.5, Gamma=1.5),
+            filtered_error=FilteredError((1.0, 1.5)),
+            reference=SinusoidReference(),
+            basis=fuzzy,
+        )
+    if number == 2:
+        return ClosedLoop(
+            plant=airframe.plant() if airframe is not None else example2_plant(),
+            disturbance=DeadZoneDisturbance(
+                m=1.5, a0=1.2, b0=1.5, integrand=(0.0, 1.0),
+                upper=TrigTerm(amplitude=1.0, sin_power=2), lower=TrigTerm(amplitude=0.5, cos_power=3, omega=2.0),
+                eta0=0.0, state_name="mu",
+            ),
+            observer=_observer(observer, k0=7.5, c2=7.5),
+            x0=(0.5, 0.0),
+            controller=AdaptiveFuzzyController(c1=2.5, gamma=1.5, Gamma=2.0),
+            filtered_error=FilteredError((0.5,)),
+            reference=SinusoidReference(),
+            basis=fuzzy,
+        )
+    raise ValueError(f"example: must be one of {', '.join(map(str, EXAMPLES))}, got {number!r}")

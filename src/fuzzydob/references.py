@@ -1,0 +1,86 @@
+"""Reference signals ``y_d`` with closed-form derivatives (Assumption 2).
+
+The controller needs ``y_d, y_d', ..., y_d^(n)``: the errors (3) use ``y_d^(i-1)`` and ``Y_d``
+in (7) uses ``y_d^(n)``.  A sum of sinusoids is smooth and bounded, so it satisfies
+Assumption 2, and its derivatives of every order are exact.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import ClassVar
+
+import numpy as np
+from numba import njit
+
+
+@dataclass(frozen=True)
+class SinusoidReference:
+    """``y_d(t) = offset + sum_j amplitudes[j] * sin(omegas[j] * t + phases[j])``.
+
+    The paper's reference for both examples is ``0.5 (sin t + sin 0.5 t)``, the default.
+    """
+
+    amplitudes: tuple[float, ...] = (0.5, 0.5)
+    omegas: tuple[float, ...] = (1.0, 0.5)
+    phases: tuple[float, ...] = (0.0, 0.0)
+    offset: float = 0.0
+
+    kind: ClassVar[str] = "sinusoids"
+
+    def __post_init__(self):
+        for name in ("amplitudes", "omegas", "phases"):
+            object.__setattr__(self, name, tuple(float(v) for v in getattr(self, name)))
+        if not (len(self.amplitudes) == len(self.omegas) == len(self.phases)):
+            raise ValueError(
+                "reference: amplitudes, omegas and phases must have the same length, got "
+                f"{len(self.amplitudes)}, {len(self.omegas)}, {len(self.phases)}"
+            )
+        values = (*self.amplitudes, *self.omegas, *self.phases, self.offset)
+        if not all(math.isfinite(v) for v in values):
+            raise ValueError("reference: every amplitude, omega, phase and the offset must be finite")
+
+    def derivatives(self, t: float, order: int) -> np.ndarray:
+        """``[y_d(t), y_d'(t), ..., y_d^(order)(t)]`` in closed form."""
+        a = np.asarray(self.amplitudes)
+        w = np.asarray(self.omegas)
+        p = np.asarray(self.phases)
+        k = np.arange(order + 1)[:, None]
+        # d^k/dt^k sin(w t + p) = w^k sin(w t + p + k pi / 2)
+        out = (a * w**k * np.sin(w * t + p + k * np.pi / 2)).sum(axis=1)
+        out[0] += self.offset
+        return out
+
+    def kernels(self) -> dict[str, str]:
+        return {"reference": "fuzzydob.references:_sinusoids"}
+
+    def params(self) -> np.ndarray:
+        return np.array([self.offset, *self.amplitudes, *self.omegas, *self.phases])
+
+
+@njit(cache=True)
+def _sinusoids(t, rp, out):
+    m = (rp.size - 1) // 3
+    for k in range(out.size):
+        out[k] = 0.0
+    out[0] = rp[0]
+    for j in range(m):
+        a = rp[1 + j]
+        w = rp[1 + m + j]
+        th = w * t + rp[1 + 2 * m + j]
+        s = math.sin(th)
+        c = math.cos(th)
+        scale = a
+        for k in range(out.size):
+            # the derivatives cycle through sin, cos, -sin, -cos
+            r = k % 4
+            if r == 0:
+                out[k] += scale * s
+            elif r == 1:
+                out[k] += scale * c
+            elif r == 2:
+                out[k] -= scale * s
+            else:
+                out[k] -= scale * c
+            scale *= w

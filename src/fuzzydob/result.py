@@ -1,0 +1,79 @@
+"""The result of one simulation: recorded time, named signals, status."""
+
+from __future__ import annotations
+
+import csv
+import enum
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+
+class Status(enum.Enum):
+    """How a run ended."""
+
+    OK = "ok"
+    DIVERGED = "diverged"
+    SINGULAR_GAIN = "singular-gain"
+
+
+#: Columns of ``trajectory.csv`` beyond ``t``, the states ``x1..xn`` and the errors ``e1..en``.
+CSV_SIGNALS = ("y", "y_d", "e_f", "u", "d", "D", "d_hat", "w_norm", "k", "branch")
+
+
+@dataclass(frozen=True, eq=False)
+class Result:
+    """Recorded signals of one run, one row per record time.
+
+    ``result["e1"]`` (or any name in :attr:`names`) is a column; ``result.t`` the times.
+    ``y`` is an alias of ``x1``.  A run that stopped early keeps what it recorded, and
+    :attr:`status`, :attr:`message` and :attr:`t_end` say where and why.
+    """
+
+    t: np.ndarray
+    data: np.ndarray
+    names: tuple[str, ...]
+    status: Status
+    message: str
+    t_end: float
+    switch_events: int
+    final_state: np.ndarray
+    loop: Any
+    settings: Any
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        if name == "y":
+            name = "x1"
+        try:
+            return self.data[:, self.names.index(name)]
+        except ValueError:
+            raise KeyError(f"no signal {name!r}; available: {', '.join(self.names)}") from None
+
+    def __contains__(self, name: str) -> bool:
+        return name == "y" or name in self.names
+
+    @property
+    def ok(self) -> bool:
+        return self.status is Status.OK
+
+    @property
+    def n(self) -> int:
+        return self.loop.n
+
+    def csv_columns(self) -> list[str]:
+        n = self.n
+        lead = ["t", *(f"x{i + 1}" for i in range(n))]
+        errors = [f"e{i + 1}" for i in range(n)]
+        extra = [*self.loop.disturbance.state_names, *self.loop.observer.state_names]
+        return [*lead, *CSV_SIGNALS[:2], *errors, *CSV_SIGNALS[2:], *extra]
+
+    def to_csv(self, path: str | Path) -> None:
+        """Write ``trajectory.csv``: a header row, then one row per record time."""
+        cols = self.csv_columns()
+        table = np.column_stack([self.t if c == "t" else self[c] for c in cols]) if len(self.t) else np.zeros((0, len(cols)))
+        with open(path, "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(cols)
+            w.writerows([[repr(float(v)) for v in row] for row in table])

@@ -1,0 +1,123 @@
+"""One entry point: :func:`simulate` runs a closed loop and returns a :class:`Result`."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import ClassVar
+
+import numpy as np
+
+from . import _compile
+from .closed_loop import ClosedLoop
+from .result import Result, Status
+
+METHODS = {"rk4": 0, "euler": 1}
+
+
+@dataclass(frozen=True)
+class Settings:
+    """Simulation settings (every field is run-time data: none triggers a compilation).
+
+    Parameters
+    ----------
+    t_final
+        Horizon in seconds, a whole number of steps ``dt``.
+    dt
+        Fixed step of the integrator.
+    record_dt
+        Interval between recorded rows, a whole number of steps.
+    method
+        ``"rk4"`` (classical fourth-order Runge-Kutta) or ``"euler"`` (explicit Euler).
+    state_bound
+        A run whose state leaves ``|s_i| <= state_bound`` stops as diverged.
+    g_min
+        A run stops when ``|g(x)| < g_min``, before dividing by it in (8).
+    """
+
+    t_final: float = 30.0
+    dt: float = 1e-3
+    record_dt: float = 0.01
+    method: str = "rk4"
+    state_bound: float = 1e8
+    g_min: float = 1e-9
+
+    kind: ClassVar[str] = "settings"
+
+    def __post_init__(self):
+        for name in ("t_final", "dt", "record_dt", "state_bound"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"simulation.{name}: must be a finite number > 0, got {v!r}")
+            object.__setattr__(self, name, float(v))
+        if not (math.isfinite(self.g_min) and self.g_min >= 0):
+            raise ValueError(f"simulation.g_min: must be >= 0, got {self.g_min!r}")
+        if self.method not in METHODS:
+            raise ValueError(f"simulation.method: must be one of {', '.join(METHODS)}, got {self.method!r}")
+        if self.dt >= self.t_final:
+            raise ValueError(f"simulation.dt: must be below t_final = {self.t_final}, got {self.dt}")
+        self._whole("t_final", self.t_final)
+        self._whole("record_dt", self.record_dt)
+
+    def _whole(self, name: str, value: float) -> int:
+        k = round(value / self.dt)
+        if k < 1 or abs(k * self.dt - value) > 1e-9 * max(1.0, value):
+            raise ValueError(f"simulation.{name}: must be a whole number of steps dt = {self.dt}, got {value}")
+        return k
+
+    @property
+    def n_steps(self) -> int:
+        return self._whole("t_final", self.t_final)
+
+    @property
+    def record_every(self) -> int:
+        return self._whole("record_dt", self.record_dt)
+
+
+def simulate(loop: ClosedLoop, t_final: float = 30.0, dt: float = 1e-3, **settings) -> Result:
+    """Simulate ``loop`` from ``t = 0`` to ``t_final`` with a fixed step ``dt``.
+
+    The closed loop of (1), (2), (4), (8), (9) and the observer is integrated by compiled code
+    (see :class:`Settings` for ``record_dt``, ``method``, ``state_bound`` and ``g_min``).
+
+    Examples
+    --------
+    >>> import fuzzydob
+    >>> loop = fuzzydob.paper_example(1, observer="state-gain")
+    >>> result = fuzzydob.simulate(loop, t_final=1.0, dt=1e-3)
+    >>> result.status.value, round(float(result.t[-1]), 6)
+    ('ok', 1.0)
+    """
+    cfg = Settings(t_final=t_final, dt=dt, **settings)
+    return run(loop, cfg)
+
+
+def run(loop: ClosedLoop, cfg: Settings) -> Result:
+    """:func:`simulate` with its settings already gathered."""
+    module = _compile.load(loop)
+    s0 = loop.initial_state()
+    n_steps, every = cfg.n_steps, cfg.record_every
+    n_rows = n_steps // every + 1
+    names = ("t", *loop.state_names, *loop.signal_names)
+    rec = np.full((n_rows, len(names)), np.nan)
+    s_fail = np.full_like(s0, np.nan)
+    status, n_rec, switches, t_fail = module.integrate(
+        s0, 0.0, cfg.dt, n_steps, every, METHODS[cfg.method], cfg.state_bound,
+        *_compile.pack(loop, cfg.g_min), rec, s_fail,
+    )
+    rec = rec[:n_rec]
+    status = {module.OK: Status.OK, module.DIVERGED: Status.DIVERGED, module.SINGULAR_GAIN: Status.SINGULAR_GAIN}[status]
+    n = loop.n
+    if status is Status.OK:
+        message, t_end, final = "completed", float(rec[-1, 0]), rec[-1, 1 : 1 + s0.size].copy()
+    else:
+        t_end, final = float(t_fail), s_fail
+        x = np.array2string(final[:n], precision=6, separator=", ")
+        if status is Status.DIVERGED:
+            message = f"diverged at t = {t_end:.6g} s: the state left |s_i| <= {cfg.state_bound:g} or became non-finite; x = {x}"
+        else:
+            message = f"|g(x)| fell below g_min = {cfg.g_min:g} at t = {t_end:.6g} s, x = {x}"
+    return Result(
+        t=rec[:, 0].copy(), data=rec, names=names, status=status, message=message, t_end=t_end,
+        switch_events=int(switches), final_state=final, loop=loop, settings=cfg,
+    )
