@@ -1,0 +1,140 @@
+"""Command line: ``fuzzydob run`` and ``fuzzydob reproduce``.
+
+Exit codes: 0 success, 2 bad arguments (one line, no traceback), 3 a run that diverged or hit a
+vanishing control gain (its files are still written).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from dataclasses import replace
+
+from . import __version__
+
+EXIT_USAGE = 2
+EXIT_FAILED_RUN = 3
+
+
+class UsageError(Exception):
+    """A bad argument: reported in one line with exit code 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):  # one line, no usage dump
+        raise UsageError(message)
+
+
+def _positive_float(name: str):
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be a number > 0, got {text!r}") from None
+        if not value > 0 or value == float("inf"):
+            raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text!r}")
+        return value
+
+    parse.__name__ = name
+    return parse
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from .observers import OBSERVERS
+    from .fuzzy import RULE_BASES
+
+    p = _Parser(prog="fuzzydob", description="Disturbance-observer-based adaptive fuzzy control (Lv, Baldi, Liu 2019).")
+    p.add_argument("--version", action="version", version=f"fuzzydob {__version__}")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser, metavar="{run,reproduce}")
+
+    def sim_options(q, default_t_final=None):
+        q.add_argument("--t-final", type=_positive_float("t_final"), default=default_t_final, metavar="S", help="horizon in seconds (default 30)")
+        q.add_argument("--dt", type=_positive_float("dt"), default=None, metavar="S", help="integration step (default 0.001)")
+        q.add_argument("--record-dt", type=_positive_float("record_dt"), default=None, metavar="S", help="record interval (default 0.01)")
+        q.add_argument("--method", choices=("rk4", "euler"), default=None, help="fixed-step integrator (default rk4)")
+        q.add_argument("--basis", choices=RULE_BASES, default=None, help="fuzzy rule base (default diagonal)")
+        q.add_argument("--out", required=True, metavar="DIR", help="output folder")
+
+    r = sub.add_parser("run", help="simulate one closed loop and write its files")
+    src = r.add_mutually_exclusive_group(required=True)
+    src.add_argument("--example", type=int, choices=(1, 2), help="the paper's Example 1 or 2")
+    src.add_argument("--config", metavar="FILE", help="a config.toml written by an earlier run")
+    r.add_argument("--observer", choices=tuple(OBSERVERS), default=None, help="disturbance observer (default state-gain)")
+    sim_options(r)
+
+    rep = sub.add_parser("reproduce", help="both examples with every observer: figures, tables, index.html")
+    rep.add_argument("--jobs", type=int, default=None, metavar="N", help="parallel processes (default: every core)")
+    sim_options(rep)
+    return p
+
+
+def _settings(args, base):
+    changes = {k: v for k, v in (("t_final", args.t_final), ("dt", args.dt), ("record_dt", args.record_dt), ("method", args.method)) if v is not None}
+    return replace(base, **changes) if changes else base
+
+
+def _cmd_run(args) -> int:
+    from . import config
+    from .paper import paper_example
+    from .report import LABELS, write_run
+    from .simulate import Settings, run
+
+    try:
+        if args.config:
+            if args.observer is not None:
+                raise UsageError("argument --observer: not allowed with --config (edit the file instead)")
+            loop, settings = config.load(args.config)
+            if args.basis is not None:
+                loop = replace(loop, basis=replace(loop.basis, rules=args.basis))
+            example, title = None, f"{args.config}"
+        else:
+            example = args.example
+            loop = paper_example(example, observer=args.observer or "state-gain", basis=args.basis or "diagonal")
+            settings, title = Settings(), f"Example {example}, {loop.observer.kind}"
+        settings = _settings(args, settings)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    result = run(loop, settings)
+    meta = {"example": example} if example else None
+    m = write_run(result, args.out, title, LABELS.get(example, LABELS[1]), meta)
+    print(f"{title}: {result.message}; rms e1 (last {m['window']:g} s) = {m['rms_e1_last10s']:.4g}, "
+          f"max |u| = {m['max_abs_u']:.4g}, switch events = {m['switch_events']}; files in {args.out}")
+    if not result.ok:
+        print(f"fuzzydob: run {result.status.value}: {result.message}", file=sys.stderr)
+        return EXIT_FAILED_RUN
+    return 0
+
+
+def _cmd_reproduce(args) -> int:
+    from .report import reproduce
+    from .simulate import Settings
+
+    if args.jobs is not None and args.jobs < 1:
+        raise UsageError(f"argument --jobs: must be >= 1, got {args.jobs}")
+    try:
+        settings = _settings(args, Settings())
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    rows = reproduce(args.out, settings, basis=args.basis or "diagonal", jobs=args.jobs)
+    failed = [f"example {r['example']} {r['observer']}" for r in rows if r["status"] != "ok"]
+    if failed:
+        print(f"note: runs that did not complete (reported in the table): {', '.join(failed)}", file=sys.stderr)
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    try:
+        args = build_parser().parse_args(argv)
+        if args.command == "run":
+            return _cmd_run(args)
+        return _cmd_reproduce(args)
+    except UsageError as exc:
+        print(f"fuzzydob: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print("fuzzydob: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

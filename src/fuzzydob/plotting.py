@@ -1,0 +1,296 @@
+"""Figures from results.  Plotting never computes a simulation and never calls ``show()``.
+
+Panel functions draw into a given axes; figure functions compose them into the counterparts of
+the paper's Figs. 2-5 and a one-page summary of a run.  :func:`save` writes PNG and PDF.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
+
+from .result import Result  # noqa: E402
+
+OBSERVER_STYLE = {
+    "state-gain": ("tab:blue", "-", "state-gain observer (Sec. III)"),
+    "set-invariance": ("tab:orange", "--", "set-invariance observer (Sec. IV)"),
+    "constant-gain": ("tab:green", "-.", "constant-gain observer (baseline)"),
+    "none": ("tab:red", ":", "no observer"),
+}
+
+plt.rcParams.update(
+    {
+        "figure.dpi": 110,
+        "savefig.dpi": 150,
+        "axes.grid": True,
+        "grid.alpha": 0.3,
+        "axes.spines.top": False,
+        "axes.spines.right": False,
+        "legend.fontsize": 8,
+        "legend.framealpha": 0.85,
+        "font.size": 9,
+    }
+)
+
+
+@dataclass(frozen=True)
+class Labels:
+    """Display names and units of a system's states and input."""
+
+    states: tuple[str, ...] = ()
+    units: tuple[str, ...] = ()
+    input_unit: str = ""
+    eta: str = ""
+
+    def state(self, i: int) -> str:
+        name = self.states[i] if i < len(self.states) else f"$x_{{{i + 1}}}$"
+        unit = self.units[i] if i < len(self.units) else ""
+        return f"{name} [{unit}]" if unit else name
+
+    def error(self, i: int) -> str:
+        unit = self.units[i] if i < len(self.units) else ""
+        return f"$e_{{{i + 1}}}$ [{unit}]" if unit else f"$e_{{{i + 1}}}$"
+
+    @property
+    def input(self) -> str:
+        return f"$u$ [{self.input_unit}]" if self.input_unit else "$u$"
+
+
+def _label(result: Result, fallback: str) -> str:
+    return OBSERVER_STYLE.get(result.loop.observer.kind, (None, None, fallback))[2]
+
+
+def _style(result: Result):
+    color, ls, _ = OBSERVER_STYLE.get(result.loop.observer.kind, ("k", "-", ""))
+    return {"color": color, "linestyle": ls, "linewidth": 1.3}
+
+
+def _mark_stop(ax, result: Result) -> None:
+    if not result.ok:
+        ax.axvline(result.t_end, color="tab:red", lw=0.8, alpha=0.6)
+        ax.annotate(f"{result.status.value} at t = {result.t_end:.3g} s", (result.t_end, 0.02),
+                    xycoords=("data", "axes fraction"), color="tab:red", fontsize=7, ha="right", rotation=90)
+
+
+def _robust_ylim(ax, values, t, skip: float = 2.0) -> None:
+    """Scale the y axis to the signals after the first ``skip`` seconds when the initial
+    transient would flatten everything else (the transient is then clipped, and said so)."""
+    late = [v[t >= skip] for v in values if len(v) and np.any(t >= skip)]
+    if not late:
+        return
+    lo = min(np.nanmin(v) for v in late)
+    hi = max(np.nanmax(v) for v in late)
+    full = max(np.nanmax(np.abs(v)) for v in values)
+    span = hi - lo if hi > lo else 1.0
+    if np.isfinite(full) and full > 4 * max(abs(lo), abs(hi), 1e-12):
+        ax.set_ylim(lo - 0.25 * span, hi + 0.25 * span)
+        ax.text(0.99, 0.02, f"initial transient clipped (|peak| {full:.3g})", transform=ax.transAxes,
+                ha="right", va="bottom", fontsize=7, color="0.4")
+
+
+# --- panels -------------------------------------------------------------------------------
+
+
+def plot_outputs(ax, results: dict[str, Result], labels: Labels = Labels()) -> None:
+    """Outputs ``y`` of several runs against the reference ``y_d`` (Figs. 2 and 4(a))."""
+    ref = next(iter(results.values()))
+    ax.plot(ref.t, ref["y_d"], color="k", lw=2.2, alpha=0.35, label="reference $y_d$")
+    for name, r in results.items():
+        ax.plot(r.t, r["y"], label=_label(r, name), **_style(r))
+        _mark_stop(ax, r)
+    ys = [r["y"] for r in results.values() if r.ok] + [ref["y_d"]]
+    lo, hi = min(np.nanmin(v) for v in ys), max(np.nanmax(v) for v in ys)
+    pad = 0.15 * (hi - lo if hi > lo else 1.0)
+    ax.set_ylim(lo - pad, hi + pad)
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel(f"output {labels.state(0)}")
+    ax.legend(loc="upper right", ncol=2)
+
+
+def plot_errors(ax, result: Result, labels: Labels = Labels()) -> None:
+    """Tracking errors ``e_1..e_n`` and the filtered error ``e_f`` (Fig. 3(a))."""
+    values = []
+    for i in range(result.n):
+        ax.plot(result.t, result[f"e{i + 1}"], lw=1.1, label=labels.error(i))
+        values.append(result[f"e{i + 1}"])
+    ax.plot(result.t, result["e_f"], color="k", lw=1.3, ls="--", label="$e_f$")
+    values.append(result["e_f"])
+    _robust_ylim(ax, values, result.t)
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("errors")
+    ax.legend(loc="upper right", ncol=2)
+    _mark_stop(ax, result)
+
+
+def plot_control(ax, result: Result, labels: Labels = Labels()) -> None:
+    """Control input ``u`` of (8) (Figs. 3(b) and 4(b))."""
+    ax.plot(result.t, result["u"], color="tab:purple", lw=1.1)
+    _robust_ylim(ax, [result["u"]], result.t)
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel(f"control {labels.input}")
+    _mark_stop(ax, result)
+
+
+def plot_observer(ax, result: Result) -> None:
+    """Observer state, estimate ``D_hat`` and the true smooth part ``D`` (Figs. 3(c), 5(b))."""
+    obs_states = result.loop.observer.state_names
+    ax.plot(result.t, result["D"], color="k", lw=2.2, alpha=0.35, label="true $D$")
+    ax.plot(result.t, result["d_hat"], color="tab:blue", lw=1.2, label=r"$\hat D$")
+    if obs_states:
+        name = obs_states[0]
+        tex = r"$\hat\zeta$" if name == "zeta_hat" else f"${name}$"
+        ax.plot(result.t, result[name], color="tab:orange", lw=1.0, ls="--", label=tex)
+    ax.plot(result.t, result["d"], color="0.5", lw=0.6, alpha=0.6, label="$d$ (with jumps)")
+    _robust_ylim(ax, [result["D"], result["d_hat"]], result.t)
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("disturbance and estimate")
+    ax.legend(loc="upper right", ncol=2)
+    _mark_stop(ax, result)
+
+
+def plot_weight_norm(ax, result: Result) -> None:
+    """``||W_hat||`` (Figs. 3(d) and 5(c))."""
+    ax.plot(result.t, result["w_norm"], color="tab:brown", lw=1.2)
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel(r"$\|\hat W\|$")
+    _mark_stop(ax, result)
+
+
+def plot_integral_state(ax, result: Result, labels: Labels = Labels()) -> None:
+    """The disturbance's integral state (``g(x_1, t)`` of (44), ``mu`` of (46)) and its thresholds."""
+    names = result.loop.disturbance.state_names
+    if not names:
+        ax.text(0.5, 0.5, "this disturbance has no internal state", ha="center", transform=ax.transAxes)
+        return
+    ax.plot(result.t, result[names[0]], color="tab:cyan", lw=1.3, label=labels.eta or names[0])
+    dist = result.loop.disturbance
+    for attr, sign in (("threshold", 1), ("b0", 1), ("a0", -1)):
+        if hasattr(dist, attr):
+            ax.axhline(sign * getattr(dist, attr), color="0.4", lw=0.8, ls=":")
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel(labels.eta or names[0])
+    ax.text(0.01, 0.97, f"{result.switch_events} regime switches (dotted: thresholds)", transform=ax.transAxes,
+            va="top", fontsize=7, color="0.3")
+    _mark_stop(ax, result)
+
+
+def plot_phase(ax, result: Result, labels: Labels = Labels()) -> None:
+    """Phase portrait ``x_1``-``x_2`` with the reference's (Fig. 4(d))."""
+    ax.plot(result["y_d"], np.gradient(result["y_d"], result.t), color="k", lw=2.2, alpha=0.3, label="reference")
+    ax.plot(result["x1"], result["x2"], color="tab:blue", lw=1.0, label="closed loop")
+    ax.plot(result["x1"][:1], result["x2"][:1], "o", color="tab:blue", ms=4)
+    ax.set_xlabel(labels.state(0))
+    ax.set_ylabel(labels.state(1))
+    ax.legend(loc="upper right")
+
+
+def plot_error_phase_3d(ax, result: Result) -> None:
+    """Phase portrait of ``e_1``, ``e_2`` and ``e_f`` (Fig. 5(a)); ``ax`` must be 3-D."""
+    ax.plot(result["e1"], result["e2"], result["e_f"], color="tab:blue", lw=0.9)
+    ax.scatter([result["e1"][0]], [result["e2"][0]], [result["e_f"][0]], color="tab:red", s=10)
+    ax.set_xlabel("$e_1$")
+    ax.set_ylabel("$e_2$")
+    ax.set_zlabel("$e_f$")
+
+
+# --- figures ------------------------------------------------------------------------------
+
+
+def figure_outputs(results: dict[str, Result], title: str, labels: Labels = Labels()) -> Figure:
+    """Counterpart of Fig. 2 (Example 1) and Fig. 4(a) (Example 2), with every observer."""
+    fig, (ax, axe) = plt.subplots(2, 1, figsize=(8, 6), sharex=True, height_ratios=[2, 1], layout="constrained")
+    plot_outputs(ax, results, labels)
+    ax.set_xlabel("")
+    for name, r in results.items():
+        axe.plot(r.t, np.abs(r["e1"]), label=_label(r, name), **_style(r))
+    axe.set_yscale("log")
+    axe.set_xlabel("time [s]")
+    axe.set_ylabel(r"$|e_1|$ (log)")
+    fig.suptitle(title)
+    return fig
+
+
+def figure_run(result: Result, title: str, labels: Labels = Labels()) -> Figure:
+    """One-page summary of one run: output, errors, control, observer, weights, integral state."""
+    fig, axes = plt.subplots(3, 2, figsize=(11, 9), sharex=True, layout="constrained")
+    plot_outputs(axes[0, 0], {result.loop.observer.kind: result}, labels)
+    plot_errors(axes[0, 1], result, labels)
+    plot_control(axes[1, 0], result, labels)
+    plot_observer(axes[1, 1], result)
+    plot_weight_norm(axes[2, 0], result)
+    plot_integral_state(axes[2, 1], result, labels)
+    for ax in axes[:2].ravel():
+        ax.set_xlabel("")
+    fig.suptitle(f"{title}: {result.message}")
+    return fig
+
+
+def figure_fig3(result: Result, title: str, labels: Labels = Labels()) -> Figure:
+    """Counterpart of Fig. 3: (a) errors, (b) control, (c) ``zeta_hat``, ``D_hat``, (d) ``||W_hat||``, ``g``."""
+    fig, axes = plt.subplots(2, 2, figsize=(11, 7), sharex=True, layout="constrained")
+    plot_errors(axes[0, 0], result, labels)
+    plot_control(axes[0, 1], result, labels)
+    plot_observer(axes[1, 0], result)
+    ax = axes[1, 1]
+    plot_weight_norm(ax, result)
+    twin = ax.twinx()
+    twin.spines["right"].set_visible(True)
+    twin.grid(False)
+    name = result.loop.disturbance.state_names[0]
+    twin.plot(result.t, result[name], color="tab:cyan", lw=1.2, ls="--")
+    twin.set_ylabel(f"{labels.eta or name} (dashed)")
+    for tag, a in zip("abcd", axes.ravel()):
+        a.set_title(f"({tag})", loc="left", fontsize=9)
+    fig.suptitle(title)
+    return fig
+
+
+def figure_fig4(results: dict[str, Result], main: str, title: str, labels: Labels = Labels()) -> Figure:
+    """Counterpart of Fig. 4: (a) pitch of every observer, (b) ``u``, (c) ``e_1``, (d) ``theta``-``q``."""
+    r = results[main]
+    fig, axes = plt.subplots(2, 2, figsize=(11, 7), layout="constrained")
+    plot_outputs(axes[0, 0], results, labels)
+    plot_control(axes[0, 1], r, labels)
+    ax = axes[1, 0]
+    ax.plot(r.t, r["e1"], color="tab:blue", lw=1.1)
+    _robust_ylim(ax, [r["e1"]], r.t)
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel(f"tracking error {labels.error(0)}")
+    plot_phase(axes[1, 1], r, labels)
+    for tag, a in zip("abcd", axes.ravel()):
+        a.set_title(f"({tag})", loc="left", fontsize=9)
+    fig.suptitle(title)
+    return fig
+
+
+def figure_fig5(result: Result, title: str, labels: Labels = Labels()) -> Figure:
+    """Counterpart of Fig. 5: (a) ``e_1, e_2, e_f``, (b) ``zeta_hat``, ``D_hat``, (c) ``||W_hat||``, (d) ``mu``."""
+    fig = plt.figure(figsize=(11, 7), layout="constrained")
+    ax3 = fig.add_subplot(2, 2, 1, projection="3d")
+    plot_error_phase_3d(ax3, result)
+    axes = [ax3, fig.add_subplot(2, 2, 2), fig.add_subplot(2, 2, 3), fig.add_subplot(2, 2, 4)]
+    plot_observer(axes[1], result)
+    plot_weight_norm(axes[2], result)
+    plot_integral_state(axes[3], result, labels)
+    for tag, a in zip("abcd", axes):
+        a.set_title(f"({tag})", loc="left", fontsize=9)
+    fig.suptitle(title)
+    return fig
+
+
+def save(fig: Figure, path_stem: str | Path) -> list[Path]:
+    """Write ``<stem>.png`` and ``<stem>.pdf`` and close the figure."""
+    stem = Path(path_stem)
+    stem.parent.mkdir(parents=True, exist_ok=True)
+    paths = [stem.with_suffix(".png"), stem.with_suffix(".pdf")]
+    for p in paths:
+        fig.savefig(p)
+    plt.close(fig)
+    return paths
