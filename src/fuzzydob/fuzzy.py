@@ -15,7 +15,11 @@ Two rule bases are offered (see ``docs/theory.md``):
     universal-approximation argument of Lemma 1.
 
 Both are normalized in the log domain, so a state far from every centre (where each membership
-underflows to zero) still gives a finite basis that sums to one.
+underflows to zero) still gives a finite basis that sums to one.  The log-memberships are taken
+relative to the term ``-x_i^2 / (2 sigma^2)`` that every rule shares, i.e. as
+``(2 c x_i - c^2) / (2 sigma^2)``: this is exact, never squares a huge ``x_i``, and keeps far-away
+rules distinguishable.  Inputs are clipped to ``|x_i| <= 1e150``, where the basis is already
+one-hot to machine precision, so that no intermediate overflows.
 """
 
 from __future__ import annotations
@@ -28,6 +32,7 @@ import numpy as np
 from numba import njit
 
 RULE_BASES = ("diagonal", "grid")
+X_CLIP = 1e150
 
 
 def gaussmf(x, mean, sigma):
@@ -75,10 +80,10 @@ class FuzzyBasis:
 
     def evaluate(self, x) -> np.ndarray:
         """``varphi(x)``: finite, non-negative, summing to one for any finite ``x``."""
-        x = np.asarray(x, dtype=float)
+        x = np.clip(np.asarray(x, dtype=float), -X_CLIP, X_CLIP)
         c = np.asarray(self.centres)
-        # log-memberships, one row per input: -(x_i - c_j)^2 / (2 sigma^2)
-        logmu = -((x[:, None] - c[None, :]) ** 2) / (2.0 * self.sigma**2)
+        # log-memberships up to the shared -x_i^2 / (2 sigma^2), one row per input
+        logmu = (2.0 * c[None, :] * x[:, None] - c[None, :] ** 2) / (2.0 * self.sigma**2)
         if self.rules == "diagonal":
             a = logmu.sum(axis=0)
             w = np.exp(a - a.max())
@@ -109,7 +114,8 @@ def _diagonal_basis(x, bp, out):
         c = bp[1 + j]
         a = 0.0
         for i in range(x.size):
-            a -= (x[i] - c) * (x[i] - c) * inv2s2
+            xi = min(max(x[i], -X_CLIP), X_CLIP)
+            a += (2.0 * c * xi - c * c) * inv2s2
         out[j] = a
         if a > amax:
             amax = a
@@ -131,8 +137,9 @@ def _grid_basis(x, bp, out):
     for i in range(x.size):
         # normalized memberships of input i (log domain) ...
         amax = -np.inf
+        xi = min(max(x[i], -X_CLIP), X_CLIP)
         for j in range(m):
-            psi[j] = -(x[i] - bp[1 + j]) * (x[i] - bp[1 + j]) * inv2s2
+            psi[j] = (2.0 * bp[1 + j] * xi - bp[1 + j] * bp[1 + j]) * inv2s2
             if psi[j] > amax:
                 amax = psi[j]
         total = 0.0

@@ -99,19 +99,27 @@ def _robust_ylim(ax, values, t, skip: float = 2.0) -> None:
 
 
 def plot_outputs(ax, results: dict[str, Result], labels: Labels = Labels()) -> None:
-    """Outputs ``y`` of several runs against the reference ``y_d`` (Figs. 2 and 4(a))."""
+    """Outputs ``y`` of several runs against the reference ``y_d`` (Figs. 2 and 4(a)).
+
+    The axis is scaled to the reference; a run that leaves it says when in its legend entry.
+    """
     ref = next(iter(results.values()))
-    ax.plot(ref.t, ref["y_d"], color="k", lw=2.2, alpha=0.35, label="reference $y_d$")
+    yd = ref["y_d"]
+    span = float(np.ptp(yd)) if len(yd) else 1.0
+    lo, hi = float(np.min(yd)) - 0.35 * span, float(np.max(yd)) + 0.35 * span
+    lo, hi = min(lo, *(float(r["y"][0]) for r in results.values())), max(hi, *(float(r["y"][0]) for r in results.values()))
+    ax.plot(ref.t, yd, color="k", lw=2.2, alpha=0.35, label="reference $y_d$")
     for name, r in results.items():
-        ax.plot(r.t, r["y"], label=_label(r, name), **_style(r))
+        label = _label(r, name)
+        outside = np.flatnonzero((r["y"] < lo) | (r["y"] > hi))
+        if len(outside):
+            label += f" (leaves the plot at t = {r.t[outside[0]]:.3g} s)"
+        ax.plot(r.t, r["y"], label=label, **_style(r))
         _mark_stop(ax, r)
-    ys = [r["y"] for r in results.values() if r.ok] + [ref["y_d"]]
-    lo, hi = min(np.nanmin(v) for v in ys), max(np.nanmax(v) for v in ys)
-    pad = 0.15 * (hi - lo if hi > lo else 1.0)
-    ax.set_ylim(lo - pad, hi + pad)
+    ax.set_ylim(lo, hi)
     ax.set_xlabel("time [s]")
     ax.set_ylabel(f"output {labels.state(0)}")
-    ax.legend(loc="upper right", ncol=2)
+    ax.legend(loc="upper right", ncol=2 if len(results) > 2 else 1)
 
 
 def plot_errors(ax, result: Result, labels: Labels = Labels()) -> None:

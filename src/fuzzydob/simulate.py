@@ -112,7 +112,7 @@ def run(loop: ClosedLoop, cfg: Settings) -> Result:
         message, t_end, final = "completed", float(rec[-1, 0]), rec[-1, 1 : 1 + s0.size].copy()
     else:
         t_end, final = float(t_fail), s_fail
-        x = np.array2string(final[:n], precision=6, separator=", ")
+        x = "[" + ", ".join(f"{v:.6g}" for v in final[:n]) + "]"
         if status is Status.DIVERGED:
             message = f"diverged at t = {t_end:.6g} s: the state left |s_i| <= {cfg.state_bound:g} or became non-finite; x = {x}"
         else:

@@ -1,0 +1,86 @@
+"""Shared catalogue of closed loops: every test that loops over it covers each new component."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import fuzzydob
+from fuzzydob import (
+    AdaptiveFuzzyController,
+    ClosedLoop,
+    ConstantGainObserver,
+    DeadZoneDisturbance,
+    FilteredError,
+    FuzzyBasis,
+    JumpDisturbance,
+    LinearPlant,
+    NoObserver,
+    SetInvarianceObserver,
+    SinusoidalDisturbance,
+    SinusoidReference,
+    StateGainObserver,
+    TrigTerm,
+)
+
+
+def smooth_loop(observer, n: int = 2, Gamma=1.5, basis: str = "diagonal") -> ClosedLoop:
+    """A linear plant with a smooth sinusoidal disturbance: everything is C-infinity."""
+    return ClosedLoop(
+        plant=LinearPlant(a=tuple(-0.5 - 0.1 * i for i in range(n)), b=1.2, a0=0.1),
+        disturbance=SinusoidalDisturbance(amplitude=0.8, omega=0.7, phase=0.3),
+        observer=observer,
+        x0=tuple(0.3 * (i + 1) for i in range(n)),
+        controller=AdaptiveFuzzyController(c1=2.0, gamma=1.0, Gamma=Gamma),
+        filtered_error=FilteredError.from_q(1.5, n),
+        reference=SinusoidReference(),
+        basis=FuzzyBasis(rules=basis),
+    )
+
+
+def _catalogue() -> dict[str, ClosedLoop]:
+    loops = {}
+    for ex in (1, 2):
+        for obs in fuzzydob.OBSERVERS:
+            for basis in ("diagonal", "grid"):
+                loops[f"ex{ex}-{obs}-{basis}"] = fuzzydob.paper_example(ex, observer=obs, basis=basis)
+    loops["smooth-n1-set-invariance"] = smooth_loop(SetInvarianceObserver(c2=4.0), n=1)
+    loops["smooth-n4-state-gain"] = smooth_loop(StateGainObserver(k0=3.0), n=4)
+    rng = np.random.default_rng(1)
+    A = rng.normal(size=(5, 5))
+    loops["smooth-n2-matrix-Gamma"] = smooth_loop(ConstantGainObserver(L=3.0), n=2, Gamma=A @ A.T + 5 * np.eye(5))
+    loops["case1-dead-zone-n3"] = ClosedLoop(
+        plant=fuzzydob.Example1Plant(),
+        disturbance=DeadZoneDisturbance(
+            m=0.5, a0=0.3, b0=0.4, integrand=(0, 0, 0, 1),
+            upper=TrigTerm(amplitude=1.0, sin_power=3), lower=TrigTerm(amplitude=1.0, sin_power=1, cos_power=1),
+        ),
+        observer=StateGainObserver(k0=5.0),
+        x0=(0.5, 1.0, 0.5),
+        controller=AdaptiveFuzzyController(c1=3.5, gamma=1.5, Gamma=1.5),
+        filtered_error=FilteredError((1.0, 1.5)),
+    )
+    loops["case2-jump-n2-none"] = ClosedLoop(
+        plant=LinearPlant(a=(-1.0, -1.0), b=1.0),
+        disturbance=JumpDisturbance(
+            m=0.4, threshold=-0.2, integrand=(0, 1, 1),
+            below=TrigTerm(amplitude=1.0, cos_power=2, offset=1.5), above=TrigTerm(amplitude=1.0, sin_power=3),
+        ),
+        observer=NoObserver(),
+        x0=(0.2, 0.0),
+        controller=AdaptiveFuzzyController(c1=2.0, gamma=1.0, Gamma=1.0),
+        filtered_error=FilteredError((1.0,)),
+    )
+    return loops
+
+
+CATALOGUE = _catalogue()
+
+
+@pytest.fixture(params=sorted(CATALOGUE), ids=sorted(CATALOGUE))
+def any_loop(request) -> ClosedLoop:
+    return CATALOGUE[request.param]
+
+
+def random_state(loop: ClosedLoop, rng: np.random.Generator, scale: float = 1.5) -> np.ndarray:
+    return rng.normal(scale=scale, size=loop.initial_state().size)

@@ -1,0 +1,108 @@
+"""The command line end to end, on short horizons."""
+
+import csv
+import json
+import shutil
+import subprocess
+
+import pytest
+
+from fuzzydob.cli import main
+
+REQUIRED_COLUMNS = ["t", "x1", "x2", "x3", "y", "y_d", "e1", "e_f", "u", "d", "D", "d_hat", "w_norm"]
+REQUIRED_METRICS = ["status", "t_end", "rms_e1_last10s", "max_abs_e1_last10s", "max_abs_u", "switch_events"]
+
+
+def _rows(path):
+    with open(path) as fh:
+        return list(csv.reader(fh))
+
+
+def test_run_writes_its_files_and_the_config_reproduces_it_exactly(tmp_path, capsys):
+    out = tmp_path / "a"
+    assert main(["run", "--example", "1", "--observer", "set-invariance", "--t-final", "2", "--out", str(out)]) == 0
+    rows = _rows(out / "trajectory.csv")
+    header = rows[0]
+    assert all(c in header for c in REQUIRED_COLUMNS)
+    assert len(rows) == 1 + 201  # default record interval 0.01 s
+    assert float(rows[-1][header.index("t")]) == 2.0
+    m = json.loads((out / "metrics.json").read_text())
+    assert all(k in m for k in REQUIRED_METRICS) and m["status"] == "ok" and m["t_end"] == 2.0
+    for name in ("config.toml", "summary.png", "summary.pdf"):
+        assert (out / name).stat().st_size > 0
+    assert "completed" in capsys.readouterr().out
+
+    again = tmp_path / "b"
+    assert main(["run", "--config", str(out / "config.toml"), "--out", str(again)]) == 0
+    assert (again / "trajectory.csv").read_bytes() == (out / "trajectory.csv").read_bytes()
+    assert (again / "metrics.json").read_text() == (out / "metrics.json").read_text()
+
+
+def test_options_reach_the_simulation(tmp_path):
+    out = tmp_path / "o"
+    assert main(["run", "--example", "2", "--observer", "none", "--basis", "grid", "--t-final", "1",
+                 "--dt", "0.002", "--record-dt", "0.1", "--method", "euler", "--out", str(out)]) == 0
+    text = (out / "config.toml").read_text()
+    assert 'rules = "grid"' in text and 'method = "euler"' in text and "dt = 0.002" in text
+    assert len(_rows(out / "trajectory.csv")) == 1 + 11
+
+
+def test_a_diverging_run_writes_its_files_says_why_and_exits_3(tmp_path, capsys):
+    out = tmp_path / "d"
+    assert main(["run", "--example", "1", "--observer", "none", "--t-final", "8", "--out", str(out)]) == 3
+    err = capsys.readouterr().err
+    assert "diverged at t =" in err
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["status"] == "diverged" and 0 < m["t_end"] < 8
+    assert len(_rows(out / "trajectory.csv")) > 10 and (out / "summary.png").exists()
+
+
+@pytest.mark.parametrize("argv, expected", [
+    (["run", "--example", "3", "--out", "x"], "argument --example: invalid choice: 3 (choose from 1, 2)"),
+    (["run", "--example", "1", "--observer", "kalman", "--out", "x"], "invalid choice: 'kalman' (choose from 'state-gain', 'set-invariance', 'constant-gain', 'none')"),
+    (["run", "--example", "1", "--basis", "full", "--out", "x"], "argument --basis: invalid choice: 'full' (choose from 'diagonal', 'grid')"),
+    (["run", "--example", "1", "--dt", "-1", "--out", "x"], "argument --dt: must be a finite number > 0, got '-1'"),
+    (["run", "--example", "1", "--dt", "abc", "--out", "x"], "argument --dt: must be a number > 0, got 'abc'"),
+    (["run", "--example", "1", "--t-final", "1", "--dt", "2", "--out", "x"], "simulation.dt: must be below t_final = 1.0, got 2.0"),
+    (["run", "--example", "1", "--record-dt", "0.0015", "--out", "x"], "simulation.record_dt: must be a whole number of steps"),
+    (["run", "--example", "1"], "the following arguments are required: --out"),
+    (["run", "--out", "x"], "one of the arguments --example --config is required"),
+    (["run", "--config", "missing.toml", "--out", "x"], "--config: no such file 'missing.toml'"),
+    (["reproduce", "--out", "x", "--jobs", "0"], "argument --jobs: must be >= 1, got 0"),
+    (["simulate"], "invalid choice: 'simulate' (choose from 'run', 'reproduce')"),
+])
+def test_bad_arguments_exit_2_with_one_line(argv, expected, capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert main(argv) == 2
+    captured = capsys.readouterr()
+    lines = captured.err.strip().splitlines()
+    assert len(lines) == 1 and expected in lines[0], captured.err
+    assert "Traceback" not in captured.err
+    assert not (tmp_path / "x").exists()
+
+
+def test_reproduce_writes_figures_tables_and_index(tmp_path, capsys):
+    out = tmp_path / "rep"
+    assert main(["reproduce", "--out", str(out), "--t-final", "3", "--jobs", "2"]) == 0
+    err = capsys.readouterr().err
+    assert "[8/8]" in err and "index.html" in err
+    for stem in ("fig2_example1_outputs", "fig3_example1_set_invariance", "fig4_example2", "fig5_example2_set_invariance"):
+        assert (out / f"{stem}.png").stat().st_size > 10_000 and (out / f"{stem}.pdf").exists()
+    table = _rows(out / "metrics.csv")
+    assert len(table) == 1 + 8 and table[0][:3] == ["example", "observer", "status"]
+    html = (out / "index.html").read_text()
+    assert "fig2_example1_outputs.png" in html and "<table>" in html
+    assert (out / "metrics.md").read_text().count("\n") == 2 + 8
+    for ex in (1, 2):
+        for obs in ("state-gain", "set-invariance", "constant-gain", "none"):
+            assert (out / f"example{ex}" / obs / "trajectory.csv").exists()
+
+
+def test_console_script_is_installed(tmp_path):
+    exe = shutil.which("fuzzydob")
+    assert exe, "the fuzzydob console script is not on PATH"
+    bad = subprocess.run([exe, "run", "--example", "1", "--observer", "x", "--out", str(tmp_path)], capture_output=True, text=True)
+    assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "Traceback" not in bad.stderr
+    ok = subprocess.run([exe, "run", "--example", "2", "--t-final", "0.5", "--out", str(tmp_path / "r")], capture_output=True, text=True)
+    assert ok.returncode == 0, ok.stderr
+    assert (tmp_path / "r" / "trajectory.csv").exists()

@@ -1,0 +1,41 @@
+import math
+
+import numpy as np
+import pytest
+
+import fuzzydob
+from fuzzydob import Result, Status, metrics
+
+
+def _synthetic(e1, u, t):
+    loop = fuzzydob.paper_example(2, observer="none")
+    names = ("t", *loop.state_names, *loop.signal_names)
+    data = np.zeros((len(t), len(names)))
+    data[:, 0] = t
+    data[:, names.index("e1")] = e1
+    data[:, names.index("u")] = u
+    data[:, names.index("d_hat")] = 0.25
+    data[:, names.index("D")] = 1.0
+    return Result(t=t, data=data, names=names, status=Status.OK, message="completed", t_end=float(t[-1]),
+                  switch_events=4, final_state=np.zeros(0), loop=loop, settings=fuzzydob.Settings())
+
+
+def test_metrics_of_known_signals():
+    t = np.linspace(0.0, 30.0, 30001)
+    e1 = np.where(t < 20.0, 5.0, 0.1 * np.sin(2 * np.pi * t))  # large until 20 s, then a small sinusoid
+    u = np.full_like(t, -2.0)
+    m = metrics(_synthetic(e1, u, t))
+    assert m["rms_e1_last10s"] == pytest.approx(0.1 / math.sqrt(2), rel=1e-3)
+    assert m["max_abs_e1_last10s"] == pytest.approx(0.1, rel=1e-6)
+    assert m["iae_e1"] == pytest.approx(5.0 * 20.0 + 0.1 * 10.0 * 2 / np.pi, rel=1e-3)
+    assert m["max_abs_u"] == 2.0
+    assert m["control_energy"] == pytest.approx(4.0 * 30.0)
+    assert m["switch_events"] == 4
+    assert m["final_D_error"] == -0.75
+    assert metrics(_synthetic(e1, u, t), window=15.0)["max_abs_e1_last10s"] == 5.0
+
+
+def test_window_must_be_positive():
+    t = np.linspace(0, 1, 11)
+    with pytest.raises(ValueError, match="window"):
+        metrics(_synthetic(t, t, t), window=0.0)

@@ -1,0 +1,90 @@
+import os
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+
+import fuzzydob
+from fuzzydob import LinearPlant, Settings, Status, _compile, simulate
+
+from conftest import CATALOGUE
+
+
+def test_result_api_and_record_grid():
+    r = simulate(fuzzydob.paper_example(1), t_final=2.0, dt=1e-3, record_dt=0.05)
+    assert r.status is Status.OK and r.ok and r.t_end == 2.0
+    np.testing.assert_allclose(r.t, np.arange(41) * 0.05, atol=1e-12)
+    np.testing.assert_array_equal(r["y"], r["x1"])
+    np.testing.assert_allclose(r["e1"], r["x1"] - r["y_d"], atol=1e-15)
+    for name in ("t", "x1", "x3", "y_d", "e1", "e_f", "u", "d", "D", "d_hat", "w_norm", "g_x1", "zeta_hat", "W5"):
+        assert name in r
+    with pytest.raises(KeyError, match="available"):
+        r["nope"]
+
+
+def test_a_diverging_run_stops_with_its_time_and_keeps_the_record():
+    r = simulate(fuzzydob.paper_example(1, observer="none"), t_final=10.0)
+    assert r.status is Status.DIVERGED
+    assert 1.0 < r.t_end < 10.0
+    assert r.t[-1] <= r.t_end and len(r.t) > 100
+    assert np.all(np.isfinite(r.data))
+    assert "diverged at t =" in r.message and "x = [" in r.message
+
+
+def test_a_vanishing_control_gain_stops_the_run_before_dividing():
+    loop = fuzzydob.ClosedLoop(**{**CATALOGUE["case2-jump-n2-none"].__dict__, "plant": LinearPlant(a=(-1.0, -1.0), b=1e-12)})
+    r = simulate(loop, t_final=1.0)
+    assert r.status is Status.SINGULAR_GAIN
+    assert r.t_end == 0.0 and "t = 0 s" in r.message and "x = [0.2, 0]" in r.message
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    ({"dt": 0.0}, "dt"), ({"dt": -1e-3}, "dt"), ({"dt": 40.0}, "dt"), ({"record_dt": 0.0015}, "record_dt"),
+    ({"method": "rk45"}, "method"), ({"t_final": float("nan")}, "t_final"), ({"t_final": 1.0005}, "t_final"),
+])
+def test_invalid_settings_are_rejected_with_the_field_name(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        Settings(**{"t_final": 30.0, **kwargs})
+
+
+def test_numbers_never_trigger_a_compilation():
+    a = fuzzydob.paper_example(2, observer="state-gain")
+    b = fuzzydob.ClosedLoop(**{**a.__dict__, "x0": (-0.3, 0.2), "controller": fuzzydob.AdaptiveFuzzyController(c1=9.0, gamma=0.1, Gamma=7.0)})
+    module = _compile.load(a)
+    assert _compile.load(b) is module
+    simulate(a, t_final=1.0, dt=1e-3)
+    simulate(b, t_final=3.0, dt=2e-3, record_dt=0.02, method="euler")
+    assert len(module.integrate.signatures) == 1
+
+
+def test_a_second_process_loads_the_compiled_loop_from_the_cache(tmp_path):
+    code = textwrap.dedent("""
+        import fuzzydob
+        from fuzzydob import _compile
+        loop = fuzzydob.paper_example(2, observer="constant-gain")
+        fuzzydob.simulate(loop, t_final=0.5)
+        m = _compile.load(loop).integrate
+        print(sum(m.stats.cache_hits.values()), sum(m.stats.cache_misses.values()))
+    """)
+    env = {**os.environ, "FUZZYDOB_CACHE_DIR": str(tmp_path)}
+    first = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True).stdout.split()
+    second = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True).stdout.split()
+    assert first == ["0", "1"]
+    assert second == ["1", "0"]
+
+
+def test_euler_and_rk4_agree_on_a_fine_step():
+    loop = fuzzydob.paper_example(2, observer="set-invariance")
+    a = simulate(loop, t_final=2.0, dt=1e-4, method="euler")
+    b = simulate(loop, t_final=2.0, dt=1e-3, method="rk4")
+    np.testing.assert_allclose(a["x1"], b["x1"], atol=1e-3)
+
+
+def test_docstring_example_runs():
+    import doctest
+
+    from fuzzydob import simulate as module
+
+    assert doctest.testmod(sys.modules[module.__module__], raise_on_error=True).attempted >= 1
