@@ -31,7 +31,7 @@ def test_compiled_basis_equals_numpy_basis(x, rules):
     basis = FuzzyBasis(rules=rules)
     x = np.array(x, dtype=float)
     out = np.empty(basis.n_rules(x.size))
-    (_diagonal_basis if rules == "diagonal" else _grid_basis)(x, basis.params(), out)
+    (_diagonal_basis if rules == "diagonal" else _grid_basis)(x, basis.params(), out, np.empty(basis.scratch_size()))
     np.testing.assert_allclose(out, basis.evaluate(x), rtol=1e-12, atol=1e-15)
 
 

@@ -1,7 +1,8 @@
 """Turn a :class:`~fuzzydob.closed_loop.ClosedLoop` into a compiled step loop.
 
 Each component names its numba kernels (``component.kernels()``) and packs its numbers into a
-float array (``component.params()``).  The *structure* of a loop is the set of kernels; this
+float array (``component.params()``).  The *structure* of a loop is the set of kernels and the
+sizes of the state's blocks (``loop.dims``: the plant's order, the number of fuzzy rules...); this
 module renders ``_loop_template.py`` with their imports into a small module in the kernel cache
 directory, named by a hash of everything it depends on, and imports it.  Because the module is a
 real file, numba's ``cache=True`` stores the machine code beside it: a second process, or a
@@ -13,6 +14,7 @@ The cache lives in ``$FUZZYDOB_CACHE_DIR``, else ``$XDG_CACHE_HOME/fuzzydob``, e
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import importlib
 import importlib.util
@@ -69,16 +71,23 @@ def structure(loop) -> dict[str, str]:
     return {r: names[r] for r in ROLES}
 
 
-def _source(names: dict[str, str]) -> str:
-    template = resources.files("fuzzydob").joinpath("_loop_template.py").read_text()
+@functools.cache
+def _template() -> str:
+    return resources.files("fuzzydob").joinpath("_loop_template.py").read_text()
+
+
+def _source(names: dict[str, str], dims: tuple[int, int, int, int]) -> str:
     lines = [f"from {names[r].split(':')[0]} import {names[r].split(':')[1]} as {r}" for r in ROLES]
-    return template.replace(MARKER, "\n".join(lines))
+    lines.append("N_X, N_ETA, N_W, N_Z = {}, {}, {}, {}".format(*dims))
+    return _template().replace(MARKER, "\n".join(lines))
 
 
-def _fingerprint(source: str, names: dict[str, str]) -> str:
+@functools.cache
+def _fingerprint(source: str) -> str:
+    names = [line.split()[1] for line in source.splitlines() if line.startswith("from fuzzydob")]
     h = hashlib.sha256()
     # numba does not notice when a called kernel changes, so the kernels' sources are hashed too
-    for module in sorted({v.split(":")[0] for v in names.values()}):
+    for module in sorted(set(names)):
         h.update(inspect.getsource(importlib.import_module(module)).encode())
     h.update(source.encode())
     h.update(f"{__version__} {numba.__version__} {np.__version__} {sys.version}".encode())
@@ -95,9 +104,8 @@ def _write(path: Path, text: str) -> None:
 
 def load(loop) -> ModuleType:
     """The compiled module (``evaluate``, ``integrate``) for ``loop``'s structure."""
-    names = structure(loop)
-    source = _source(names)
-    key = _fingerprint(source, names)
+    source = _source(structure(loop), loop.dims)
+    key = _fingerprint(source)
     module = _loaded.get(key)
     if module is not None:
         return module
@@ -118,14 +126,13 @@ def load(loop) -> ModuleType:
 
 
 def pack(loop, g_min: float) -> tuple:
-    """The run-time data of ``loop``: ``(dims, pp, dp, rp, bp, cp, Gm, op)``."""
+    """The run-time data of ``loop``: ``(pp, dp, rp, bp, cp, Gm, op)``."""
     ctrl = loop.controller
     G = ctrl.Gamma_matrix
     Gamma_s = 0.0 if G is not None else ctrl.Gamma
     cp = np.array([ctrl.c1, ctrl.gamma, Gamma_s, g_min, *loop.filtered_error.lambdas])
     Gm = np.zeros((0, 0)) if G is None else np.ascontiguousarray(G, dtype=float)
     return (
-        np.array(loop.dims, dtype=np.int64),
         loop.plant.params().astype(float),
         loop.disturbance.params().astype(float),
         loop.reference.params().astype(float),
@@ -143,6 +150,6 @@ def evaluate(loop, t: float, s, g_min: float = 0.0) -> tuple[int, np.ndarray, np
     n, _, N, _ = loop.dims
     ds = np.empty_like(s)
     sig = np.empty(module.N_SIG + n)
-    wk = np.empty(n + 1 + N)
-    status = module.evaluate(float(t), s, *pack(loop, g_min), wk, ds, sig)
+    wk = np.empty(n + 1 + N + loop.basis.scratch_size())
+    status = module.evaluate(float(t), s, *pack(loop, g_min), wk, ds, sig, True)
     return int(status), ds, sig

@@ -254,13 +254,22 @@ def _kernel_names(prefix: str) -> dict[str, str]:
 # A trig term's five numbers are [offset, amplitude, omega, sin_power, cos_power].
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
+def _ipow(v, k):
+    out = 1.0
+    for _ in range(k):
+        out *= v
+    return out
+
+
+@njit(cache=True, inline="always")
 def _trig(t, p, i):
+    # integer powers by multiplication: pow() was a tenth of the run time
     wt = p[i + 2] * t
-    return p[i] + p[i + 1] * math.sin(wt) ** p[i + 3] * math.cos(wt) ** p[i + 4]
+    return p[i] + p[i + 1] * _ipow(math.sin(wt), int(p[i + 3])) * _ipow(math.cos(wt), int(p[i + 4]))
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _poly(p, i0, x1):
     acc = 0.0
     for k in range(p.size - 1, i0 - 1, -1):
@@ -268,7 +277,7 @@ def _poly(p, i0, x1):
     return acc
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _poly_slope(p, i0, x1):
     acc = 0.0
     for k in range(p.size - 1, i0, -1):
@@ -276,7 +285,7 @@ def _poly_slope(p, i0, x1):
     return acc
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _phi_dot(x, m, p, i0):
     mp = m * _poly(p, i0, x[0])
     if mp == 0.0 or x.size < 2:
@@ -284,44 +293,44 @@ def _phi_dot(x, m, p, i0):
     return math.copysign(1.0, mp) * m * _poly_slope(p, i0, x[0]) * x[1]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _jump_eta_dot(x, t, eta, dp, out):
     out[0] = _poly(dp, 12, x[0])
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _jump_d(x, t, eta, dp):
     if eta[0] < dp[1]:
         return dp[0] * eta[0] + _trig(t, dp, 2)
     return dp[0] * eta[0] + _trig(t, dp, 7)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _jump_D(x, t, eta, dp):
     return dp[0] * eta[0]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _jump_phi(x, dp):
     return abs(dp[0] * _poly(dp, 12, x[0]))
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _jump_phi_dot(x, dp):
     return _phi_dot(x, dp[0], dp, 12)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _jump_branch(x, t, eta, dp):
     return 0.0 if eta[0] < dp[1] else 1.0
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _dead_zone_eta_dot(x, t, eta, dp, out):
     out[0] = _poly(dp, 13, x[0])
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _dead_zone_d(x, t, eta, dp):
     if eta[0] >= dp[2]:
         return dp[0] * (eta[0] - dp[2]) + _trig(t, dp, 3)
@@ -330,53 +339,53 @@ def _dead_zone_d(x, t, eta, dp):
     return 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _dead_zone_D(x, t, eta, dp):
     return dp[0] * eta[0]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _dead_zone_phi(x, dp):
     return abs(dp[0] * _poly(dp, 13, x[0]))
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _dead_zone_phi_dot(x, dp):
     return _phi_dot(x, dp[0], dp, 13)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _dead_zone_branch(x, t, eta, dp):
     if eta[0] >= dp[2]:
         return 1.0
     return -1.0 if eta[0] <= -dp[1] else 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _sinusoid_eta_dot(x, t, eta, dp, out):
     pass
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _sinusoid_d(x, t, eta, dp):
     return dp[0] * math.sin(dp[1] * t + dp[2])
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _sinusoid_D(x, t, eta, dp):
     return dp[0] * math.sin(dp[1] * t + dp[2])
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _sinusoid_phi(x, dp):
     return abs(dp[0] * dp[1])
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _sinusoid_phi_dot(x, dp):
     return 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _sinusoid_branch(x, t, eta, dp):
     return 0.0

@@ -82,12 +82,14 @@ class FuzzyBasis:
         """``varphi(x)``: finite, non-negative, summing to one for any finite ``x``."""
         x = np.clip(np.asarray(x, dtype=float), -X_CLIP, X_CLIP)
         c = np.asarray(self.centres)
-        # log-memberships up to the shared -x_i^2 / (2 sigma^2), one row per input
-        logmu = (2.0 * c[None, :] * x[:, None] - c[None, :] ** 2) / (2.0 * self.sigma**2)
+        inv2s2 = 1.0 / (2.0 * self.sigma**2)
         if self.rules == "diagonal":
-            a = logmu.sum(axis=0)
+            # sum_i (2 c x_i - c^2) = 2 c S - n c^2: summing x first keeps c^2 from being absorbed
+            a = (2.0 * c * x.sum() - x.size * c**2) * inv2s2
             w = np.exp(a - a.max())
             return w / w.sum()
+        # log-memberships up to the shared -x_i^2 / (2 sigma^2), one row per input
+        logmu = (2.0 * c[None, :] * x[:, None] - c[None, :] ** 2) * inv2s2
         # grid: the normalized product factorizes into per-input normalized memberships
         psi = np.exp(logmu - logmu.max(axis=1, keepdims=True))
         psi /= psi.sum(axis=1, keepdims=True)
@@ -104,21 +106,26 @@ class FuzzyBasis:
     def params(self) -> np.ndarray:
         return np.array([1.0 / (2.0 * self.sigma**2), *self.centres])
 
+    def scratch_size(self) -> int:
+        """Workspace the compiled kernel needs beyond its output."""
+        return len(self.centres)
 
-@njit(cache=True)
-def _diagonal_basis(x, bp, out):
+
+@njit(cache=True, inline="always")
+def _diagonal_basis(x, bp, out, work):
     inv2s2 = bp[0]
     m = bp.size - 1
+    n = x.size
+    # sum_i (2 c x_i - c^2) = 2 c S - n c^2 with S = sum_i x_i
+    S = 0.0
+    for i in range(n):
+        S += min(max(x[i], -X_CLIP), X_CLIP)
     amax = -np.inf
     for j in range(m):
         c = bp[1 + j]
-        a = 0.0
-        for i in range(x.size):
-            xi = min(max(x[i], -X_CLIP), X_CLIP)
-            a += (2.0 * c * xi - c * c) * inv2s2
-        out[j] = a
-        if a > amax:
-            amax = a
+        out[j] = (2.0 * c * S - n * c * c) * inv2s2
+        if out[j] > amax:
+            amax = out[j]
     total = 0.0
     for j in range(m):
         out[j] = math.exp(out[j] - amax)
@@ -127,11 +134,11 @@ def _diagonal_basis(x, bp, out):
         out[j] /= total
 
 
-@njit(cache=True)
-def _grid_basis(x, bp, out):
+@njit(cache=True, inline="always")
+def _grid_basis(x, bp, out, work):
     inv2s2 = bp[0]
     m = bp.size - 1
-    psi = np.empty(m)
+    psi = work[:m]
     out[0] = 1.0
     size = 1
     for i in range(x.size):

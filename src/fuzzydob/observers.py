@@ -192,62 +192,62 @@ def _kernel_names(prefix: str) -> dict[str, str]:
 # --- compiled kernels: op holds the observer's single gain (k0, c2 or L) -------------------
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _state_gain_gain(phi, op):
     return op[0] + phi
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _state_gain_d_hat(z, x, e_f, phi, op):
     return z[0] + (op[0] + phi) * e_f
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _state_gain_z_dot(z, x, e_f, phi, phi_dot, W_phi, gu, Y_d, op, out):
     k = op[0] + phi
     out[0] = -k * (W_phi + gu + k * e_f + z[0] + Y_d) - phi_dot * e_f
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _set_invariance_gain(phi, op):
     return op[0]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _set_invariance_d_hat(z, x, e_f, phi, op):
     return z[0] + op[0] * e_f
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _set_invariance_z_dot(z, x, e_f, phi, phi_dot, W_phi, gu, Y_d, op, out):
     out[0] = -op[0] * (W_phi + gu + z[0] + op[0] * e_f + Y_d)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _constant_gain_gain(phi, op):
     return op[0]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _constant_gain_d_hat(z, x, e_f, phi, op):
     return z[0] + op[0] * x[x.size - 1]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _constant_gain_z_dot(z, x, e_f, phi, phi_dot, W_phi, gu, Y_d, op, out):
     out[0] = -op[0] * (z[0] + op[0] * x[x.size - 1] + W_phi + gu)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _none_gain(phi, op):
     return 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _none_d_hat(z, x, e_f, phi, op):
     return 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _none_z_dot(z, x, e_f, phi, phi_dot, W_phi, gu, Y_d, op, out):
     pass

@@ -79,17 +79,17 @@ class LinearPlant:
         return np.array([self.a0, self.b, *self.a])
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _example1_f(x, pp):
     return x[1] ** 3 * x[2] + math.sin(x[0] ** 2 * x[1])
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _example1_g(x, pp):
     return 1.0 + math.exp(x[0] ** 2 * x[1])
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _linear_f(x, pp):
     acc = pp[0]
     for i in range(x.size):
@@ -97,7 +97,7 @@ def _linear_f(x, pp):
     return acc
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _linear_g(x, pp):
     return pp[1]
 

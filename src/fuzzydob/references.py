@@ -59,7 +59,7 @@ class SinusoidReference:
         return np.array([self.offset, *self.amplitudes, *self.omegas, *self.phases])
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _sinusoids(t, rp, out):
     m = (rp.size - 1) // 3
     for k in range(out.size):
@@ -73,14 +73,7 @@ def _sinusoids(t, rp, out):
         c = math.cos(th)
         scale = a
         for k in range(out.size):
-            # the derivatives cycle through sin, cos, -sin, -cos
-            r = k % 4
-            if r == 0:
-                out[k] += scale * s
-            elif r == 1:
-                out[k] += scale * c
-            elif r == 2:
-                out[k] -= scale * s
-            else:
-                out[k] -= scale * c
+            # d/dt of (s, c) = w (c, -s): the derivatives cycle through sin, cos, -sin, -cos
+            out[k] += scale * s
+            s, c = c, -s
             scale *= w

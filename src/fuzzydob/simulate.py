@@ -101,9 +101,10 @@ def run(loop: ClosedLoop, cfg: Settings) -> Result:
     names = ("t", *loop.state_names, *loop.signal_names)
     rec = np.full((n_rows, len(names)), np.nan)
     s_fail = np.full_like(s0, np.nan)
+    work = np.zeros(module.work_shape(loop.basis.scratch_size()))
     status, n_rec, switches, t_fail = module.integrate(
         s0, 0.0, cfg.dt, n_steps, every, METHODS[cfg.method], cfg.state_bound,
-        *_compile.pack(loop, cfg.g_min), rec, s_fail,
+        *_compile.pack(loop, cfg.g_min), rec, s_fail, work,
     )
     rec = rec[:n_rec]
     status = {module.OK: Status.OK, module.DIVERGED: Status.DIVERGED, module.SINGULAR_GAIN: Status.SINGULAR_GAIN}[status]
