@@ -10,17 +10,14 @@ from fuzzydob import (
     AdaptiveFuzzyController,
     ClosedLoop,
     ConstantGainObserver,
-    DeadZoneDisturbance,
     FilteredError,
     FuzzyBasis,
-    JumpDisturbance,
     LinearPlant,
     NoObserver,
     SetInvarianceObserver,
     SinusoidalDisturbance,
     SinusoidReference,
     StateGainObserver,
-    TrigTerm,
 )
 
 
@@ -51,10 +48,7 @@ def _catalogue() -> dict[str, ClosedLoop]:
     loops["smooth-n2-matrix-Gamma"] = smooth_loop(ConstantGainObserver(L=3.0), n=2, Gamma=A @ A.T + 5 * np.eye(5))
     loops["case1-dead-zone-n3"] = ClosedLoop(
         plant=fuzzydob.Example1Plant(),
-        disturbance=DeadZoneDisturbance(
-            m=0.5, a0=0.3, b0=0.4, integrand=(0, 0, 0, 1),
-            upper=TrigTerm(amplitude=1.0, sin_power=3), lower=TrigTerm(amplitude=1.0, sin_power=1, cos_power=1),
-        ),
+        disturbance=fuzzydob.remark2_case1(m_l=0.5, a0=0.3, b0=0.4),
         observer=StateGainObserver(k0=5.0),
         x0=(0.5, 1.0, 0.5),
         controller=AdaptiveFuzzyController(c1=3.5, gamma=1.5, Gamma=1.5),
@@ -62,10 +56,7 @@ def _catalogue() -> dict[str, ClosedLoop]:
     )
     loops["case2-jump-n2-none"] = ClosedLoop(
         plant=LinearPlant(a=(-1.0, -1.0), b=1.0),
-        disturbance=JumpDisturbance(
-            m=0.4, threshold=-0.2, integrand=(0, 1, 1),
-            below=TrigTerm(amplitude=1.0, cos_power=2, offset=1.5), above=TrigTerm(amplitude=1.0, sin_power=3),
-        ),
+        disturbance=fuzzydob.remark2_case2(m_p=0.4, a0=0.2),
         observer=NoObserver(),
         x0=(0.2, 0.0),
         controller=AdaptiveFuzzyController(c1=2.0, gamma=1.0, Gamma=1.0),

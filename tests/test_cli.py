@@ -2,8 +2,9 @@
 
 import csv
 import json
-import shutil
 import subprocess
+import sys
+from pathlib import Path
 
 import pytest
 
@@ -99,8 +100,8 @@ def test_reproduce_writes_figures_tables_and_index(tmp_path, capsys):
 
 
 def test_console_script_is_installed(tmp_path):
-    exe = shutil.which("fuzzydob")
-    assert exe, "the fuzzydob console script is not on PATH"
+    exe = Path(sys.executable).with_name("fuzzydob")  # installed beside this interpreter
+    assert exe.exists(), f"the fuzzydob console script is not installed at {exe}"
     bad = subprocess.run([exe, "run", "--example", "1", "--observer", "x", "--out", str(tmp_path)], capture_output=True, text=True)
     assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "Traceback" not in bad.stderr
     ok = subprocess.run([exe, "run", "--example", "2", "--t-final", "0.5", "--out", str(tmp_path / "r")], capture_output=True, text=True)

@@ -1,3 +1,4 @@
+import numpy as np
 import pytest
 
 import fuzzydob
@@ -65,3 +66,20 @@ def test_state_gain_observer_needs_a_differentiator_when_phi_depends_on_x_n():
     dist = fuzzydob.JumpDisturbance(m=1.0, threshold=0.0, integrand=(0.0, 1.0))
     with pytest.raises(ValueError, match="differentiator"):
         fuzzydob.ClosedLoop(**{**base.__dict__, "disturbance": dist})
+
+
+def test_remark2_cases():
+    c1 = fuzzydob.remark2_case1(m_l=2.0, a0=0.5, b0=0.7)
+    t = 0.9
+    assert c1.d(None, t, [0.0]) == 0.0
+    assert c1.d(None, t, [1.0]) == pytest.approx(2.0 * 0.3 + 0.7833269096274834**3)
+    assert c1.d(None, t, [-1.0]) == pytest.approx(2.0 * -0.5 + 0.6216099682706644 * 0.7833269096274834)
+    assert c1.phi([-1.5, 0.0]) == pytest.approx(abs(2.0 * -1.5**3))
+    c2 = fuzzydob.remark2_case2(m_p=3.0, a0=0.4)
+    assert c2.d(None, t, [-0.5]) == pytest.approx(-1.5 + 0.6216099682706644**2 + 1.5)
+    assert c2.d(None, t, [-0.4]) == pytest.approx(-1.2 + 0.7833269096274834**3)
+    assert c2.phi([0.5, 0.0]) == pytest.approx(3.0 * 0.75)
+    # eps = d - D is bounded as Remark 2 states: |eps| <= 2.5 for Case 2, whatever eta
+    for eta in (-50.0, -0.41, 0.0, 50.0):
+        for tt in np.linspace(0, 7, 50):
+            assert abs(c2.d(None, tt, [eta]) - c2.D(None, tt, [eta])) <= 2.5 + 1e-12

@@ -13,7 +13,7 @@ from .filtered_error import FilteredError
 from .fuzzy import FuzzyBasis, gaussmf
 from .metrics import metrics
 from .observers import OBSERVERS, ConstantGainObserver, NoObserver, SetInvarianceObserver, StateGainObserver
-from .paper import Airframe, paper_example
+from .paper import Airframe, example1_disturbance, example2_disturbance, paper_example, remark2_case1, remark2_case2
 from .plants import Example1Plant, LinearPlant
 from .references import SinusoidReference
 from .result import Result, Status
@@ -43,6 +43,10 @@ __all__ = [
     "TrigTerm",
     "gaussmf",
     "metrics",
+    "example1_disturbance",
+    "example2_disturbance",
     "paper_example",
+    "remark2_case1",
+    "remark2_case2",
     "simulate",
 ]

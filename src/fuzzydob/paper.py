@@ -82,6 +82,48 @@ def example2_plant(f0=0.0, f1=-0.64, f2=-1.66, f3=-0.87) -> LinearPlant:
     return LinearPlant(a=(f2, f1), b=f3, a0=f0)
 
 
+def example1_disturbance() -> JumpDisturbance:
+    """(44): ``d = 1.5 g + 0.5 cos^2 t`` if ``g < 0.5`` else ``1.5 g + 0.5 sin^3 t``, ``g' = x_1^3``, ``g(0) = 1``."""
+    return JumpDisturbance(
+        m=1.5, threshold=0.5, integrand=(0.0, 0.0, 0.0, 1.0),
+        below=TrigTerm(amplitude=0.5, cos_power=2), above=TrigTerm(amplitude=0.5, sin_power=3),
+        eta0=1.0, state_name="g_x1",
+    )
+
+
+def example2_disturbance() -> DeadZoneDisturbance:
+    """(46): dead zone on ``mu = int theta`` between ``-1.2`` and ``1.5``, slope 1.5, ``mu(0) = 0``."""
+    return DeadZoneDisturbance(
+        m=1.5, a0=1.2, b0=1.5, integrand=(0.0, 1.0),
+        upper=TrigTerm(amplitude=1.0, sin_power=2), lower=TrigTerm(amplitude=0.5, cos_power=3, omega=2.0),
+        eta0=0.0, state_name="mu",
+    )
+
+
+def remark2_case1(m_l: float = 1.0, a0: float = 1.0, b0: float = 1.0) -> DeadZoneDisturbance:
+    """Remark 2, Case 1 (dead zone): ``mu' = x_1^3``; ``m_l (mu - b0) + sin^3 t`` above ``b0``,
+    ``0`` in ``[-a0, b0]``, ``m_l (mu + a0) + cos t sin t`` below ``-a0``; ``phi = |m_l x_1^3|``.
+
+    The remark leaves the constants free; the defaults are placeholders of order one.
+    """
+    return DeadZoneDisturbance(
+        m=m_l, a0=a0, b0=b0, integrand=(0.0, 0.0, 0.0, 1.0),
+        upper=TrigTerm(amplitude=1.0, sin_power=3), lower=TrigTerm(amplitude=1.0, sin_power=1, cos_power=1),
+        state_name="mu",
+    )
+
+
+def remark2_case2(m_p: float = 1.0, a0: float = 1.0) -> JumpDisturbance:
+    """Remark 2, Case 2 (jump): ``g' = x_1^2 + x_1``; ``m_p g + cos^2 t + 1.5`` below ``-a0``,
+    ``m_p g + sin^3 t`` from ``-a0`` on; ``phi = |m_p (x_1^2 + x_1)|``.
+    """
+    return JumpDisturbance(
+        m=m_p, threshold=-a0, integrand=(0.0, 1.0, 1.0),
+        below=TrigTerm(amplitude=1.0, cos_power=2, offset=1.5), above=TrigTerm(amplitude=1.0, sin_power=3),
+        state_name="g",
+    )
+
+
 def _observer(name: str, k0: float, c2: float):
     if name not in OBSERVERS:
         raise ValueError(f"observer: must be one of {', '.join(OBSERVERS)}, got {name!r}")
@@ -106,11 +148,7 @@ def paper_example(number: int, observer: str = "state-gain", basis: str = "diago
     if number == 1:
         return ClosedLoop(
             plant=Example1Plant(),
-            disturbance=JumpDisturbance(
-                m=1.5, threshold=0.5, integrand=(0.0, 0.0, 0.0, 1.0),
-                below=TrigTerm(amplitude=0.5, cos_power=2), above=TrigTerm(amplitude=0.5, sin_power=3),
-                eta0=1.0, state_name="g_x1",
-            ),
+            disturbance=example1_disturbance(),
             observer=_observer(observer, k0=5.5, c2=5.5),
             x0=(0.5, 1.0, 0.5),
             controller=AdaptiveFuzzyController(c1=3.5, gamma=1.5, Gamma=1.5),
@@ -121,11 +159,7 @@ def paper_example(number: int, observer: str = "state-gain", basis: str = "diago
     if number == 2:
         return ClosedLoop(
             plant=airframe.plant() if airframe is not None else example2_plant(),
-            disturbance=DeadZoneDisturbance(
-                m=1.5, a0=1.2, b0=1.5, integrand=(0.0, 1.0),
-                upper=TrigTerm(amplitude=1.0, sin_power=2), lower=TrigTerm(amplitude=0.5, cos_power=3, omega=2.0),
-                eta0=0.0, state_name="mu",
-            ),
+            disturbance=example2_disturbance(),
             observer=_observer(observer, k0=7.5, c2=7.5),
             x0=(0.5, 0.0),
             controller=AdaptiveFuzzyController(c1=2.5, gamma=1.5, Gamma=2.0),

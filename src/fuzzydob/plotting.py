@@ -155,7 +155,7 @@ def plot_observer(ax, result: Result) -> None:
         name = obs_states[0]
         tex = r"$\hat\zeta$" if name == "zeta_hat" else f"${name}$"
         ax.plot(result.t, result[name], color="tab:orange", lw=1.0, ls="--", label=tex)
-    ax.plot(result.t, result["d"], color="0.5", lw=0.6, alpha=0.6, label="$d$ (with jumps)")
+    ax.plot(result.t, result["d"], color="0.5", lw=0.6, alpha=0.6, label="compounded $d$")
     _robust_ylim(ax, [result["D"], result["d_hat"]], result.t)
     ax.set_xlabel("time [s]")
     ax.set_ylabel("disturbance and estimate")
@@ -242,7 +242,7 @@ def figure_run(result: Result, title: str, labels: Labels = Labels()) -> Figure:
 
 def figure_fig3(result: Result, title: str, labels: Labels = Labels()) -> Figure:
     """Counterpart of Fig. 3: (a) errors, (b) control, (c) ``zeta_hat``, ``D_hat``, (d) ``||W_hat||``, ``g``."""
-    fig, axes = plt.subplots(2, 2, figsize=(11, 7), sharex=True, layout="constrained")
+    fig, axes = plt.subplots(2, 2, figsize=(11, 7), layout="constrained")
     plot_errors(axes[0, 0], result, labels)
     plot_control(axes[0, 1], result, labels)
     plot_observer(axes[1, 0], result)
