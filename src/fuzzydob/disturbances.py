@@ -58,6 +58,11 @@ class TrigTerm:
         return [self.offset, self.amplitude, self.omega, float(self.sin_power), float(self.cos_power)]
 
 
+def _pack(m: float, middle: list[float], integrand) -> np.ndarray:
+    """Kernel parameters ``[m, i0, *middle, *P]``, ``i0`` the index where ``P`` starts."""
+    return np.array([m, 2.0 + len(middle), *middle, *integrand])
+
+
 def _check_integrand(coeffs) -> tuple[float, ...]:
     coeffs = tuple(float(c) for c in coeffs)
     if len(coeffs) == 0 or not all(math.isfinite(c) for c in coeffs):
@@ -137,7 +142,7 @@ class JumpDisturbance(_IntegralDisturbance):
         return _kernel_names("jump")
 
     def params(self) -> np.ndarray:
-        return np.array([self.m, self.threshold, *self.below.params(), *self.above.params(), *self.integrand])
+        return _pack(self.m, [self.threshold, *self.below.params(), *self.above.params()], self.integrand)
 
 
 @dataclass(frozen=True)
@@ -185,7 +190,7 @@ class DeadZoneDisturbance(_IntegralDisturbance):
         return _kernel_names("dead_zone")
 
     def params(self) -> np.ndarray:
-        return np.array([self.m, self.a0, self.b0, *self.upper.params(), *self.lower.params(), *self.integrand])
+        return _pack(self.m, [self.a0, self.b0, *self.upper.params(), *self.lower.params()], self.integrand)
 
 
 @dataclass(frozen=True)
@@ -242,15 +247,21 @@ class SinusoidalDisturbance:
 DISTURBANCES = {cls.kind: cls for cls in (JumpDisturbance, DeadZoneDisturbance, SinusoidalDisturbance)}
 
 _ROLES = ("eta_dot", "d", "D", "phi", "phi_dot", "branch")
+_SHARED = ("eta_dot", "D", "phi", "phi_dot")  # the same for every integral disturbance
 
 
 def _kernel_names(prefix: str) -> dict[str, str]:
-    return {f"dist_{role}": f"fuzzydob.disturbances:_{prefix}_{role}" for role in _ROLES}
+    def name(role: str) -> str:
+        shared = prefix != "sinusoid" and role in _SHARED
+        return f"fuzzydob.disturbances:_{'integral' if shared else prefix}_{role}"
+
+    return {f"dist_{role}": name(role) for role in _ROLES}
 
 
 # --- compiled kernels ----------------------------------------------------------------------
-# Parameter layouts: jump [m, threshold, below(5), above(5), P...];
-# dead zone [m, a0, b0, upper(5), lower(5), P...]; sinusoid [amplitude, omega, phase].
+# Parameter layouts of the integral disturbances start with [m, i0] where i0 is the index of the
+# coefficients of P, which come last: jump [m, i0, threshold, below(5), above(5), P...];
+# dead zone [m, i0, a0, b0, upper(5), lower(5), P...].  Sinusoid: [amplitude, omega, phase].
 # A trig term's five numbers are [offset, amplitude, omega, sin_power, cos_power].
 
 
@@ -286,79 +297,55 @@ def _poly_slope(p, i0, x1):
 
 
 @njit(cache=True, inline="always")
-def _phi_dot(x, m, p, i0):
-    mp = m * _poly(p, i0, x[0])
-    if mp == 0.0 or x.size < 2:
-        return 0.0
-    return math.copysign(1.0, mp) * m * _poly_slope(p, i0, x[0]) * x[1]
+def _integral_eta_dot(x, t, eta, dp, out):
+    out[0] = _poly(dp, int(dp[1]), x[0])
 
 
 @njit(cache=True, inline="always")
-def _jump_eta_dot(x, t, eta, dp, out):
-    out[0] = _poly(dp, 12, x[0])
+def _integral_D(x, t, eta, dp):
+    return dp[0] * eta[0]
+
+
+@njit(cache=True, inline="always")
+def _integral_phi(x, dp):
+    return abs(dp[0] * _poly(dp, int(dp[1]), x[0]))
+
+
+@njit(cache=True, inline="always")
+def _integral_phi_dot(x, dp):
+    i0 = int(dp[1])
+    mp = dp[0] * _poly(dp, i0, x[0])
+    if mp == 0.0 or x.size < 2:
+        return 0.0
+    return math.copysign(1.0, mp) * dp[0] * _poly_slope(dp, i0, x[0]) * x[1]
 
 
 @njit(cache=True, inline="always")
 def _jump_d(x, t, eta, dp):
-    if eta[0] < dp[1]:
-        return dp[0] * eta[0] + _trig(t, dp, 2)
-    return dp[0] * eta[0] + _trig(t, dp, 7)
-
-
-@njit(cache=True, inline="always")
-def _jump_D(x, t, eta, dp):
-    return dp[0] * eta[0]
-
-
-@njit(cache=True, inline="always")
-def _jump_phi(x, dp):
-    return abs(dp[0] * _poly(dp, 12, x[0]))
-
-
-@njit(cache=True, inline="always")
-def _jump_phi_dot(x, dp):
-    return _phi_dot(x, dp[0], dp, 12)
+    if eta[0] < dp[2]:
+        return dp[0] * eta[0] + _trig(t, dp, 3)
+    return dp[0] * eta[0] + _trig(t, dp, 8)
 
 
 @njit(cache=True, inline="always")
 def _jump_branch(x, t, eta, dp):
-    return 0.0 if eta[0] < dp[1] else 1.0
-
-
-@njit(cache=True, inline="always")
-def _dead_zone_eta_dot(x, t, eta, dp, out):
-    out[0] = _poly(dp, 13, x[0])
+    return 0.0 if eta[0] < dp[2] else 1.0
 
 
 @njit(cache=True, inline="always")
 def _dead_zone_d(x, t, eta, dp):
-    if eta[0] >= dp[2]:
-        return dp[0] * (eta[0] - dp[2]) + _trig(t, dp, 3)
-    if eta[0] <= -dp[1]:
-        return dp[0] * (eta[0] + dp[1]) + _trig(t, dp, 8)
+    if eta[0] >= dp[3]:
+        return dp[0] * (eta[0] - dp[3]) + _trig(t, dp, 4)
+    if eta[0] <= -dp[2]:
+        return dp[0] * (eta[0] + dp[2]) + _trig(t, dp, 9)
     return 0.0
 
 
 @njit(cache=True, inline="always")
-def _dead_zone_D(x, t, eta, dp):
-    return dp[0] * eta[0]
-
-
-@njit(cache=True, inline="always")
-def _dead_zone_phi(x, dp):
-    return abs(dp[0] * _poly(dp, 13, x[0]))
-
-
-@njit(cache=True, inline="always")
-def _dead_zone_phi_dot(x, dp):
-    return _phi_dot(x, dp[0], dp, 13)
-
-
-@njit(cache=True, inline="always")
 def _dead_zone_branch(x, t, eta, dp):
-    if eta[0] >= dp[2]:
+    if eta[0] >= dp[3]:
         return 1.0
-    return -1.0 if eta[0] <= -dp[1] else 0.0
+    return -1.0 if eta[0] <= -dp[2] else 0.0
 
 
 @njit(cache=True, inline="always")

@@ -112,26 +112,32 @@ class FuzzyBasis:
 
 
 @njit(cache=True, inline="always")
+def _normalize_log(v):
+    """In place: v <- exp(v - max v) / sum exp(v - max v)."""
+    vmax = -np.inf
+    for j in range(v.size):
+        if v[j] > vmax:
+            vmax = v[j]
+    total = 0.0
+    for j in range(v.size):
+        v[j] = math.exp(v[j] - vmax)
+        total += v[j]
+    for j in range(v.size):
+        v[j] /= total
+
+
+@njit(cache=True, inline="always")
 def _diagonal_basis(x, bp, out, work):
     inv2s2 = bp[0]
-    m = bp.size - 1
     n = x.size
     # sum_i (2 c x_i - c^2) = 2 c S - n c^2 with S = sum_i x_i
     S = 0.0
     for i in range(n):
         S += min(max(x[i], -X_CLIP), X_CLIP)
-    amax = -np.inf
-    for j in range(m):
+    for j in range(bp.size - 1):
         c = bp[1 + j]
         out[j] = (2.0 * c * S - n * c * c) * inv2s2
-        if out[j] > amax:
-            amax = out[j]
-    total = 0.0
-    for j in range(m):
-        out[j] = math.exp(out[j] - amax)
-        total += out[j]
-    for j in range(m):
-        out[j] /= total
+    _normalize_log(out)
 
 
 @njit(cache=True, inline="always")
@@ -143,19 +149,13 @@ def _grid_basis(x, bp, out, work):
     size = 1
     for i in range(x.size):
         # normalized memberships of input i (log domain) ...
-        amax = -np.inf
         xi = min(max(x[i], -X_CLIP), X_CLIP)
         for j in range(m):
             psi[j] = (2.0 * bp[1 + j] * xi - bp[1 + j] * bp[1 + j]) * inv2s2
-            if psi[j] > amax:
-                amax = psi[j]
-        total = 0.0
-        for j in range(m):
-            psi[j] = math.exp(psi[j] - amax)
-            total += psi[j]
+        _normalize_log(psi)
         # ... then expand the product in place, C order (x_1's index varies slowest)
         for r in range(size - 1, -1, -1):
             v = out[r]
             for j in range(m - 1, -1, -1):
-                out[r * m + j] = v * psi[j] / total
+                out[r * m + j] = v * psi[j]
         size *= m
