@@ -70,7 +70,7 @@ def run_library_side_by_side(t_final: float, dt: float) -> list[dict]:
     t, (s_end, _) = best_of(lambda: handfused.simulate(handfused.S0, handfused.PARAMS, dt, n_steps, 10), repeat=20)
     rows.append({"name": "hand-fused numba loop (practical limit)", "seconds": t, "y_final": float(s_end[0])})
 
-    sys_ct = control.nlsys(lambda t_, x, u, params: loop.rhs(t_, x), None, inputs=0, states=s0.size, name="closed_loop")
+    sys_ct = fuzzydob.to_nlsys(loop)
     T = np.linspace(0.0, t_final, n_steps // 10 + 1)
     kw = {"rtol": 1e-10, "atol": 1e-12}
     t, resp = timed_once(lambda: control.input_output_response(sys_ct, T, 0, X0=s0, solve_ivp_method="RK45", solve_ivp_kwargs=kw))

@@ -11,6 +11,7 @@ from .controller import AdaptiveFuzzyController
 from .disturbances import DeadZoneDisturbance, JumpDisturbance, SinusoidalDisturbance, TrigTerm
 from .filtered_error import FilteredError
 from .fuzzy import FuzzyBasis, gaussmf
+from .interop import to_nlsys
 from .metrics import metrics
 from .observers import OBSERVERS, ConstantGainObserver, NoObserver, SetInvarianceObserver, StateGainObserver
 from .paper import Airframe, example1_disturbance, example2_disturbance, paper_example, remark2_case1, remark2_case2
@@ -49,4 +50,5 @@ __all__ = [
     "remark2_case1",
     "remark2_case2",
     "simulate",
+    "to_nlsys",
 ]
