@@ -68,10 +68,29 @@ def _catalogue() -> dict[str, ClosedLoop]:
 CATALOGUE = _catalogue()
 
 
+def random_state(loop: ClosedLoop, rng: np.random.Generator, scale: float = 1.5) -> np.ndarray:
+    return rng.normal(scale=scale, size=loop.initial_state().size)
+
+
+def _with_differentiator() -> dict[str, ClosedLoop]:
+    from fuzzydob import LevantDifferentiator
+
+    loops = {
+        "ex1-state-gain-levant-implicit": fuzzydob.paper_example(1, "state-gain", kdot="levant"),
+        "ex2-state-gain-levant-explicit": fuzzydob.ClosedLoop(**{
+            **fuzzydob.paper_example(2).__dict__,
+            "observer": StateGainObserver(k0=7.5, kdot=LevantDifferentiator(L=10.0, method="explicit")),
+        }),
+    }
+    # n = 1: phi depends on x_n, so only the differentiator can give k_dot
+    base = smooth_loop(StateGainObserver(k0=2.0, kdot=LevantDifferentiator(L=20.0)), n=1)
+    loops["n1-state-gain-levant"] = ClosedLoop(**{**base.__dict__, "disturbance": fuzzydob.remark2_case2(m_p=0.5, a0=0.3)})
+    return loops
+
+
+CATALOGUE.update(_with_differentiator())
+
+
 @pytest.fixture(params=sorted(CATALOGUE), ids=sorted(CATALOGUE))
 def any_loop(request) -> ClosedLoop:
     return CATALOGUE[request.param]
-
-
-def random_state(loop: ClosedLoop, rng: np.random.Generator, scale: float = 1.5) -> np.ndarray:
-    return rng.normal(scale=scale, size=loop.initial_state().size)

@@ -48,6 +48,18 @@ def test_options_reach_the_simulation(tmp_path):
     assert len(_rows(out / "trajectory.csv")) == 1 + 11
 
 
+def test_kdot_option_selects_the_differentiator(tmp_path):
+    out = tmp_path / "k"
+    assert main(["run", "--example", "2", "--kdot", "levant", "--t-final", "2", "--out", str(out)]) == 0
+    text = (out / "config.toml").read_text()
+    assert 'type = "levant"' in text and "L = 10.0" in text
+    header = _rows(out / "trajectory.csv")[0]
+    assert "k_dot" in header and "k_dot_hat" in header
+    again = tmp_path / "k2"
+    assert main(["run", "--config", str(out / "config.toml"), "--out", str(again)]) == 0
+    assert (again / "trajectory.csv").read_bytes() == (out / "trajectory.csv").read_bytes()
+
+
 def test_a_diverging_run_writes_its_files_says_why_and_exits_3(tmp_path, capsys):
     out = tmp_path / "d"
     assert main(["run", "--example", "1", "--observer", "none", "--t-final", "8", "--out", str(out)]) == 3
@@ -70,6 +82,7 @@ def test_a_diverging_run_writes_its_files_says_why_and_exits_3(tmp_path, capsys)
     (["run", "--out", "x"], "one of the arguments --example --config is required"),
     (["run", "--config", "missing.toml", "--out", "x"], "--config: no such file 'missing.toml'"),
     (["reproduce", "--out", "x", "--jobs", "0"], "argument --jobs: must be >= 1, got 0"),
+    (["run", "--example", "1", "--observer", "none", "--kdot", "levant", "--out", "x"], "kdot: only the state-gain observer uses k_dot, not 'none'"),
     (["simulate"], "invalid choice: 'simulate' (choose from 'run', 'reproduce')"),
 ])
 def test_bad_arguments_exit_2_with_one_line(argv, expected, capsys, tmp_path, monkeypatch):
@@ -86,16 +99,17 @@ def test_reproduce_writes_figures_tables_and_index(tmp_path, capsys):
     out = tmp_path / "rep"
     assert main(["reproduce", "--out", str(out), "--t-final", "3", "--jobs", "2"]) == 0
     err = capsys.readouterr().err
-    assert "[8/8]" in err and "index.html" in err
-    for stem in ("fig2_example1_outputs", "fig3_example1_set_invariance", "fig4_example2", "fig5_example2_set_invariance"):
+    assert "[10/10]" in err and "index.html" in err
+    for stem in ("fig2_example1_outputs", "fig3_example1_set_invariance", "fig4_example2", "fig5_example2_set_invariance",
+                 "kdot_exact_vs_levant"):
         assert (out / f"{stem}.png").stat().st_size > 10_000 and (out / f"{stem}.pdf").exists()
     table = _rows(out / "metrics.csv")
-    assert len(table) == 1 + 8 and table[0][:3] == ["example", "observer", "status"]
+    assert len(table) == 1 + 10 and table[0][:3] == ["example", "observer", "status"]
     html = (out / "index.html").read_text()
     assert "fig2_example1_outputs.png" in html and "<table>" in html
-    assert (out / "metrics.md").read_text().count("\n") == 2 + 8
+    assert (out / "metrics.md").read_text().count("\n") == 2 + 10
     for ex in (1, 2):
-        for obs in ("state-gain", "set-invariance", "constant-gain", "none"):
+        for obs in ("state-gain", "set-invariance", "constant-gain", "none", "state-gain-levant"):
             assert (out / f"example{ex}" / obs / "trajectory.csv").exists()
 
 

@@ -28,12 +28,13 @@ def _numpy_rk4(loop: ClosedLoop, t_final: float, dt: float) -> np.ndarray:
         k2 = loop.rhs(t + dt / 2, s + dt / 2 * k1)
         k3 = loop.rhs(t + dt / 2, s + dt / 2 * k2)
         k4 = loop.rhs(t + dt, s + dt * k3)
-        s = s + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        s = loop.post_step(s, s + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4), dt)
     return s
 
 
 def test_compiled_trajectory_equals_a_plain_python_rk4():
-    for name in ("ex1-state-gain-diagonal", "ex2-set-invariance-grid", "smooth-n2-matrix-Gamma"):
+    for name in ("ex1-state-gain-diagonal", "ex2-set-invariance-grid", "smooth-n2-matrix-Gamma",
+                 "ex1-state-gain-levant-implicit", "ex2-state-gain-levant-explicit", "n1-state-gain-levant"):
         loop = CATALOGUE[name]
         r = simulate(loop, t_final=0.3, dt=1e-3, record_dt=0.3)
         np.testing.assert_allclose(r.final_state, _numpy_rk4(loop, 0.3, 1e-3), rtol=1e-11, atol=1e-12)

@@ -8,6 +8,7 @@ __version__ = "0.1.0"
 
 from .closed_loop import SIGNALS, ClosedLoop
 from .controller import AdaptiveFuzzyController
+from .differentiators import LevantDifferentiator
 from .disturbances import DeadZoneDisturbance, JumpDisturbance, SinusoidalDisturbance, TrigTerm
 from .filtered_error import FilteredError
 from .fuzzy import FuzzyBasis, gaussmf
@@ -32,6 +33,7 @@ __all__ = [
     "FilteredError",
     "FuzzyBasis",
     "JumpDisturbance",
+    "LevantDifferentiator",
     "LinearPlant",
     "NoObserver",
     "Result",

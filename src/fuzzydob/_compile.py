@@ -45,6 +45,8 @@ ROLES = (
     "obs_gain",
     "obs_d_hat",
     "obs_z_dot",
+    "obs_k_dot",
+    "obs_update",
 )
 MARKER = "# @@STRUCTURE@@"
 

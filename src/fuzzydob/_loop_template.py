@@ -22,7 +22,7 @@ from numba import njit
 OK = 0
 DIVERGED = 1
 SINGULAR_GAIN = 2
-N_SIG = 10
+N_SIG = 11
 WORK_ROWS = 8
 
 
@@ -84,7 +84,8 @@ def evaluate(t, s, pp, dp, rp, bp, cp, Gm, op, wk, ds, sig, full):
             for l in range(N):
                 acc += Gm[j, l] * (e_f * ph[l] - cp[1] * W[l])
             ds[o + j] = acc
-    obs_z_dot(z, x, e_f, phi, dist_phi_dot(x, dp), W_phi, g * u, Y_d, op, ds[o + N : o + N + n_z])
+    k_dot = obs_k_dot(z, dist_phi_dot(x, dp), op)
+    obs_z_dot(z, x, e_f, phi, k_dot, W_phi, g * u, Y_d, op, ds[o + N : o + N + n_z])
 
     if not full:  # the intermediate Runge-Kutta stages need no signals
         return OK
@@ -101,6 +102,7 @@ def evaluate(t, s, pp, dp, rp, bp, cp, Gm, op, wk, ds, sig, full):
     sig[7] = obs_gain(phi, op)
     sig[8] = dist_branch(x, t, eta, dp)
     sig[9] = g
+    sig[10] = k_dot
     for i in range(n):
         sig[N_SIG + i] = x[i] - yd[i]
     return OK
@@ -150,6 +152,7 @@ def integrate(s0, t0, dt, n_steps, rec_every, method, bound, pp, dp, rp, bp, cp,
             n_rec += 1
         if step == n_steps:
             break
+        phi_old = dist_phi(s[0:n], dp)
         if method == 0:
             h2 = 0.5 * dt
             for i in range(m):
@@ -173,6 +176,9 @@ def integrate(s0, t0, dt, n_steps, rec_every, method, bound, pp, dp, rp, bp, cp,
         else:
             for i in range(m):
                 s[i] += dt * k1[i]
+        # discrete updates (the sliding-mode differentiator), from phi before and after the step
+        x_new = s[0:n]
+        obs_update(s[m - N_Z : m], phi_old, dist_phi(x_new, dp), dt, op)
         for i in range(m):
             if not abs(s[i]) <= bound:
                 status = DIVERGED

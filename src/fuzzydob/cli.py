@@ -60,6 +60,8 @@ def build_parser() -> argparse.ArgumentParser:
     src.add_argument("--example", type=int, choices=(1, 2), help="the paper's Example 1 or 2")
     src.add_argument("--config", metavar="FILE", help="a config.toml written by an earlier run")
     r.add_argument("--observer", choices=tuple(OBSERVERS), default=None, help="disturbance observer (default state-gain)")
+    r.add_argument("--kdot", choices=("exact", "levant"), default=None,
+                   help="k_dot of the state-gain observer: exact chain rule (default) or the sliding-mode differentiator")
     sim_options(r)
 
     rep = sub.add_parser("reproduce", help="both examples with every observer: figures, tables, index.html")
@@ -81,15 +83,17 @@ def _cmd_run(args) -> int:
 
     try:
         if args.config:
-            if args.observer is not None:
-                raise UsageError("argument --observer: not allowed with --config (edit the file instead)")
+            for flag, value in (("--observer", args.observer), ("--kdot", args.kdot)):
+                if value is not None:
+                    raise UsageError(f"argument {flag}: not allowed with --config (edit the file instead)")
             loop, settings = config.load(args.config)
             if args.basis is not None:
                 loop = replace(loop, basis=replace(loop.basis, rules=args.basis))
             example, title = None, f"{args.config}"
         else:
             example = args.example
-            loop = paper_example(example, observer=args.observer or "state-gain", basis=args.basis or "diagonal")
+            loop = paper_example(example, observer=args.observer or "state-gain", basis=args.basis or "diagonal",
+                                 kdot=args.kdot or "exact")
             settings, title = Settings(), f"Example {example}, {loop.observer.kind}"
         settings = _settings(args, settings)
     except ValueError as exc:

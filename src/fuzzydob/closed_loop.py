@@ -20,7 +20,7 @@ from .fuzzy import FuzzyBasis
 from .references import SinusoidReference
 
 #: Algebraic signals computed with the state derivative, in this order (then ``e1..en``).
-SIGNALS = ("y_d", "e_f", "u", "d", "D", "d_hat", "w_norm", "k", "branch", "g")
+SIGNALS = ("y_d", "e_f", "u", "d", "D", "d_hat", "w_norm", "k", "branch", "g", "k_dot")
 
 
 @dataclass(frozen=True)
@@ -64,10 +64,11 @@ class ClosedLoop:
             if len(W0) != N:
                 raise ValueError(f"W_hat0: the basis has {N} rules, got {len(W0)} values")
             object.__setattr__(self, "W_hat0", W0)
-        if self.observer.uses_phi and self.disturbance.phi_depends_on_last_state(n):
+        if self.observer.uses_phi and self.observer.kdot is None and self.disturbance.phi_depends_on_last_state(n):
             raise ValueError(
-                "observer: the state-gain observer needs k_dot, and phi(x) depends on x_n "
-                f"(n = {n}), so it has no closed form; a differentiator is required (Remark 5)"
+                "observer.kdot: the state-gain observer needs k_dot, and phi(x) depends on x_n "
+                f"(n = {n}), so it has no closed form; use the sliding-mode differentiator (Remark 5, "
+                "kdot = LevantDifferentiator(L=...), --kdot levant)"
             )
 
     # --- layout ---------------------------------------------------------------------------
@@ -102,7 +103,8 @@ class ClosedLoop:
     def initial_state(self) -> np.ndarray:
         N = self.dims[2]
         W0 = np.zeros(N) if self.W_hat0 is None else np.asarray(self.W_hat0)
-        return np.concatenate([self.x0, self.disturbance.initial_state(), W0, self.observer.initial_state()])
+        phi0 = self.disturbance.phi(np.asarray(self.x0))
+        return np.concatenate([self.x0, self.disturbance.initial_state(), W0, self.observer.initial_state(phi0)])
 
     # --- plain evaluation -----------------------------------------------------------------
     def evaluate(self, t: float, s) -> tuple[np.ndarray, dict[str, float]]:
@@ -121,7 +123,8 @@ class ClosedLoop:
         Y_d = self.filtered_error.Y_d(e, yd[n])
         phi_x = self.basis.evaluate(x)
         W_phi = float(W_hat @ phi_x)
-        phi, phi_dot = dist.phi(x), dist.phi_dot(x)
+        phi = dist.phi(x)
+        k_dot = obs.k_dot(z, dist.phi_dot(x))
         D_hat = obs.d_hat(z, x, e_f, phi)
         g = self.plant.g(x)
         u = ctrl.u(e_f, W_phi, D_hat, Y_d, g)
@@ -132,7 +135,7 @@ class ClosedLoop:
                 x_dot,
                 dist.eta_dot(x, t, eta),
                 ctrl.W_hat_dot(e_f, phi_x, W_hat),
-                obs.z_dot(z, x, e_f, phi, phi_dot, W_phi, g * u, Y_d),
+                obs.z_dot(z, x, e_f, phi, k_dot, W_phi, g * u, Y_d),
             ]
         )
         signals = {
@@ -146,6 +149,7 @@ class ClosedLoop:
             "k": obs.gain(phi),
             "branch": float(dist.branch(x, t, eta)),
             "g": g,
+            "k_dot": k_dot,
             **{f"e{i + 1}": e[i] for i in range(n)},
         }
         return ds, signals
@@ -153,3 +157,11 @@ class ClosedLoop:
     def rhs(self, t: float, s) -> np.ndarray:
         """The closed-loop vector field ``s' = F(t, s)``."""
         return self.evaluate(t, s)[0]
+
+    def post_step(self, s_old, s_new, h: float) -> np.ndarray:
+        """``s_new`` with the observer's discrete update after a step of length ``h`` applied
+        (the sliding-mode differentiator; the identity for every other observer)."""
+        x_old, x_new = self.split(s_old)[0], self.split(s_new)[0]
+        z_new = self.split(s_new)[3]
+        z = self.observer.update(z_new, self.disturbance.phi(x_old), self.disturbance.phi(x_new), h)
+        return np.concatenate([s_new[: s_new.size - z.size], z])

@@ -18,6 +18,7 @@ import tomli_w
 from . import __version__
 from .closed_loop import ClosedLoop
 from .controller import AdaptiveFuzzyController
+from .differentiators import LevantDifferentiator
 from .disturbances import DISTURBANCES, TrigTerm
 from .filtered_error import FilteredError
 from .fuzzy import FuzzyBasis
@@ -36,7 +37,7 @@ SLOTS: dict[str, dict[str, type]] = {
     "reference": {SinusoidReference.kind: SinusoidReference},
     "basis": {FuzzyBasis.kind: FuzzyBasis},
 }
-_NESTED = {TrigTerm.kind: TrigTerm}
+_NESTED = {TrigTerm.kind: TrigTerm, LevantDifferentiator.kind: LevantDifferentiator}
 
 
 def _encode(value: Any) -> Any:

@@ -97,7 +97,10 @@ class _IntegralDisturbance:
         return abs(self.m * self.P(x[0]))
 
     def phi_dot(self, x) -> float:
-        """``d phi / dt = sign(m P) m P'(x_1) x_2``, exact when ``n >= 2``."""
+        """``d phi / dt = sign(m P) m P'(x_1) x_2``, exact when ``n >= 2`` (0 when ``n = 1``, where
+        ``x_1' `` is not known to the controller and a differentiator must be used)."""
+        if len(x) < 2:
+            return 0.0
         dP = np.polynomial.polynomial.polyder(self.integrand)
         slope = float(np.polynomial.polynomial.polyval(x[0], dP)) if len(dP) else 0.0
         return float(np.sign(self.m * self.P(x[0])) * self.m * slope * x[1])

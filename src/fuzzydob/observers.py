@@ -1,8 +1,10 @@
 """Disturbance observers: estimates ``D_hat`` of the smooth part ``D`` of the disturbance (2).
 
 Every observer has the same small interface: its states ``z``, its gain ``k`` (for the record),
-the algebraic estimate ``D_hat(z, x, e_f)`` and the state derivative ``z'``.  ``W_phi`` is
-``W_hat^T varphi(x)``, ``gu`` is ``g(x) u`` and ``Y_d`` is the known term of (7).
+the algebraic estimate ``D_hat(z, x, e_f)``, the state derivative ``z'``, the ``k_dot`` it uses,
+and a discrete update after each integration step (only the sliding-mode differentiator of the
+state-gain observer has one).  ``W_phi`` is ``W_hat^T varphi(x)``, ``gu`` is ``g(x) u`` and
+``Y_d`` is the known term of (7).
 
 ``state-gain``      Section III, (14)-(16): ``k(x) = k0 + phi(x)``, ``k_dot`` by the chain rule.
 ``set-invariance``  Section IV, (28)-(29): constant ``c2``, no knowledge of ``phi``.
@@ -19,6 +21,8 @@ from typing import ClassVar
 import numpy as np
 from numba import njit
 
+from .differentiators import LevantDifferentiator, _levant_step
+
 
 def _positive(name: str, value: float) -> None:
     if not (math.isfinite(value) and value > 0):
@@ -30,52 +34,90 @@ def _finite(name: str, value: float) -> None:
         raise ValueError(f"observer.{name}: must be finite, got {value}")
 
 
+class _WithoutKdot:
+    """Observers that use no ``k_dot``: no differentiator, no discrete update."""
+
+    kdot: ClassVar[None] = None
+
+    def k_dot(self, z, phi_dot: float) -> float:
+        return phi_dot
+
+    def update(self, z, phi_k: float, phi_next: float, h: float) -> np.ndarray:
+        return np.asarray(z)
+
+
 @dataclass(frozen=True)
 class StateGainObserver:
     """Observer with state-dependent gain (Section III).
 
     ``zeta_hat' = -k [W_hat^T varphi + g u + k e_f + zeta_hat + Y_d] - k_dot e_f`` (14),
     ``k(x) = k0 + phi(x)`` (15), ``D_hat = zeta_hat + k(x) e_f`` (16; algebraic, see NOTES).
-    ``phi`` and its exact time derivative ``k_dot = phi_dot`` come from the disturbance.
+    ``phi`` comes from the disturbance.  ``k_dot`` is exact (the chain rule along
+    ``x_i' = x_(i+1)``) unless ``kdot`` is a :class:`LevantDifferentiator`, whose two states then
+    follow ``zeta_hat`` in ``z`` and whose estimate replaces it (Remark 5).
     """
 
     k0: float
     zeta_hat0: float = 10.0
+    kdot: LevantDifferentiator | None = None
 
     kind: ClassVar[str] = "state-gain"
-    n_z: ClassVar[int] = 1
-    state_names: ClassVar[tuple[str, ...]] = ("zeta_hat",)
     uses_phi: ClassVar[bool] = True
 
     def __post_init__(self):
         _positive("k0", self.k0)
         _finite("zeta_hat0", self.zeta_hat0)
+        if self.kdot is not None and not isinstance(self.kdot, LevantDifferentiator):
+            raise ValueError(f"observer.kdot: must be a Levant differentiator or absent (exact), got {self.kdot!r}")
 
-    def initial_state(self) -> np.ndarray:
-        return np.array([self.zeta_hat0])
+    @property
+    def n_z(self) -> int:
+        return 1 if self.kdot is None else 3
+
+    @property
+    def state_names(self) -> tuple[str, ...]:
+        return ("zeta_hat",) if self.kdot is None else ("zeta_hat", *self.kdot.state_names)
+
+    def initial_state(self, phi0: float = 0.0) -> np.ndarray:
+        """``zeta_hat(0)``, then the differentiator's ``(k(0) - k0, 0)`` when there is one."""
+        return np.array([self.zeta_hat0] if self.kdot is None else [self.zeta_hat0, phi0, 0.0])
 
     def gain(self, phi: float) -> float:
         """``k(x) = k0 + phi(x)`` (15)."""
         return self.k0 + phi
 
+    def k_dot(self, z, phi_dot: float) -> float:
+        """The ``k_dot`` used in (14): exact ``phi_dot``, or the differentiator's estimate."""
+        return phi_dot if self.kdot is None else float(z[2])
+
     def d_hat(self, z, x, e_f, phi) -> float:
         """``D_hat = zeta_hat + k(x) e_f`` (16)."""
         return z[0] + self.gain(phi) * e_f
 
-    def z_dot(self, z, x, e_f, phi, phi_dot, W_phi, gu, Y_d) -> np.ndarray:
-        """``zeta_hat'`` of (14), with ``k_dot = phi_dot``."""
+    def z_dot(self, z, x, e_f, phi, k_dot, W_phi, gu, Y_d) -> np.ndarray:
+        """``zeta_hat'`` of (14); the differentiator's states move only in :meth:`update`."""
         k = self.gain(phi)
-        return np.array([-k * (W_phi + gu + k * e_f + z[0] + Y_d) - phi_dot * e_f])
+        return np.array([-k * (W_phi + gu + k * e_f + z[0] + Y_d) - k_dot * e_f] + [0.0] * (self.n_z - 1))
+
+    def update(self, z, phi_k: float, phi_next: float, h: float) -> np.ndarray:
+        """After a step of length ``h``: the differentiator's update from the samples of ``phi``."""
+        if self.kdot is None:
+            return np.asarray(z)
+        return np.concatenate([z[:1], self.kdot.step(z[1:3], phi_k, phi_next, h)])
 
     def kernels(self) -> dict[str, str]:
-        return _kernel_names("state_gain")
+        names = _kernel_names("state_gain")
+        if self.kdot is not None:
+            names["obs_k_dot"] = "fuzzydob.observers:_levant_k_dot"
+            names["obs_update"] = "fuzzydob.observers:_levant_update"
+        return names
 
     def params(self) -> np.ndarray:
-        return np.array([self.k0])
+        return np.array([self.k0, *(self.kdot.params() if self.kdot is not None else ())])
 
 
 @dataclass(frozen=True)
-class SetInvarianceObserver:
+class SetInvarianceObserver(_WithoutKdot):
     """Observer of Section IV, for unknown ``phi``.
 
     ``zeta_hat' = -c2 (W_hat^T varphi + g u + zeta_hat + c2 e_f + Y_d)`` (29; the printed
@@ -94,7 +136,7 @@ class SetInvarianceObserver:
         _positive("c2", self.c2)
         _finite("zeta_hat0", self.zeta_hat0)
 
-    def initial_state(self) -> np.ndarray:
+    def initial_state(self, phi0: float = 0.0) -> np.ndarray:
         return np.array([self.zeta_hat0])
 
     def gain(self, phi: float) -> float:
@@ -104,7 +146,7 @@ class SetInvarianceObserver:
         """``D_hat = zeta_hat + c2 e_f``, from (28)."""
         return z[0] + self.c2 * e_f
 
-    def z_dot(self, z, x, e_f, phi, phi_dot, W_phi, gu, Y_d) -> np.ndarray:
+    def z_dot(self, z, x, e_f, phi, k_dot, W_phi, gu, Y_d) -> np.ndarray:
         """``zeta_hat'`` of (29)."""
         return np.array([-self.c2 * (W_phi + gu + z[0] + self.c2 * e_f + Y_d)])
 
@@ -116,7 +158,7 @@ class SetInvarianceObserver:
 
 
 @dataclass(frozen=True)
-class ConstantGainObserver:
+class ConstantGainObserver(_WithoutKdot):
     """Classic nonlinear disturbance observer on ``x_n`` with a constant gain ``L``.
 
     ``D_hat = z + L x_n`` and ``z' = -L (z + L x_n + W_hat^T varphi + g u)``: the baseline
@@ -135,7 +177,7 @@ class ConstantGainObserver:
         _positive("L", self.L)
         _finite("z0", self.z0)
 
-    def initial_state(self) -> np.ndarray:
+    def initial_state(self, phi0: float = 0.0) -> np.ndarray:
         return np.array([self.z0])
 
     def gain(self, phi: float) -> float:
@@ -144,7 +186,7 @@ class ConstantGainObserver:
     def d_hat(self, z, x, e_f, phi) -> float:
         return z[0] + self.L * x[-1]
 
-    def z_dot(self, z, x, e_f, phi, phi_dot, W_phi, gu, Y_d) -> np.ndarray:
+    def z_dot(self, z, x, e_f, phi, k_dot, W_phi, gu, Y_d) -> np.ndarray:
         return np.array([-self.L * (z[0] + self.L * x[-1] + W_phi + gu)])
 
     def kernels(self) -> dict[str, str]:
@@ -155,7 +197,7 @@ class ConstantGainObserver:
 
 
 @dataclass(frozen=True)
-class NoObserver:
+class NoObserver(_WithoutKdot):
     """No disturbance compensation: ``D_hat = 0``."""
 
     kind: ClassVar[str] = "none"
@@ -163,7 +205,7 @@ class NoObserver:
     state_names: ClassVar[tuple[str, ...]] = ()
     uses_phi: ClassVar[bool] = False
 
-    def initial_state(self) -> np.ndarray:
+    def initial_state(self, phi0: float = 0.0) -> np.ndarray:
         return np.zeros(0)
 
     def gain(self, phi: float) -> float:
@@ -172,7 +214,7 @@ class NoObserver:
     def d_hat(self, z, x, e_f, phi) -> float:
         return 0.0
 
-    def z_dot(self, z, x, e_f, phi, phi_dot, W_phi, gu, Y_d) -> np.ndarray:
+    def z_dot(self, z, x, e_f, phi, k_dot, W_phi, gu, Y_d) -> np.ndarray:
         return np.zeros(0)
 
     def kernels(self) -> dict[str, str]:
@@ -186,7 +228,10 @@ OBSERVERS = {cls.kind: cls for cls in (StateGainObserver, SetInvarianceObserver,
 
 
 def _kernel_names(prefix: str) -> dict[str, str]:
-    return {f"obs_{role}": f"fuzzydob.observers:_{prefix}_{role}" for role in ("gain", "d_hat", "z_dot")}
+    names = {f"obs_{role}": f"fuzzydob.observers:_{prefix}_{role}" for role in ("gain", "d_hat", "z_dot")}
+    names["obs_k_dot"] = "fuzzydob.observers:_exact_k_dot"
+    names["obs_update"] = "fuzzydob.observers:_no_update"
+    return names
 
 
 # --- compiled kernels: op holds the observer's single gain (k0, c2 or L) -------------------
@@ -203,9 +248,11 @@ def _state_gain_d_hat(z, x, e_f, phi, op):
 
 
 @njit(cache=True, inline="always")
-def _state_gain_z_dot(z, x, e_f, phi, phi_dot, W_phi, gu, Y_d, op, out):
+def _state_gain_z_dot(z, x, e_f, phi, k_dot, W_phi, gu, Y_d, op, out):
     k = op[0] + phi
-    out[0] = -k * (W_phi + gu + k * e_f + z[0] + Y_d) - phi_dot * e_f
+    out[0] = -k * (W_phi + gu + k * e_f + z[0] + Y_d) - k_dot * e_f
+    for i in range(1, out.size):  # the differentiator's states, if any, are discrete
+        out[i] = 0.0
 
 
 @njit(cache=True, inline="always")
@@ -219,7 +266,7 @@ def _set_invariance_d_hat(z, x, e_f, phi, op):
 
 
 @njit(cache=True, inline="always")
-def _set_invariance_z_dot(z, x, e_f, phi, phi_dot, W_phi, gu, Y_d, op, out):
+def _set_invariance_z_dot(z, x, e_f, phi, k_dot, W_phi, gu, Y_d, op, out):
     out[0] = -op[0] * (W_phi + gu + z[0] + op[0] * e_f + Y_d)
 
 
@@ -234,7 +281,7 @@ def _constant_gain_d_hat(z, x, e_f, phi, op):
 
 
 @njit(cache=True, inline="always")
-def _constant_gain_z_dot(z, x, e_f, phi, phi_dot, W_phi, gu, Y_d, op, out):
+def _constant_gain_z_dot(z, x, e_f, phi, k_dot, W_phi, gu, Y_d, op, out):
     out[0] = -op[0] * (z[0] + op[0] * x[x.size - 1] + W_phi + gu)
 
 
@@ -249,5 +296,26 @@ def _none_d_hat(z, x, e_f, phi, op):
 
 
 @njit(cache=True, inline="always")
-def _none_z_dot(z, x, e_f, phi, phi_dot, W_phi, gu, Y_d, op, out):
+def _none_z_dot(z, x, e_f, phi, k_dot, W_phi, gu, Y_d, op, out):
     pass
+
+
+@njit(cache=True, inline="always")
+def _exact_k_dot(z, phi_dot, op):
+    return phi_dot
+
+
+@njit(cache=True, inline="always")
+def _levant_k_dot(z, phi_dot, op):
+    return z[2]
+
+
+@njit(cache=True, inline="always")
+def _no_update(z, phi_k, phi_next, h, op):
+    pass
+
+
+@njit(cache=True, inline="always")
+def _levant_update(z, phi_k, phi_next, h, op):
+    # op = [k0, L, lambda_1, lambda_0, method]; the differentiator's states are z[1:3]
+    _levant_step(z[1:3], phi_k, phi_next, h, op, 1)

@@ -15,6 +15,7 @@ from typing import ClassVar
 
 from .closed_loop import ClosedLoop
 from .controller import AdaptiveFuzzyController
+from .differentiators import LevantDifferentiator
 from .disturbances import DeadZoneDisturbance, JumpDisturbance, TrigTerm
 from .filtered_error import FilteredError
 from .fuzzy import FuzzyBasis
@@ -23,6 +24,11 @@ from .plants import Example1Plant, LinearPlant
 from .references import SinusoidReference
 
 EXAMPLES = (1, 2)
+KDOT = ("exact", "levant")
+#: Default Lipschitz constant of the differentiator for both examples: along the exact-k_dot
+#: runs, |d^2 phi / dt^2| stays below 5.1 (Example 1) and, away from theta = 0 where phi has a
+#: kink, below 1.8 (Example 2); see docs/differentiator.md.
+KDOT_L = 10.0
 
 
 @dataclass(frozen=True)
@@ -124,32 +130,40 @@ def remark2_case2(m_p: float = 1.0, a0: float = 1.0) -> JumpDisturbance:
     )
 
 
-def _observer(name: str, k0: float, c2: float):
+def _observer(name: str, k0: float, c2: float, kdot: str, kdot_L: float):
     if name not in OBSERVERS:
         raise ValueError(f"observer: must be one of {', '.join(OBSERVERS)}, got {name!r}")
+    if kdot not in KDOT:
+        raise ValueError(f"kdot: must be one of {', '.join(KDOT)}, got {kdot!r}")
+    if kdot == "levant" and name != "state-gain":
+        raise ValueError(f"kdot: only the state-gain observer uses k_dot, not {name!r}")
+    differentiator = LevantDifferentiator(L=kdot_L) if kdot == "levant" else None
     return {
-        "state-gain": lambda: StateGainObserver(k0=k0, zeta_hat0=10.0),
+        "state-gain": lambda: StateGainObserver(k0=k0, zeta_hat0=10.0, kdot=differentiator),
         "set-invariance": lambda: SetInvarianceObserver(c2=c2, zeta_hat0=10.0),
         "constant-gain": lambda: ConstantGainObserver(L=k0, z0=10.0),
         "none": NoObserver,
     }[name]()
 
 
-def paper_example(number: int, observer: str = "state-gain", basis: str = "diagonal", airframe: Airframe | None = None) -> ClosedLoop:
+def paper_example(number: int, observer: str = "state-gain", basis: str = "diagonal", airframe: Airframe | None = None,
+                  kdot: str = "exact", kdot_L: float = KDOT_L) -> ClosedLoop:
     """Example 1 ((43)-(44)) or Example 2 ((45)-(46)) with the chosen observer and rule base.
 
     Example 1: ``x(0) = (0.5, 1, 0.5)``, ``g(x_1, 0) = 1``, ``c1 = 3.5``, ``Lambda = (1, 1.5)``,
     ``gamma = Gamma = 1.5``, ``k = 5.5 + 1.5 |x_1^3|``, ``c2 = 5.5``.
     Example 2: ``(theta, q)(0) = (0.5, 0)``, ``mu(0) = 0``, ``c1 = 2.5``, ``lambda_1 = 0.5``,
     ``gamma = 1.5``, ``Gamma = 2``, ``k = 7.5 + 1.5 |theta|``, ``c2 = 7.5``.  ``airframe``
-    replaces the default coefficients of (45) by those of another aircraft.
+    replaces the default coefficients of (45) by those of another aircraft.  ``kdot = "levant"``
+    estimates the state-gain observer's ``k_dot`` with the implicit sliding-mode differentiator
+    of Lipschitz constant ``kdot_L`` instead of the exact chain rule (Remark 5).
     """
     fuzzy = FuzzyBasis(rules=basis)
     if number == 1:
         return ClosedLoop(
             plant=Example1Plant(),
             disturbance=example1_disturbance(),
-            observer=_observer(observer, k0=5.5, c2=5.5),
+            observer=_observer(observer, k0=5.5, c2=5.5, kdot=kdot, kdot_L=kdot_L),
             x0=(0.5, 1.0, 0.5),
             controller=AdaptiveFuzzyController(c1=3.5, gamma=1.5, Gamma=1.5),
             filtered_error=FilteredError((1.0, 1.5)),
@@ -160,7 +174,7 @@ def paper_example(number: int, observer: str = "state-gain", basis: str = "diago
         return ClosedLoop(
             plant=airframe.plant() if airframe is not None else example2_plant(),
             disturbance=example2_disturbance(),
-            observer=_observer(observer, k0=7.5, c2=7.5),
+            observer=_observer(observer, k0=7.5, c2=7.5, kdot=kdot, kdot_L=kdot_L),
             x0=(0.5, 0.0),
             controller=AdaptiveFuzzyController(c1=2.5, gamma=1.5, Gamma=2.0),
             filtered_error=FilteredError((0.5,)),

@@ -293,6 +293,29 @@ def figure_fig5(result: Result, title: str, labels: Labels = Labels()) -> Figure
     return fig
 
 
+def figure_kdot(pairs: dict[int, tuple[Result, Result]], title: str) -> Figure:
+    """Exact ``k_dot`` against its sliding-mode estimate: per example, ``k_dot`` and ``|e_1|``."""
+    fig, axes = plt.subplots(2, len(pairs), figsize=(5.5 * len(pairs), 6.5), squeeze=False, layout="constrained")
+    for col, (ex, (exact, est)) in enumerate(sorted(pairs.items())):
+        ax = axes[0, col]
+        ax.plot(exact.t, exact["k_dot"], color="k", lw=2.0, alpha=0.35, label=r"exact $\dot k$ (chain rule)")
+        ax.plot(est.t, est["k_dot"], color="tab:red", lw=0.9, label=r"differentiator estimate")
+        _robust_ylim(ax, [exact["k_dot"]], exact.t, skip=1.0)
+        ax.set_title(f"Example {ex}", fontsize=10)
+        ax.set_xlabel("time [s]")
+        ax.set_ylabel(r"$\dot k$ [1/s$^2$]" if ex == 2 else r"$\dot k$")
+        ax.legend(loc="upper right")
+        ax = axes[1, col]
+        ax.plot(exact.t, np.abs(exact["e1"]), color="tab:blue", lw=1.1, label="exact $\\dot k$")
+        ax.plot(est.t, np.abs(est["e1"]), color="tab:red", lw=0.9, ls="--", label="estimated $\\dot k$")
+        ax.set_yscale("log")
+        ax.set_xlabel("time [s]")
+        ax.set_ylabel(r"$|e_1|$ (log)")
+        ax.legend(loc="upper right")
+    fig.suptitle(title)
+    return fig
+
+
 def save(fig: Figure, path_stem: str | Path) -> list[Path]:
     """Write ``<stem>.png`` and ``<stem>.pdf`` and close the figure."""
     stem = Path(path_stem)

@@ -50,6 +50,15 @@ def write_run(result: Result, out: str | Path, title: str, labels: Labels = Labe
     return m
 
 
+LEVANT = "state-gain-levant"
+
+
+def _case(example: int, name: str, basis: str) -> ClosedLoop:
+    if name == LEVANT:
+        return paper_example(example, "state-gain", basis, kdot="levant")
+    return paper_example(example, name, basis)
+
+
 def _simulate(loop: ClosedLoop, settings: Settings) -> Result:
     return run(loop, settings)
 
@@ -66,18 +75,19 @@ def reproduce(out: str | Path, settings: Settings = Settings(), basis: str = "di
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     say = progress or (lambda msg: print(msg, file=sys.stderr, flush=True))
-    cases = [(ex, obs) for ex in EXAMPLES for obs in OBSERVERS]
+    # every observer with exact k_dot, then the state-gain observer with the differentiator
+    cases = [(ex, obs) for ex in EXAMPLES for obs in OBSERVERS] + [(ex, LEVANT) for ex in EXAMPLES]
     jobs = max(1, min(jobs or os.cpu_count() or 1, len(cases)))
     results: dict[tuple[int, str], Result] = {}
     t0 = time.perf_counter()
     say(f"simulating {len(cases)} runs on {jobs} process(es) (the first run of a structure compiles it once) ...")
     if jobs == 1:
         for i, (ex, obs) in enumerate(cases, 1):
-            results[ex, obs] = _simulate(paper_example(ex, obs, basis), settings)
+            results[ex, obs] = _simulate(_case(ex, obs, basis), settings)
             say(f"[{i}/{len(cases)}] example {ex}, {obs}: {results[ex, obs].status.value}")
     else:
         with ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
-            futures = {pool.submit(_simulate, paper_example(ex, obs, basis), settings): (ex, obs) for ex, obs in cases}
+            futures = {pool.submit(_simulate, _case(ex, obs, basis), settings): (ex, obs) for ex, obs in cases}
             for i, fut in enumerate(as_completed(futures), 1):
                 ex, obs = futures[fut]
                 results[ex, obs] = fut.result()
@@ -104,6 +114,9 @@ def reproduce(out: str | Path, settings: Settings = Settings(), basis: str = "di
          "Fig. 5: error phase portrait, observer, weights, mu (Example 2, set-invariance observer)"),
         ("example2_outputs", plotting.figure_outputs(by_ex[2], "Example 2: pitch of every observer against $\\theta_d$", LABELS[2]),
          "Example 2: outputs and |e1| of every observer"),
+        ("kdot_exact_vs_levant", plotting.figure_kdot({ex: (results[ex, "state-gain"], results[ex, LEVANT]) for ex in EXAMPLES},
+                                                      "State-gain observer: exact $\\dot k$ against the sliding-mode differentiator (Remark 5)"),
+         "Remark 5: k_dot exact (chain rule) against the implicit sliding-mode differentiator, both examples"),
     ]
     for stem, fig, caption in specs:
         plotting.save(fig, out / stem)

@@ -20,7 +20,7 @@ class Status(enum.Enum):
 
 
 #: Columns of ``trajectory.csv`` beyond ``t``, the states ``x1..xn`` and the errors ``e1..en``.
-CSV_SIGNALS = ("y", "y_d", "e_f", "u", "d", "D", "d_hat", "w_norm", "k", "branch")
+CSV_SIGNALS = ("y", "y_d", "e_f", "u", "d", "D", "d_hat", "w_norm", "k", "k_dot", "branch")
 
 
 @dataclass(frozen=True, eq=False)
