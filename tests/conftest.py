@@ -89,6 +89,10 @@ def _with_differentiator() -> dict[str, ClosedLoop]:
 
 
 CATALOGUE.update(_with_differentiator())
+CATALOGUE["ex2-sampled-noisy"] = ClosedLoop(**{
+    **fuzzydob.paper_example(2, "state-gain", kdot="levant").__dict__,
+    "measurement": fuzzydob.Measurement(sample_time=0.005, noise_std=(0.001, 0.002), seed=5),
+})
 
 
 @pytest.fixture(params=sorted(CATALOGUE), ids=sorted(CATALOGUE))

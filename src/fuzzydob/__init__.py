@@ -13,6 +13,7 @@ from .disturbances import DeadZoneDisturbance, JumpDisturbance, SinusoidalDistur
 from .filtered_error import FilteredError
 from .fuzzy import FuzzyBasis, gaussmf
 from .interop import to_nlsys
+from .measurement import Measurement
 from .metrics import metrics
 from .observers import OBSERVERS, ConstantGainObserver, NoObserver, SetInvarianceObserver, StateGainObserver
 from .paper import Airframe, example1_disturbance, example2_disturbance, paper_example, remark2_case1, remark2_case2
@@ -35,6 +36,7 @@ __all__ = [
     "JumpDisturbance",
     "LevantDifferentiator",
     "LinearPlant",
+    "Measurement",
     "NoObserver",
     "Result",
     "SetInvarianceObserver",

@@ -145,13 +145,18 @@ def pack(loop, g_min: float) -> tuple:
     )
 
 
-def evaluate(loop, t: float, s, g_min: float = 0.0) -> tuple[int, np.ndarray, np.ndarray]:
+def evaluate(loop, t: float, s, g_min: float = 0.0, measured: tuple | None = None) -> tuple[int, np.ndarray, np.ndarray]:
     """One compiled evaluation: ``(status, s', signals)``; the twin of ``ClosedLoop.evaluate``."""
     module = load(loop)
     s = np.ascontiguousarray(s, dtype=float)
-    n, _, N, _ = loop.dims
+    n = loop.n
     ds = np.empty_like(s)
     sig = np.empty(module.N_SIG + n)
-    wk = np.empty(n + 1 + N + loop.basis.scratch_size())
-    status = module.evaluate(float(t), s, *pack(loop, g_min), wk, ds, sig, True)
+    work = np.zeros(module.work_shape(loop.basis.scratch_size()))
+    if measured is None:
+        meas, xm, tc, u_held = 0, np.zeros(n), 0.0, 0.0
+    else:
+        xm, tc, u_held = np.ascontiguousarray(measured[0], dtype=float), float(measured[1]), measured[2]
+        meas, u_held = (1, 0.0) if u_held is None else (2, float(u_held))
+    status = module.evaluate(float(t), s, *pack(loop, g_min), work[7], ds, sig, True, xm, tc, meas, u_held)
     return int(status), ds, sig

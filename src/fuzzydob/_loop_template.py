@@ -23,13 +23,13 @@ OK = 0
 DIVERGED = 1
 SINGULAR_GAIN = 2
 N_SIG = 11
-WORK_ROWS = 8
+WORK_ROWS = 9
 
 
 def work_shape(n_basis_scratch):
-    """Shape of the workspace `integrate` needs (rows: s, k1..k4, tmp, sig, wk)."""
+    """Shape of the workspace `integrate` needs (rows: s, k1..k4, tmp, sig, wk, measured x)."""
     n, n_eta, N, n_z = N_X, N_ETA, N_W, N_Z
-    return (WORK_ROWS, max(n + n_eta + N + n_z, N_SIG + n, n + 1 + N + n_basis_scratch))
+    return (WORK_ROWS, max(n + n_eta + N + n_z, N_SIG + n, 2 * n + 2 + N + n_basis_scratch))
 
 
 @njit(cache=True, _nrt=False, inline="always")
@@ -39,39 +39,48 @@ def _copy(src, dst):
 
 
 @njit(cache=True, _nrt=False)
-def evaluate(t, s, pp, dp, rp, bp, cp, Gm, op, wk, ds, sig, full):
+def evaluate(t, s, pp, dp, rp, bp, cp, Gm, op, wk, ds, sig, full, xm, tc, meas, u_held):
+    """State derivative into ds (and, when full, the signals into sig) at (t, s).
+
+    meas = 0: the controller sees the true state at t; 1: it sees the measurement xm taken at
+    tc and computes u; 2: the same, but u is the held u_held (sampled-data control).
+    """
     n, n_eta, N, n_z = N_X, N_ETA, N_W, N_Z
     x = s[0:n]
     eta = s[n : n + n_eta]
     W = s[n + n_eta : n + n_eta + N]
     z = s[n + n_eta + N : n + n_eta + N + n_z]
-    yd = wk[0 : n + 1]
-    ph = wk[n + 1 : n + 1 + N]
-    scratch = wk[n + 1 + N :]
+    yd_true = wk[0 : n + 1]
+    yd = wk[n + 1 : 2 * n + 2]
+    ph = wk[2 * n + 2 : 2 * n + 2 + N]
+    scratch = wk[2 * n + 2 + N :]
+    xc = x if meas == 0 else xm  # what the controller sees
+    tcc = t if meas == 0 else tc
 
-    reference(t, rp, yd)
+    reference(tcc, rp, yd)
     # errors (3), filtered error (4) and Y_d of (7)
-    e_f = x[n - 1] - yd[n - 1]
+    e_f = xc[n - 1] - yd[n - 1]
     Y_d = -yd[n]
     for i in range(n - 1):
-        e_f += cp[4 + i] * (x[i] - yd[i])
-        Y_d += cp[4 + i] * (x[i + 1] - yd[i + 1])
-    basis(x, bp, ph, scratch)
+        e_f += cp[4 + i] * (xc[i] - yd[i])
+        Y_d += cp[4 + i] * (xc[i + 1] - yd[i + 1])
+    basis(xc, bp, ph, scratch)
     W_phi = 0.0
     for j in range(N):
         W_phi += W[j] * ph[j]
-    phi = dist_phi(x, dp)
-    D_hat = obs_d_hat(z, x, e_f, phi, op)
-    g = plant_g(x, pp)
+    phi = dist_phi(xc, dp)
+    D_hat = obs_d_hat(z, xc, e_f, phi, op)
+    g = plant_g(xc, pp)
     if not abs(g) >= cp[3]:
         return SINGULAR_GAIN
-    # control law (8)
-    u = (-cp[0] * e_f - W_phi - D_hat - Y_d) / g
+    # control law (8), or the value held since the last sample
+    u = u_held if meas == 2 else (-cp[0] * e_f - W_phi - D_hat - Y_d) / g
+    g_plant = g if meas == 0 else plant_g(x, pp)
     d = dist_d(x, t, eta, dp)
-    # plant (1)
+    # plant (1), with the true state
     for i in range(n - 1):
         ds[i] = x[i + 1]
-    ds[n - 1] = plant_f(x, pp) + g * u + d
+    ds[n - 1] = plant_f(x, pp) + g_plant * u + d
     dist_eta_dot(x, t, eta, dp, ds[n : n + n_eta])
     # adaptation law (9)
     o = n + n_eta
@@ -84,15 +93,19 @@ def evaluate(t, s, pp, dp, rp, bp, cp, Gm, op, wk, ds, sig, full):
             for l in range(N):
                 acc += Gm[j, l] * (e_f * ph[l] - cp[1] * W[l])
             ds[o + j] = acc
-    k_dot = obs_k_dot(z, dist_phi_dot(x, dp), op)
-    obs_z_dot(z, x, e_f, phi, k_dot, W_phi, g * u, Y_d, op, ds[o + N : o + N + n_z])
+    k_dot = obs_k_dot(z, dist_phi_dot(xc, dp), op)
+    obs_z_dot(z, xc, e_f, phi, k_dot, W_phi, g * u, Y_d, op, ds[o + N : o + N + n_z])
 
     if not full:  # the intermediate Runge-Kutta stages need no signals
         return OK
+    if meas == 0:
+        _copy(yd, yd_true)
+    else:
+        reference(t, rp, yd_true)
     w2 = 0.0
     for j in range(N):
         w2 += W[j] * W[j]
-    sig[0] = yd[0]
+    sig[0] = yd_true[0]
     sig[1] = e_f
     sig[2] = u
     sig[3] = d
@@ -101,16 +114,21 @@ def evaluate(t, s, pp, dp, rp, bp, cp, Gm, op, wk, ds, sig, full):
     sig[6] = math.sqrt(w2)
     sig[7] = obs_gain(phi, op)
     sig[8] = dist_branch(x, t, eta, dp)
-    sig[9] = g
+    sig[9] = g_plant
     sig[10] = k_dot
     for i in range(n):
-        sig[N_SIG + i] = x[i] - yd[i]
+        sig[N_SIG + i] = x[i] - yd_true[i]
     return OK
 
 
 @njit(cache=True, _nrt=False)
-def integrate(s0, t0, dt, n_steps, rec_every, method, bound, pp, dp, rp, bp, cp, Gm, op, rec, s_fail, work):
+def integrate(s0, t0, dt, n_steps, rec_every, method, bound, pp, dp, rp, bp, cp, Gm, op, rec, s_fail, work,
+              sample_every, noise):
     """Fixed-step integration (method 0: classical RK4, 1: explicit Euler).
+
+    sample_every = 0: the controller sees the true state continuously.  Otherwise it is a
+    sampled-data controller: every sample_every steps it reads x + noise[j] (row j for the
+    j-th sample), computes u and holds it; the differentiator, if any, updates on the samples.
 
     Writes one row [t, s, signals] into rec every rec_every steps, counts changes of the
     disturbance's branch between consecutive steps, and stops at the first non-finite or
@@ -127,7 +145,14 @@ def integrate(s0, t0, dt, n_steps, rec_every, method, bound, pp, dp, rp, bp, cp,
     tmp = work[5, :m]
     sig = work[6, : N_SIG + n]
     wk = work[7, :]
+    xm = work[8, :n]
     _copy(s0, s)
+    measured = sample_every > 0
+    meas = 0
+    u_held = 0.0
+    tc = t0
+    j = 0
+    phi_m = 0.0
     n_rec = 0
     switches = 0
     branch = 0.0
@@ -135,7 +160,22 @@ def integrate(s0, t0, dt, n_steps, rec_every, method, bound, pp, dp, rp, bp, cp,
     t_fail = t0
     for step in range(n_steps + 1):
         t = t0 + step * dt
-        status = evaluate(t, s, pp, dp, rp, bp, cp, Gm, op, wk, k1, sig, True)
+        if measured:
+            meas = 2
+            if step % sample_every == 0:  # a new sample
+                for i in range(n):
+                    xm[i] = s[i] + noise[j, i]
+                j += 1
+                tc = t
+                phi_prev = phi_m
+                phi_m = dist_phi(xm, dp)
+                if step > 0:
+                    obs_update(s[m - N_Z : m], phi_prev, phi_m, sample_every * dt, op)
+                meas = 1
+        status = evaluate(t, s, pp, dp, rp, bp, cp, Gm, op, wk, k1, sig, True, xm, tc, meas, u_held)
+        if meas == 1:
+            u_held = sig[2]
+            meas = 2
         if status != OK:
             t_fail = t
             _copy(s, s_fail)
@@ -157,15 +197,15 @@ def integrate(s0, t0, dt, n_steps, rec_every, method, bound, pp, dp, rp, bp, cp,
             h2 = 0.5 * dt
             for i in range(m):
                 tmp[i] = s[i] + h2 * k1[i]
-            status = evaluate(t + h2, tmp, pp, dp, rp, bp, cp, Gm, op, wk, k2, sig, False)
+            status = evaluate(t + h2, tmp, pp, dp, rp, bp, cp, Gm, op, wk, k2, sig, False, xm, tc, meas, u_held)
             if status == OK:
                 for i in range(m):
                     tmp[i] = s[i] + h2 * k2[i]
-                status = evaluate(t + h2, tmp, pp, dp, rp, bp, cp, Gm, op, wk, k3, sig, False)
+                status = evaluate(t + h2, tmp, pp, dp, rp, bp, cp, Gm, op, wk, k3, sig, False, xm, tc, meas, u_held)
             if status == OK:
                 for i in range(m):
                     tmp[i] = s[i] + dt * k3[i]
-                status = evaluate(t + dt, tmp, pp, dp, rp, bp, cp, Gm, op, wk, k4, sig, False)
+                status = evaluate(t + dt, tmp, pp, dp, rp, bp, cp, Gm, op, wk, k4, sig, False, xm, tc, meas, u_held)
             if status != OK:
                 t_fail = t
                 _copy(tmp, s_fail)
@@ -176,9 +216,8 @@ def integrate(s0, t0, dt, n_steps, rec_every, method, bound, pp, dp, rp, bp, cp,
         else:
             for i in range(m):
                 s[i] += dt * k1[i]
-        # discrete updates (the sliding-mode differentiator), from phi before and after the step
-        x_new = s[0:n]
-        obs_update(s[m - N_Z : m], phi_old, dist_phi(x_new, dp), dt, op)
+        if not measured:  # the differentiator's update, from phi before and after the step
+            obs_update(s[m - N_Z : m], phi_old, dist_phi(s[0:n], dp), dt, op)
         for i in range(m):
             if not abs(s[i]) <= bound:
                 status = DIVERGED

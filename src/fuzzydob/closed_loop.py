@@ -17,6 +17,7 @@ import numpy as np
 from .controller import AdaptiveFuzzyController
 from .filtered_error import FilteredError
 from .fuzzy import FuzzyBasis
+from .measurement import Measurement
 from .references import SinusoidReference
 
 #: Algebraic signals computed with the state derivative, in this order (then ``e1..en``).
@@ -29,7 +30,8 @@ class ClosedLoop:
     (8)-(9) and observer, with the initial plant state ``x0`` and weights ``W_hat0``.
 
     The disturbance's and the observer's initial states are their own fields (``eta0``,
-    ``zeta_hat0``...).  ``W_hat0`` defaults to zero.
+    ``zeta_hat0``...).  ``W_hat0`` defaults to zero.  ``measurement`` makes the controller a
+    sampled-data one with sensor noise (default: exact continuous measurement).
     """
 
     plant: Any
@@ -41,6 +43,7 @@ class ClosedLoop:
     reference: SinusoidReference = field(default_factory=SinusoidReference)
     basis: FuzzyBasis = field(default_factory=FuzzyBasis)
     W_hat0: tuple[float, ...] | None = None
+    measurement: Measurement | None = None
 
     def __post_init__(self):
         x0 = tuple(float(v) for v in np.atleast_1d(self.x0))
@@ -64,6 +67,8 @@ class ClosedLoop:
             if len(W0) != N:
                 raise ValueError(f"W_hat0: the basis has {N} rules, got {len(W0)} values")
             object.__setattr__(self, "W_hat0", W0)
+        if self.measurement is not None:
+            self.measurement.check(n)
         if self.observer.uses_phi and self.observer.kdot is None and self.disturbance.phi_depends_on_last_state(n):
             raise ValueError(
                 "observer.kdot: the state-gain observer needs k_dot, and phi(x) depends on x_n "
@@ -107,39 +112,44 @@ class ClosedLoop:
         return np.concatenate([self.x0, self.disturbance.initial_state(), W0, self.observer.initial_state(phi0)])
 
     # --- plain evaluation -----------------------------------------------------------------
-    def evaluate(self, t: float, s) -> tuple[np.ndarray, dict[str, float]]:
+    def evaluate(self, t: float, s, measured: tuple | None = None) -> tuple[np.ndarray, dict[str, float]]:
         """State derivative and algebraic signals at ``(t, s)``, in plain numpy.
 
         Errors (3), filtered error (4), ``Y_d`` of (7), control (8), adaptation (9), the
-        observer's equations and the plant (1) with the disturbance (2).
+        observer's equations and the plant (1) with the disturbance (2).  ``measured`` is
+        ``(x_m, t_m, u_held)`` for a sampled-data controller: it then sees the measurement
+        ``x_m`` taken at ``t_m`` and applies ``u_held`` (or computes ``u`` when it is ``None``).
         """
         s = np.asarray(s, dtype=float)
         n = self.n
         x, eta, W_hat, z = self.split(s)
         dist, obs, ctrl = self.disturbance, self.observer, self.controller
-        yd = self.reference.derivatives(t, n)
-        e = x - yd[:n]
+        xc, tc, u_held = (x, t, None) if measured is None else (np.asarray(measured[0], dtype=float), measured[1], measured[2])
+        yd = self.reference.derivatives(tc, n)
+        e = xc - yd[:n]
         e_f = self.filtered_error.e_f(e)
         Y_d = self.filtered_error.Y_d(e, yd[n])
-        phi_x = self.basis.evaluate(x)
+        phi_x = self.basis.evaluate(xc)
         W_phi = float(W_hat @ phi_x)
-        phi = dist.phi(x)
-        k_dot = obs.k_dot(z, dist.phi_dot(x))
-        D_hat = obs.d_hat(z, x, e_f, phi)
-        g = self.plant.g(x)
-        u = ctrl.u(e_f, W_phi, D_hat, Y_d, g)
+        phi = dist.phi(xc)
+        k_dot = obs.k_dot(z, dist.phi_dot(xc))
+        D_hat = obs.d_hat(z, xc, e_f, phi)
+        g = self.plant.g(xc)
+        u = ctrl.u(e_f, W_phi, D_hat, Y_d, g) if u_held is None else u_held
         d = dist.d(x, t, eta)
-        x_dot = np.append(x[1:], self.plant.f(x) + g * u + d)
+        g_plant = self.plant.g(x)
+        x_dot = np.append(x[1:], self.plant.f(x) + g_plant * u + d)
         ds = np.concatenate(
             [
                 x_dot,
                 dist.eta_dot(x, t, eta),
                 ctrl.W_hat_dot(e_f, phi_x, W_hat),
-                obs.z_dot(z, x, e_f, phi, k_dot, W_phi, g * u, Y_d),
+                obs.z_dot(z, xc, e_f, phi, k_dot, W_phi, g * u, Y_d),
             ]
         )
+        yd_true = yd if measured is None else self.reference.derivatives(t, n)
         signals = {
-            "y_d": yd[0],
+            "y_d": yd_true[0],
             "e_f": e_f,
             "u": u,
             "d": d,
@@ -148,9 +158,9 @@ class ClosedLoop:
             "w_norm": float(np.linalg.norm(W_hat)),
             "k": obs.gain(phi),
             "branch": float(dist.branch(x, t, eta)),
-            "g": g,
+            "g": g_plant,
             "k_dot": k_dot,
-            **{f"e{i + 1}": e[i] for i in range(n)},
+            **{f"e{i + 1}": x[i] - yd_true[i] for i in range(n)},
         }
         return ds, signals
 

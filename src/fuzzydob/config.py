@@ -22,6 +22,7 @@ from .differentiators import LevantDifferentiator
 from .disturbances import DISTURBANCES, TrigTerm
 from .filtered_error import FilteredError
 from .fuzzy import FuzzyBasis
+from .measurement import Measurement
 from .observers import OBSERVERS
 from .plants import PLANTS
 from .references import SinusoidReference
@@ -36,6 +37,7 @@ SLOTS: dict[str, dict[str, type]] = {
     "filtered_error": {FilteredError.kind: FilteredError},
     "reference": {SinusoidReference.kind: SinusoidReference},
     "basis": {FuzzyBasis.kind: FuzzyBasis},
+    "measurement": {Measurement.kind: Measurement},
 }
 _NESTED = {TrigTerm.kind: TrigTerm, LevantDifferentiator.kind: LevantDifferentiator}
 
@@ -98,7 +100,7 @@ def component_from_dict(path: str, table: dict[str, Any], classes: dict[str, typ
 
 def to_dict(loop: ClosedLoop, settings: Settings, meta: dict[str, Any] | None = None) -> dict[str, Any]:
     """The whole experiment as plain data."""
-    tables = {slot: component_to_dict(getattr(loop, slot)) for slot in SLOTS}
+    tables = {slot: component_to_dict(getattr(loop, slot)) for slot in SLOTS if getattr(loop, slot) is not None}
     initial = {"x0": list(loop.x0)}
     if loop.W_hat0 is not None:
         initial["W_hat0"] = list(loop.W_hat0)

@@ -102,9 +102,14 @@ def run(loop: ClosedLoop, cfg: Settings) -> Result:
     rec = np.full((n_rows, len(names)), np.nan)
     s_fail = np.full_like(s0, np.nan)
     work = np.zeros(module.work_shape(loop.basis.scratch_size()))
+    if loop.measurement is None:
+        sample_every, noise = 0, np.zeros((1, loop.n))
+    else:
+        sample_every = loop.measurement.steps_per_sample(cfg.dt)
+        noise = loop.measurement.noise(n_steps // sample_every + 1, loop.n)
     status, n_rec, switches, t_fail = module.integrate(
         s0, 0.0, cfg.dt, n_steps, every, METHODS[cfg.method], cfg.state_bound,
-        *_compile.pack(loop, cfg.g_min), rec, s_fail, work,
+        *_compile.pack(loop, cfg.g_min), rec, s_fail, work, sample_every, noise,
     )
     rec = rec[:n_rec]
     status = {module.OK: Status.OK, module.DIVERGED: Status.DIVERGED, module.SINGULAR_GAIN: Status.SINGULAR_GAIN}[status]
