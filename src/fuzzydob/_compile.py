@@ -50,9 +50,6 @@ ROLES = (
 )
 MARKER = "# @@STRUCTURE@@"
 
-_loaded: dict[str, ModuleType] = {}
-
-
 def cache_dir() -> Path:
     """Directory holding the generated loop modules and numba's cache of them."""
     root = os.environ.get("FUZZYDOB_CACHE_DIR")
@@ -104,27 +101,31 @@ def _write(path: Path, text: str) -> None:
     os.replace(tmp, path)  # atomic: concurrent processes write the same text
 
 
-def load(loop) -> ModuleType:
-    """The compiled module (``evaluate``, ``integrate``) for ``loop``'s structure."""
-    source = _source(structure(loop), loop.dims)
-    key = _fingerprint(source)
-    module = _loaded.get(key)
+def load_source(name: str, source: str) -> ModuleType:
+    """Write ``source`` as ``<cache>/<name>.py`` (unless it is there already), import it as
+    module ``name`` and return it.  A real file lets numba cache what it compiles."""
+    module = sys.modules.get(name)
     if module is not None:
         return module
-    path = cache_dir() / f"loop_{key}.py"
-    if not path.exists() or path.read_text() != source:
-        try:
+    path = cache_dir() / f"{name}.py"
+    try:
+        if not path.exists() or path.read_text() != source:
             _write(path, source)
-        except OSError:
-            path = Path(tempfile.gettempdir()) / "fuzzydob" / path.name
+    except OSError:
+        path = Path(tempfile.gettempdir()) / "fuzzydob" / path.name
+        if not path.exists() or path.read_text() != source:
             _write(path, source)
-    name = f"fuzzydob_loop_{key}"
     spec = importlib.util.spec_from_file_location(name, path)
     module = importlib.util.module_from_spec(spec)
     sys.modules[name] = module
     spec.loader.exec_module(module)
-    _loaded[key] = module
     return module
+
+
+def load(loop) -> ModuleType:
+    """The compiled module (``evaluate``, ``integrate``) for ``loop``'s structure."""
+    source = _source(structure(loop), loop.dims)
+    return load_source(f"fuzzydob_loop_{_fingerprint(source)}", source)
 
 
 def pack(loop, g_min: float) -> tuple:

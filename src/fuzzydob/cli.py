@@ -57,11 +57,13 @@ def build_parser() -> argparse.ArgumentParser:
 
     r = sub.add_parser("run", help="simulate one closed loop and write its files")
     src = r.add_mutually_exclusive_group(required=True)
-    src.add_argument("--example", type=int, choices=(1, 2), help="the paper's Example 1 or 2")
-    src.add_argument("--config", metavar="FILE", help="a config.toml written by an earlier run")
+    src.add_argument("--example", type=int, choices=(1, 2), help="the paper's Example 1 or 2 (its shipped experiment file)")
+    src.add_argument("--config", metavar="FILE", help="an experiment file, or the config.toml of an earlier run")
     r.add_argument("--observer", choices=tuple(OBSERVERS), default=None, help="disturbance observer (default state-gain)")
     r.add_argument("--kdot", choices=("exact", "levant"), default=None,
                    help="k_dot of the state-gain observer: exact chain rule (default) or the sliding-mode differentiator")
+    r.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a field, e.g. --set controller.c1=5 --set observer.kdot.L=20 (repeatable)")
     sim_options(r)
 
     rep = sub.add_parser("reproduce", help="both examples with every observer: figures, tables, index.html")
@@ -76,31 +78,36 @@ def _settings(args, base):
 
 
 def _cmd_run(args) -> int:
-    from . import config
-    from .paper import paper_example
+    from . import config, paper
+    from .plotting import Labels
     from .report import LABELS, write_run
-    from .simulate import Settings, run
+    from .simulate import run
 
     try:
         if args.config:
             for flag, value in (("--observer", args.observer), ("--kdot", args.kdot)):
                 if value is not None:
-                    raise UsageError(f"argument {flag}: not allowed with --config (edit the file instead)")
-            loop, settings = config.load(args.config)
-            if args.basis is not None:
-                loop = replace(loop, basis=replace(loop.basis, rules=args.basis))
-            example, title = None, f"{args.config}"
+                    raise UsageError(f"argument {flag}: not allowed with --config (edit the file or use --set)")
+            data, example, title = config.read(args.config), None, str(args.config)
         else:
             example = args.example
-            loop = paper_example(example, observer=args.observer or "state-gain", basis=args.basis or "diagonal",
-                                 kdot=args.kdot or "exact")
-            settings, title = Settings(), f"Example {example}, {loop.observer.kind}"
-        settings = _settings(args, settings)
+            data = config.read(paper.experiment_file(example))
+            if args.observer is not None or args.kdot is not None:
+                observer = paper.observer_for(example, args.observer or "state-gain", args.kdot or "exact")
+                data["observer"] = config.component_to_dict(observer)
+            title = f"Example {example}, {data['observer'].get('type')}"
+        if args.basis is not None:
+            data.setdefault("basis", {})["rules"] = args.basis
+        sim = data.setdefault("simulation", {})
+        for key, value in (("t_final", args.t_final), ("dt", args.dt), ("record_dt", args.record_dt), ("method", args.method)):
+            if value is not None:
+                sim[key] = value
+        loop, settings = config.from_dict(config.apply_overrides(data, args.set))
     except ValueError as exc:
         raise UsageError(str(exc)) from None
     result = run(loop, settings)
     meta = {"example": example} if example else None
-    m = write_run(result, args.out, title, LABELS.get(example, LABELS[1]), meta)
+    m = write_run(result, args.out, title, LABELS.get(example, Labels()), meta)
     print(f"{title}: {result.message}; rms e1 (last {m['window']:g} s) = {m['rms_e1_last10s']:.4g}, "
           f"max |u| = {m['max_abs_u']:.4g}, switch events = {m['switch_events']}; files in {args.out}")
     if not result.ok:

@@ -67,6 +67,10 @@ class ClosedLoop:
             if len(W0) != N:
                 raise ValueError(f"W_hat0: the basis has {N} rules, got {len(W0)} values")
             object.__setattr__(self, "W_hat0", W0)
+        if getattr(self.disturbance, "n", n) != n:
+            raise ValueError(f"disturbance.n: the plant has n = {n} states, got {self.disturbance.n}")
+        if n > getattr(self.reference, "max_order", n):
+            raise ValueError(f"reference: its derivatives are available up to order {self.reference.max_order}, n = {n} needs {n}")
         if self.measurement is not None:
             self.measurement.check(n)
         if self.observer.uses_phi and self.observer.kdot is None and self.disturbance.phi_depends_on_last_state(n):

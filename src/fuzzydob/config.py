@@ -1,15 +1,24 @@
-"""Fully resolved configurations as TOML: every component, every number, the settings.
+"""Experiment files (TOML): every component, every number, the settings.
 
-``dump(loop, settings)`` writes what :func:`load` reads back into an identical loop, so that
-``fuzzydob run --config DIR/config.toml`` reproduces a run exactly.  Each component is a table
-with a ``type`` key naming its class (``type = "jump"``) and one key per dataclass field.
+An experiment file describes a whole run: one table per slot of the closed loop (``plant``,
+``disturbance``, ``observer``, ``controller``, ``filtered_error``, ``reference``, ``basis``,
+optionally ``measurement``), ``[initial]`` and ``[simulation]``.  Each component table has a
+``type`` key naming its class (``type = "jump"``, ``type = "expression"``) and one key per field
+(see ``docs/experiments.md``).  ``dump(loop, settings)`` writes what :func:`load` reads back into
+an identical loop, so ``fuzzydob run --config DIR/config.toml`` reproduces a run exactly.
+
+Everything is checked before anything runs; a message names the field's path, the value and
+what is allowed: ``controller.c1: must be > 0, got -1``.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import difflib
+import re
 import tomllib
+import types
+import typing
 from pathlib import Path
 from typing import Any
 
@@ -20,6 +29,7 @@ from .closed_loop import ClosedLoop
 from .controller import AdaptiveFuzzyController
 from .differentiators import LevantDifferentiator
 from .disturbances import DISTURBANCES, TrigTerm
+from .expressions import ExpressionDisturbance, ExpressionPlant, ExpressionReference
 from .filtered_error import FilteredError
 from .fuzzy import FuzzyBasis
 from .measurement import Measurement
@@ -30,16 +40,25 @@ from .simulate import Settings
 
 #: Which component classes may appear in each slot of a loop, by their ``type``.
 SLOTS: dict[str, dict[str, type]] = {
-    "plant": PLANTS,
-    "disturbance": DISTURBANCES,
+    "plant": {**PLANTS, ExpressionPlant.kind: ExpressionPlant},
+    "disturbance": {**DISTURBANCES, ExpressionDisturbance.kind: ExpressionDisturbance},
     "observer": OBSERVERS,
     "controller": {AdaptiveFuzzyController.kind: AdaptiveFuzzyController},
     "filtered_error": {FilteredError.kind: FilteredError},
-    "reference": {SinusoidReference.kind: SinusoidReference},
+    "reference": {SinusoidReference.kind: SinusoidReference, ExpressionReference.kind: ExpressionReference},
     "basis": {FuzzyBasis.kind: FuzzyBasis},
     "measurement": {Measurement.kind: Measurement},
 }
+REQUIRED = ("plant", "disturbance", "observer", "controller", "filtered_error")
 _NESTED = {TrigTerm.kind: TrigTerm, LevantDifferentiator.kind: LevantDifferentiator}
+
+
+def _key(f: dataclasses.Field) -> str:
+    """A field's key in a file (``f`` for ``ExpressionPlant.f_expr``...)."""
+    return f.metadata.get("key", f.name)
+
+
+# --- writing ------------------------------------------------------------------------------
 
 
 def _encode(value: Any) -> Any:
@@ -47,55 +66,19 @@ def _encode(value: Any) -> Any:
         return component_to_dict(value)
     if isinstance(value, (tuple, list)):
         return [_encode(v) for v in value]
+    if isinstance(value, dict):
+        return {k: _encode(v) for k, v in value.items()}
     return value
 
 
 def component_to_dict(obj) -> dict[str, Any]:
-    """``{"type": kind, field: value, ...}`` for a component dataclass (``None`` fields omitted)."""
+    """``{"type": kind, key: value, ...}`` for a component dataclass (``None`` fields omitted)."""
     out: dict[str, Any] = {"type": obj.kind}
     for f in dataclasses.fields(obj):
         value = getattr(obj, f.name)
         if value is not None:
-            out[f.name] = _encode(value)
+            out[_key(f)] = _encode(value)
     return out
-
-
-def _check_keys(path: str, given, allowed) -> None:
-    for key in given:
-        if key not in allowed:
-            close = difflib.get_close_matches(key, list(allowed), n=1)
-            hint = f" (did you mean {close[0]!r}?)" if close else f"; allowed: {', '.join(sorted(allowed))}"
-            raise ValueError(f"{path}: unknown key {key!r}{hint}")
-
-
-def _decode(path: str, value: Any) -> Any:
-    if isinstance(value, dict):
-        kind = value.get("type")
-        if kind not in _NESTED:
-            raise ValueError(f"{path}.type: must be one of {', '.join(_NESTED)}, got {kind!r}")
-        return component_from_dict(path, value, _NESTED)
-    if isinstance(value, list):
-        return tuple(_decode(f"{path}[{i}]", v) for i, v in enumerate(value))
-    return value
-
-
-def component_from_dict(path: str, table: dict[str, Any], classes: dict[str, type]):
-    """Build the component that ``table`` describes; ``path`` names it in error messages."""
-    if not isinstance(table, dict):
-        raise ValueError(f"{path}: must be a table, got {table!r}")
-    kind = table.get("type")
-    if kind not in classes:
-        raise ValueError(f"{path}.type: must be one of {', '.join(classes)}, got {kind!r}")
-    cls = classes[kind]
-    fields = {f.name for f in dataclasses.fields(cls)}
-    _check_keys(path, [k for k in table if k != "type"], fields)
-    kwargs = {k: _decode(f"{path}.{k}", v) for k, v in table.items() if k != "type"}
-    try:
-        return cls(**kwargs)
-    except TypeError as exc:
-        raise ValueError(f"{path}: {exc}") from None
-    except ValueError as exc:
-        raise ValueError(f"{path}: {exc}") from None
 
 
 def to_dict(loop: ClosedLoop, settings: Settings, meta: dict[str, Any] | None = None) -> dict[str, Any]:
@@ -108,28 +91,6 @@ def to_dict(loop: ClosedLoop, settings: Settings, meta: dict[str, Any] | None = 
     return {"fuzzydob": {"version": __version__, **(meta or {})}, "simulation": sim, "initial": initial, **tables}
 
 
-def from_dict(data: dict[str, Any]) -> tuple[ClosedLoop, Settings]:
-    """Inverse of :func:`to_dict`, checking every key."""
-    _check_keys("config", data, {"fuzzydob", "simulation", "initial", *SLOTS})
-    missing = [slot for slot in ("plant", "disturbance", "observer", "controller", "filtered_error") if slot not in data]
-    if missing:
-        raise ValueError(f"config: missing table(s) {', '.join(missing)}")
-    sim = dict(data.get("simulation", {}))
-    _check_keys("simulation", sim, {f.name for f in dataclasses.fields(Settings)})
-    try:
-        settings = Settings(**sim)
-    except ValueError as exc:
-        raise ValueError(str(exc)) from None
-    initial = dict(data.get("initial", {}))
-    _check_keys("initial", initial, {"x0", "W_hat0"})
-    if "x0" not in initial:
-        raise ValueError("initial.x0: missing")
-    parts = {slot: component_from_dict(slot, data[slot], SLOTS[slot]) for slot in SLOTS if slot in data}
-    W0 = initial.get("W_hat0")
-    loop = ClosedLoop(x0=tuple(initial["x0"]), W_hat0=None if W0 is None else tuple(W0), **parts)
-    return loop, settings
-
-
 def dumps(loop: ClosedLoop, settings: Settings, meta: dict[str, Any] | None = None) -> str:
     return tomli_w.dumps(to_dict(loop, settings, meta))
 
@@ -138,12 +99,183 @@ def dump(path: str | Path, loop: ClosedLoop, settings: Settings, meta: dict[str,
     Path(path).write_text(dumps(loop, settings, meta))
 
 
-def load(path: str | Path) -> tuple[ClosedLoop, Settings]:
-    """Read a configuration written by :func:`dump` (or by hand in the same form)."""
+# --- reading ------------------------------------------------------------------------------
+
+
+def _check_keys(path: str, given, allowed) -> None:
+    for key in given:
+        if key not in allowed:
+            close = difflib.get_close_matches(key, list(allowed), n=1)
+            hint = f" (did you mean {close[0]!r}?)" if close else f"; allowed: {', '.join(sorted(allowed))}"
+            raise ValueError(f"{path}: unknown key {key!r}{hint}")
+
+
+def _fmt(value: Any) -> str:
+    return repr(value) if isinstance(value, str) else str(value).replace("True", "true").replace("False", "false")
+
+
+def _is_number(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _convert(path: str, value: Any, hint: Any) -> Any:
+    """Check ``value`` against the field's annotation and convert lists to tuples."""
+    origin = typing.get_origin(hint)
+    if origin in (typing.Union, types.UnionType):
+        options = typing.get_args(hint)
+        if value is None and type(None) in options:
+            return None
+        errors = []
+        for option in options:
+            if option is type(None):
+                continue
+            try:
+                return _convert(path, value, option)
+            except ValueError as exc:
+                errors.append(exc)
+        raise errors[0]
+    if hint is float:
+        if not _is_number(value):
+            raise ValueError(f"{path}: must be a number, got {_fmt(value)}")
+        return value
+    if hint is int:
+        if not isinstance(value, int) or isinstance(value, bool):
+            raise ValueError(f"{path}: must be an integer, got {_fmt(value)}")
+        return value
+    if hint is str:
+        if not isinstance(value, str):
+            raise ValueError(f"{path}: must be a string, got {_fmt(value)}")
+        return value
+    if hint is bool:
+        if not isinstance(value, bool):
+            raise ValueError(f"{path}: must be true or false, got {_fmt(value)}")
+        return value
+    if origin is tuple:
+        if not isinstance(value, (list, tuple)):
+            raise ValueError(f"{path}: must be a list, got {_fmt(value)}")
+        args = typing.get_args(hint)
+        inner = args[0] if args else Any
+        return tuple(_convert(f"{path}[{i}]", v, inner) for i, v in enumerate(value))
+    if origin is dict or hint is dict:
+        if not isinstance(value, dict):
+            raise ValueError(f"{path}: must be a table, got {_fmt(value)}")
+        return dict(value)
+    if isinstance(hint, type) and dataclasses.is_dataclass(hint):
+        return component_from_dict(path, value, {hint.kind: hint})
+    return value
+
+
+_PREFIX = re.compile(r"^[A-Za-z_]+(?=[.:\[])")
+
+
+def _located(path: str, exc: Exception) -> ValueError:
+    """The component's own message with its leading ``slot`` replaced by the field's path."""
+    msg = str(exc)
+    if msg.startswith(path):
+        return ValueError(msg)
+    return ValueError(_PREFIX.sub(path, msg, count=1) if _PREFIX.match(msg) else f"{path}: {msg}")
+
+
+def component_from_dict(path: str, table: Any, classes: dict[str, type]):
+    """Build the component that ``table`` describes; ``path`` names it in error messages.
+
+    ``type`` may be left out where only one class fits the slot.
+    """
+    if not isinstance(table, dict):
+        raise ValueError(f"{path}: must be a table, got {_fmt(table)}")
+    kind = table.get("type", next(iter(classes)) if len(classes) == 1 else None)
+    if kind not in classes:
+        raise ValueError(f"{path}.type: must be one of {', '.join(classes)}, got {_fmt(kind)}")
+    cls = classes[kind]
+    fields = {_key(f): f for f in dataclasses.fields(cls)}
+    _check_keys(path, [k for k in table if k != "type"], fields)
+    hints = typing.get_type_hints(cls)
+    kwargs = {}
+    for key, value in table.items():
+        if key == "type":
+            continue
+        f = fields[key]
+        kwargs[f.name] = _convert(f"{path}.{key}", value, hints[f.name])
+    missing = [k for k, f in fields.items() if f.name not in kwargs and f.default is dataclasses.MISSING
+               and f.default_factory is dataclasses.MISSING]
+    if missing:
+        raise ValueError(f"{path}: missing key(s) {', '.join(missing)}")
     try:
-        data = tomllib.loads(Path(path).read_text())
+        return cls(**kwargs)
+    except (TypeError, ValueError) as exc:
+        raise _located(path, exc) from None
+
+
+def from_dict(data: dict[str, Any]) -> tuple[ClosedLoop, Settings]:
+    """Inverse of :func:`to_dict`, checking every key and value."""
+    _check_keys("config", data, {"fuzzydob", "simulation", "initial", *SLOTS})
+    missing = [slot for slot in REQUIRED if slot not in data]
+    if missing:
+        raise ValueError(f"config: missing table(s) {', '.join(missing)}")
+    sim = data.get("simulation", {})
+    settings = component_from_dict("simulation", sim, {Settings.kind: Settings})
+    initial = data.get("initial", {})
+    if not isinstance(initial, dict):
+        raise ValueError(f"initial: must be a table, got {_fmt(initial)}")
+    _check_keys("initial", initial, {"x0", "W_hat0"})
+    if "x0" not in initial:
+        raise ValueError("initial.x0: missing (the initial plant state, one number per state)")
+    x0 = _convert("initial.x0", initial["x0"], tuple[float, ...])
+    W0 = _convert("initial.W_hat0", initial.get("W_hat0"), tuple[float, ...] | None)
+    parts = {}
+    for slot in SLOTS:
+        if slot not in data:
+            continue
+        table = data[slot]
+        if slot == "disturbance" and isinstance(table, dict) and table.get("type") == "expression" and "n" not in table:
+            table = {**table, "n": getattr(parts.get("plant"), "n", len(x0))}
+        parts[slot] = component_from_dict(slot, table, SLOTS[slot])
+    try:
+        loop = ClosedLoop(x0=x0, W_hat0=W0, **parts)
+    except ValueError as exc:
+        msg = str(exc)
+        raise ValueError(f"initial.{msg}" if msg.startswith(("x0", "W_hat0")) else msg) from None
+    return loop, settings
+
+
+def _parse_value(text: str) -> Any:
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text  # a bare word: a string (e.g. observer.type=set-invariance)
+
+
+def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any]:
+    """``--set key=value``: dotted keys into the file's tables, values in TOML syntax (a bare
+    word is a string).  Missing tables are created; the result is checked like a file."""
+    for item in overrides:
+        key, sep, text = item.partition("=")
+        key = key.strip()
+        if not sep or not key or any(not part for part in key.split(".")):
+            raise ValueError(f"--set: expected key=value with a dotted key, got {item!r}")
+        parts = key.split(".")
+        node = data
+        for i, part in enumerate(parts[:-1]):
+            child = node.setdefault(part, {})
+            if not isinstance(child, dict):
+                raise ValueError(f"--set {item}: {'.'.join(parts[: i + 1])} is not a table")
+            node = child
+        node[parts[-1]] = _parse_value(text.strip())
+    return data
+
+
+def read(path: str | Path) -> dict[str, Any]:
+    """The raw tables of an experiment file."""
+    try:
+        return tomllib.loads(Path(path).read_text())
     except FileNotFoundError:
         raise ValueError(f"--config: no such file {str(path)!r}") from None
+    except IsADirectoryError:
+        raise ValueError(f"--config: {str(path)!r} is a folder, not a file") from None
     except tomllib.TOMLDecodeError as exc:
         raise ValueError(f"--config: {path} is not valid TOML ({exc})") from None
-    return from_dict(data)
+
+
+def load(path: str | Path, overrides: list[str] = ()) -> tuple[ClosedLoop, Settings]:
+    """Read, override and check an experiment file."""
+    return from_dict(apply_overrides(read(path), list(overrides)))

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
 from typing import ClassVar
 
 from .closed_loop import ClosedLoop
@@ -130,6 +132,24 @@ def remark2_case2(m_p: float = 1.0, a0: float = 1.0) -> JumpDisturbance:
     )
 
 
+#: (k0, c2) of each example: the state-gain observer's k0, the set-invariance observer's c2
+#: (the constant-gain baseline uses L = k0).
+OBSERVER_GAINS = {1: (5.5, 5.5), 2: (7.5, 7.5)}
+
+
+def experiment_file(number: int) -> Path:
+    """The experiment file shipped for Example ``number`` (``fuzzydob run --example N`` runs it)."""
+    if number not in EXAMPLES:
+        raise ValueError(f"example: must be one of {', '.join(map(str, EXAMPLES))}, got {number!r}")
+    return Path(str(resources.files("fuzzydob").joinpath("experiments", f"example{number}.toml")))
+
+
+def observer_for(number: int, name: str, kdot: str = "exact", kdot_L: float = KDOT_L):
+    """Example ``number``'s observer ``name`` with the paper's gains."""
+    k0, c2 = OBSERVER_GAINS[number]
+    return _observer(name, k0=k0, c2=c2, kdot=kdot, kdot_L=kdot_L)
+
+
 def _observer(name: str, k0: float, c2: float, kdot: str, kdot_L: float):
     if name not in OBSERVERS:
         raise ValueError(f"observer: must be one of {', '.join(OBSERVERS)}, got {name!r}")
@@ -163,7 +183,7 @@ def paper_example(number: int, observer: str = "state-gain", basis: str = "diago
         return ClosedLoop(
             plant=Example1Plant(),
             disturbance=example1_disturbance(),
-            observer=_observer(observer, k0=5.5, c2=5.5, kdot=kdot, kdot_L=kdot_L),
+            observer=observer_for(1, observer, kdot, kdot_L),
             x0=(0.5, 1.0, 0.5),
             controller=AdaptiveFuzzyController(c1=3.5, gamma=1.5, Gamma=1.5),
             filtered_error=FilteredError((1.0, 1.5)),
@@ -174,7 +194,7 @@ def paper_example(number: int, observer: str = "state-gain", basis: str = "diago
         return ClosedLoop(
             plant=airframe.plant() if airframe is not None else example2_plant(),
             disturbance=example2_disturbance(),
-            observer=_observer(observer, k0=7.5, c2=7.5, kdot=kdot, kdot_L=kdot_L),
+            observer=observer_for(2, observer, kdot, kdot_L),
             x0=(0.5, 0.0),
             controller=AdaptiveFuzzyController(c1=2.5, gamma=1.5, Gamma=2.0),
             filtered_error=FilteredError((0.5,)),

@@ -1,0 +1,404 @@
+"""Components written as expressions: a plant, a disturbance and a reference of one's own.
+
+Expressions are strings in the states ``x1..xn``, the time ``t``, the disturbance's own states
+and named ``parameters``, with ``+ - * / **``, numbers, ``pi`` and the functions of
+:data:`FUNCTIONS`; conditions add ``< <= > >=``, ``and``, ``or``, ``not``.  They are parsed with
+Python's ``ast`` module against that whitelist and turned into SymPy expressions node by node:
+nothing is ever evaluated as code.  SymPy then gives the derivatives (``k_dot`` of the state-gain
+observer by the chain rule, the reference's derivatives), and each component is printed into a
+small module of numba kernels in the kernel cache.  Parameter *values* are run-time data: a sweep
+over them compiles nothing; the expressions and the parameter *names* are the structure.
+"""
+
+from __future__ import annotations
+
+import ast
+import dataclasses
+import difflib
+import functools
+import hashlib
+import keyword
+import math
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
+
+import numpy as np
+import sympy as sp
+from sympy.printing.pycode import PythonCodePrinter
+
+FUNCTIONS = {
+    "sin": sp.sin, "cos": sp.cos, "tan": sp.tan, "asin": sp.asin, "acos": sp.acos, "atan": sp.atan,
+    "atan2": sp.atan2, "sinh": sp.sinh, "cosh": sp.cosh, "tanh": sp.tanh, "exp": sp.exp, "log": sp.log,
+    "sqrt": sp.sqrt, "abs": sp.Abs, "Abs": sp.Abs, "sign": sp.sign, "min": sp.Min, "max": sp.Max,
+}
+CONSTANTS = {"pi": sp.pi}
+_BINOPS = {ast.Add: sp.Add, ast.Sub: lambda a, b: a - b, ast.Mult: sp.Mul, ast.Div: lambda a, b: a / b, ast.Pow: sp.Pow}
+_COMPARE = {ast.Lt: sp.Lt, ast.LtE: sp.Le, ast.Gt: sp.Gt, ast.GtE: sp.Ge}
+OTHERWISE = ("otherwise", "true", "")
+
+
+def _symbol(name: str) -> sp.Symbol:
+    return sp.Symbol(name, real=True)
+
+
+def parse(text: Any, names: dict[str, sp.Symbol], path: str, condition: bool = False) -> sp.Basic:
+    """SymPy expression of ``text``; ``names`` are the symbols it may use, ``path`` names the field."""
+    if not isinstance(text, (str, int, float)) or isinstance(text, bool):
+        raise ValueError(f"{path}: must be an expression (a string), got {text!r}")
+    try:
+        tree = ast.parse(str(text).strip(), mode="eval")
+    except SyntaxError as exc:
+        raise ValueError(f"{path}: cannot parse {text!r} ({exc.msg})") from None
+
+    def bad(node, what):
+        raise ValueError(f"{path}: {what} in {text!r}")
+
+    def walk(node, cond: bool):
+        if isinstance(node, ast.Expression):
+            return walk(node.body, cond)
+        if isinstance(node, ast.Constant) and isinstance(node.value, (int, float)) and not isinstance(node.value, bool):
+            return sp.Integer(node.value) if isinstance(node.value, int) else sp.Float(repr(node.value), 17)
+        if isinstance(node, ast.Name):
+            if node.id in names:
+                return names[node.id]
+            if node.id in CONSTANTS:
+                return CONSTANTS[node.id]
+            allowed = sorted([*names, *CONSTANTS])
+            close = difflib.get_close_matches(node.id, allowed, n=1)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            bad(node, f"unknown symbol {node.id!r}{hint}; allowed: {', '.join(allowed)}")
+        if isinstance(node, ast.BinOp):
+            if isinstance(node.op, ast.BitXor):
+                bad(node, "'^' is not a power: write '**'")
+            if type(node.op) not in _BINOPS:
+                bad(node, f"operator {type(node.op).__name__} is not allowed")
+            return _BINOPS[type(node.op)](walk(node.left, False), walk(node.right, False))
+        if isinstance(node, ast.UnaryOp):
+            if isinstance(node.op, ast.USub):
+                return -walk(node.operand, False)
+            if isinstance(node.op, ast.UAdd):
+                return walk(node.operand, False)
+            if isinstance(node.op, ast.Not) and cond:
+                return sp.Not(walk(node.operand, True))
+            bad(node, f"operator {type(node.op).__name__} is not allowed here")
+        if isinstance(node, ast.Call):
+            fn = node.func.id if isinstance(node.func, ast.Name) else None
+            if fn not in FUNCTIONS or node.keywords:
+                bad(node, f"unknown function {fn or ast.unparse(node.func)!r}; allowed: {', '.join(sorted(FUNCTIONS))}")
+            return FUNCTIONS[fn](*(walk(a, False) for a in node.args))
+        if cond and isinstance(node, ast.Compare):
+            parts, left = [], walk(node.left, False)
+            for op, comp in zip(node.ops, node.comparators):
+                if type(op) not in _COMPARE:
+                    bad(node, f"comparison {type(op).__name__} is not allowed (use < <= > >=)")
+                right = walk(comp, False)
+                parts.append(_COMPARE[type(op)](left, right))
+                left = right
+            return sp.And(*parts)
+        if cond and isinstance(node, ast.BoolOp):
+            op = sp.And if isinstance(node.op, ast.And) else sp.Or
+            return op(*(walk(v, True) for v in node.values))
+        bad(node, f"{type(node).__name__} is not allowed")
+
+    expr = walk(tree, condition)
+    if condition and not isinstance(expr, (sp.logic.boolalg.Boolean, sp.core.relational.Relational)):
+        raise ValueError(f"{path}: must be a condition such as 'eta < 0.5', got {text!r}")
+    if not condition and not isinstance(expr, sp.Expr):
+        raise ValueError(f"{path}: must be an expression, not a condition, got {text!r}")
+    return expr
+
+
+def _check_parameters(path: str, parameters, reserved: set[str]) -> dict[str, float]:
+    if not isinstance(parameters, dict):
+        raise ValueError(f"{path}.parameters: must be a table of name = number, got {parameters!r}")
+    out = {}
+    for name, value in parameters.items():
+        if not (isinstance(name, str) and name.isidentifier() and not keyword.iskeyword(name)):
+            raise ValueError(f"{path}.parameters: {name!r} is not a valid name")
+        if name in reserved or name in FUNCTIONS or name in CONSTANTS:
+            raise ValueError(f"{path}.parameters: {name!r} is already a state, the time or a function")
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise ValueError(f"{path}.parameters.{name}: must be a finite number, got {value!r}")
+        out[name] = float(value)
+    return out
+
+
+class _Printer(PythonCodePrinter):
+    def _print_DiracDelta(self, expr):  # derivative of sign(): zero almost everywhere
+        return "0.0"
+
+    def _print_Heaviside(self, expr):
+        return f"(0.0 if {self._print(expr.args[0])} < 0 else 1.0)"
+
+
+def code(expr) -> str:
+    """Python (math-module) source of a SymPy expression, as numba compiles it."""
+    return _Printer({"fully_qualified_modules": True, "inline": True}).doprint(expr)
+
+
+def _unpack(names: list[tuple[str, str]]) -> str:
+    return "".join(f"    {name} = {src}\n" for name, src in names)
+
+
+@functools.cache
+def _module_for(source: str) -> str:
+    from . import _compile
+
+    key = hashlib.sha256(source.encode()).hexdigest()[:16]
+    return _compile.load_source(f"fuzzydob_expr_{key}", source).__name__
+
+
+def _kernel_module(functions: list[str]) -> str:
+    head = "import math\n\nfrom numba import njit\n\n"
+    return _module_for(head + "\n\n".join(f'@njit(cache=True, inline="always")\n{f}' for f in functions) + "\n")
+
+
+def _x_symbols(n: int) -> dict[str, sp.Symbol]:
+    return {f"x{i + 1}": _symbol(f"x{i + 1}") for i in range(n)}
+
+
+def _rebuild(cls, kwargs):
+    return cls(**kwargs)
+
+
+class _Picklable:
+    """Expression components hold compiled lambdas; pickling rebuilds them from the fields."""
+
+    def __reduce__(self):
+        return (_rebuild, (type(self), {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}))
+
+
+def _key(name: str) -> dict:
+    """Field metadata: the key of this field in a TOML file (``f`` for ``f_expr``...)."""
+    return {"key": name}
+
+
+@dataclass(frozen=True)
+class ExpressionPlant(_Picklable):
+    """``x_n' = f(x) + g(x) u`` with ``f`` and ``g`` written as expressions in ``x1..xn``.
+
+    Example: ``ExpressionPlant(n=2, f_expr="-a*x1 - b*x2*abs(x2)", g_expr="1 + 0.5*cos(x1)",
+    parameters={"a": 2.0, "b": 0.3})``; in a file the keys are ``f`` and ``g``.
+    """
+
+    n: int
+    f_expr: str = field(metadata=_key("f"))
+    g_expr: str = field(metadata=_key("g"))
+    parameters: dict[str, float] = field(default_factory=dict)
+
+    kind: ClassVar[str] = "expression"
+
+    def __post_init__(self):
+        if isinstance(self.n, bool) or not isinstance(self.n, int) or self.n < 1:
+            raise ValueError(f"plant.n: must be an integer >= 1, got {self.n!r}")
+        xs = _x_symbols(self.n)
+        params = _check_parameters("plant", self.parameters, set(xs))
+        object.__setattr__(self, "parameters", params)
+        names = {**xs, **{p: _symbol(p) for p in params}}
+        f = parse(self.f_expr, names, "plant.f")
+        g = parse(self.g_expr, names, "plant.g")
+        if sp.simplify(g) == 0:
+            raise ValueError(f"plant.g: the control gain must not be identically zero, got {self.g_expr!r}")
+        args = [*xs.values(), *(names[p] for p in params)]
+        object.__setattr__(self, "_sym", (f, g))
+        object.__setattr__(self, "_num", tuple(sp.lambdify(args, e, modules="math") for e in (f, g)))
+
+    def f(self, x) -> float:
+        return float(self._num[0](*x, *self.parameters.values()))
+
+    def g(self, x) -> float:
+        return float(self._num[1](*x, *self.parameters.values()))
+
+    def kernels(self) -> dict[str, str]:
+        unpack = _unpack([(f"x{i + 1}", f"x[{i}]") for i in range(self.n)] + [(p, f"pp[{j}]") for j, p in enumerate(self.parameters)])
+        f, g = self._sym
+        module = _kernel_module([
+            f"def plant_f(x, pp):\n{unpack}    return {code(f)}\n",
+            f"def plant_g(x, pp):\n{unpack}    return {code(g)}\n",
+        ])
+        return {"plant_f": f"{module}:plant_f", "plant_g": f"{module}:plant_g"}
+
+    def params(self) -> np.ndarray:
+        return np.array(list(self.parameters.values()), dtype=float)
+
+
+@dataclass(frozen=True)
+class ExpressionDisturbance(_Picklable):
+    """A compounded disturbance written as expressions (Assumption 1).
+
+    ``states`` name its internal states (integrals such as ``g(x_1, t)``), ``rates`` give their
+    derivatives and ``initial`` their values at ``t = 0``.  ``regimes`` is a list of tables
+    ``{when = "<condition>", d = "<expression>"}``, tried in order; the last may say
+    ``when = "otherwise"`` (and is used whenever no condition holds).  ``D`` is the smooth part and
+    ``phi(x)`` the bound on ``|D'|``; ``k_dot`` for the state-gain observer is derived from ``phi``
+    by the chain rule along ``x_i' = x_(i+1)`` when ``phi`` does not depend on ``x_n``.
+    In a file the keys are ``D`` and ``phi``.
+    """
+
+    n: int
+    regimes: tuple[dict[str, str], ...]
+    D_expr: str = field(metadata=_key("D"))
+    phi_expr: str = field(metadata=_key("phi"))
+    states: tuple[str, ...] = ()
+    rates: tuple[str, ...] = ()
+    initial: tuple[float, ...] = ()
+    parameters: dict[str, float] = field(default_factory=dict)
+
+    kind: ClassVar[str] = "expression"
+
+    def __post_init__(self):
+        if isinstance(self.n, bool) or not isinstance(self.n, int) or self.n < 1:
+            raise ValueError(f"disturbance.n: must be an integer >= 1, got {self.n!r}")
+        for name in ("states", "rates", "initial", "regimes"):
+            v = getattr(self, name)
+            if not isinstance(v, (list, tuple)):
+                raise ValueError(f"disturbance.{name}: must be a list, got {v!r}")
+            object.__setattr__(self, name, tuple(v))
+        xs = _x_symbols(self.n)
+        for name in self.states:
+            if not (isinstance(name, str) and name.isidentifier()) or name in xs or name == "t" or name in FUNCTIONS:
+                raise ValueError(f"disturbance.states: {name!r} is not a valid new name")
+        if not (len(self.rates) == len(self.states) == len(self.initial)):
+            raise ValueError(
+                f"disturbance: states, rates and initial need one entry each per state, got "
+                f"{len(self.states)}, {len(self.rates)}, {len(self.initial)}"
+            )
+        if not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in self.initial):
+            raise ValueError(f"disturbance.initial: must be finite numbers, got {self.initial!r}")
+        params = _check_parameters("disturbance", self.parameters, {*xs, "t", *self.states})
+        object.__setattr__(self, "parameters", params)
+        t = _symbol("t")
+        etas = {name: _symbol(name) for name in self.states}
+        ps = {p: _symbol(p) for p in params}
+        every = {**xs, "t": t, **etas, **ps}
+        rates = [parse(r, every, f"disturbance.rates[{i}]") for i, r in enumerate(self.rates)]
+        D = parse(self.D_expr, every, "disturbance.D")
+        phi = parse(self.phi_expr, {**xs, **ps}, "disturbance.phi")
+        if not self.regimes:
+            raise ValueError("disturbance.regimes: needs at least one regime {when = ..., d = ...}")
+        conds, ds = [], []
+        for i, reg in enumerate(self.regimes):
+            if not isinstance(reg, dict):
+                raise ValueError(f"disturbance.regimes[{i}]: must be a table {{when = ..., d = ...}}, got {reg!r}")
+            unknown = set(reg) - {"when", "d"}
+            if unknown or "d" not in reg:
+                raise ValueError(f"disturbance.regimes[{i}]: needs the keys 'when' and 'd' only, got {sorted(reg)}")
+            when = str(reg.get("when", "otherwise")).strip()
+            conds.append(sp.true if when.lower() in OTHERWISE else parse(when, every, f"disturbance.regimes[{i}].when", condition=True))
+            ds.append(parse(reg["d"], every, f"disturbance.regimes[{i}].d"))
+        # exact k_dot along x_i' = x_(i+1): needs d phi / d x_n = 0
+        grads = [sp.diff(phi, xs[f"x{i + 1}"]) for i in range(self.n)]
+        last_free = sp.simplify(grads[-1].replace(sp.DiracDelta, lambda *a: 0)) == 0
+        phi_dot = sum((grads[i] * xs[f"x{i + 2}"] for i in range(self.n - 1)), sp.Integer(0)) if last_free else sp.Integer(0)
+        phi_dot = phi_dot.replace(sp.DiracDelta, lambda *a: 0)
+        object.__setattr__(self, "_sym", {"rates": rates, "D": D, "phi": phi, "phi_dot": phi_dot, "conds": conds, "ds": ds})
+        object.__setattr__(self, "_last_free", bool(last_free))
+        args = [*xs.values(), t, *etas.values(), *ps.values()]
+        lam = functools.partial(sp.lambdify, args, modules="math")
+        object.__setattr__(self, "_num", {
+            "rates": [lam(r) for r in rates], "D": lam(D), "phi": lam(phi), "phi_dot": lam(phi_dot),
+            "conds": [lam(c) for c in conds], "ds": [lam(d) for d in ds],
+        })
+
+    # --- the disturbance protocol ---------------------------------------------------------
+    @property
+    def n_eta(self) -> int:
+        return len(self.states)
+
+    @property
+    def state_names(self) -> tuple[str, ...]:
+        return self.states
+
+    def initial_state(self) -> np.ndarray:
+        return np.array(self.initial, dtype=float)
+
+    def _args(self, x, t=0.0, eta=()):
+        return (*(float(v) for v in x), float(t), *(float(v) for v in eta), *self.parameters.values())
+
+    def eta_dot(self, x, t, eta) -> np.ndarray:
+        return np.array([r(*self._args(x, t, eta)) for r in self._num["rates"]], dtype=float)
+
+    def branch(self, x, t, eta) -> int:
+        a = self._args(x, t, eta)
+        for i, cond in enumerate(self._num["conds"]):
+            if cond(*a):
+                return i
+        return len(self._num["conds"]) - 1
+
+    def d(self, x, t, eta) -> float:
+        return float(self._num["ds"][self.branch(x, t, eta)](*self._args(x, t, eta)))
+
+    def D(self, x, t, eta) -> float:
+        return float(self._num["D"](*self._args(x, t, eta)))
+
+    def phi(self, x) -> float:
+        return float(self._num["phi"](*self._args(x, 0.0, np.zeros(self.n_eta))))
+
+    def phi_dot(self, x) -> float:
+        return float(self._num["phi_dot"](*self._args(x, 0.0, np.zeros(self.n_eta))))
+
+    def phi_depends_on_last_state(self, n: int) -> bool:
+        return not self._last_free
+
+    def kernels(self) -> dict[str, str]:
+        sym = self._sym
+        unpack = _unpack(
+            [(f"x{i + 1}", f"x[{i}]") for i in range(self.n)]
+            + [(name, f"eta[{i}]") for i, name in enumerate(self.states)]
+            + [(p, f"dp[{j}]") for j, p in enumerate(self.parameters)]
+        )
+        unpack_x = _unpack([(f"x{i + 1}", f"x[{i}]") for i in range(self.n)] + [(p, f"dp[{j}]") for j, p in enumerate(self.parameters)])
+        rates = "".join(f"    out[{i}] = {code(r)}\n" for i, r in enumerate(sym["rates"])) or "    pass\n"
+        chooser = "".join(f"    if {code(c)}:\n        return {i}.0\n" for i, c in enumerate(sym["conds"]))
+        d_body = "".join(f"    if {code(c)}:\n        return {code(d)}\n" for c, d in zip(sym["conds"], sym["ds"]))
+        module = _kernel_module([
+            f"def dist_eta_dot(x, t, eta, dp, out):\n{unpack}{rates}",
+            f"def dist_d(x, t, eta, dp):\n{unpack}{d_body}    return {code(sym['ds'][-1])}\n",
+            f"def dist_D(x, t, eta, dp):\n{unpack}    return {code(sym['D'])}\n",
+            f"def dist_phi(x, dp):\n{unpack_x}    return {code(sym['phi'])}\n",
+            f"def dist_phi_dot(x, dp):\n{unpack_x}    return {code(sym['phi_dot'])}\n",
+            f"def dist_branch(x, t, eta, dp):\n{unpack}{chooser}    return {len(sym['conds']) - 1}.0\n",
+        ])
+        return {f"dist_{r}": f"{module}:dist_{r}" for r in ("eta_dot", "d", "D", "phi", "phi_dot", "branch")}
+
+    def params(self) -> np.ndarray:
+        return np.array(list(self.parameters.values()), dtype=float)
+
+
+@dataclass(frozen=True)
+class ExpressionReference(_Picklable):
+    """A reference ``y_d(t)`` written as an expression in ``t``; SymPy gives its derivatives
+    (up to order :attr:`max_order`, so for systems with ``n <= max_order``).
+
+    Assumption 2 wants it smooth and bounded: use smooth functions of ``t``.
+    """
+
+    y_d: str
+    parameters: dict[str, float] = field(default_factory=dict)
+
+    kind: ClassVar[str] = "expression"
+    max_order: ClassVar[int] = 6
+
+    def __post_init__(self):
+        params = _check_parameters("reference", self.parameters, {"t"})
+        object.__setattr__(self, "parameters", params)
+        t = _symbol("t")
+        ps = {p: _symbol(p) for p in params}
+        expr = parse(self.y_d, {"t": t, **ps}, "reference.y_d")
+        derivs = [expr]
+        for _ in range(self.max_order):
+            derivs.append(sp.diff(derivs[-1], t))
+        object.__setattr__(self, "_sym", derivs)
+        object.__setattr__(self, "_num", [sp.lambdify((t, *ps.values()), e, modules="math") for e in derivs])
+
+    def derivatives(self, t: float, order: int) -> np.ndarray:
+        return np.array([float(f(t, *self.parameters.values())) for f in self._num[: order + 1]])
+
+    def kernels(self) -> dict[str, str]:
+        unpack = _unpack([(p, f"rp[{j}]") for j, p in enumerate(self.parameters)])
+        lines = "".join(f"    if out.size > {k}:\n        out[{k}] = {code(e)}\n" for k, e in enumerate(self._sym))
+        module = _kernel_module([f"def reference(t, rp, out):\n{unpack}{lines}"])
+        return {"reference": f"{module}:reference"}
+
+    def params(self) -> np.ndarray:
+        return np.array(list(self.parameters.values()), dtype=float)
