@@ -105,7 +105,7 @@ def dump(path: str | Path, loop: ClosedLoop, settings: Settings, meta: dict[str,
 def _check_keys(path: str, given, allowed) -> None:
     for key in given:
         if key not in allowed:
-            close = difflib.get_close_matches(key, list(allowed), n=1)
+            close = difflib.get_close_matches(key, list(allowed), n=1, cutoff=0.5)
             hint = f" (did you mean {close[0]!r}?)" if close else f"; allowed: {', '.join(sorted(allowed))}"
             raise ValueError(f"{path}: unknown key {key!r}{hint}")
 

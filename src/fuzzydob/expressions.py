@@ -51,7 +51,7 @@ def parse(text: Any, names: dict[str, sp.Symbol], path: str, condition: bool = F
         raise ValueError(f"{path}: cannot parse {text!r} ({exc.msg})") from None
 
     def bad(node, what):
-        raise ValueError(f"{path}: {what} in {text!r}")
+        raise ValueError(f"{path}: {what} (in {text!r})")
 
     def walk(node, cond: bool):
         if isinstance(node, ast.Expression):
@@ -64,7 +64,7 @@ def parse(text: Any, names: dict[str, sp.Symbol], path: str, condition: bool = F
             if node.id in CONSTANTS:
                 return CONSTANTS[node.id]
             allowed = sorted([*names, *CONSTANTS])
-            close = difflib.get_close_matches(node.id, allowed, n=1)
+            close = difflib.get_close_matches(node.id, allowed, n=1, cutoff=0.5)
             hint = f" (did you mean {close[0]!r}?)" if close else ""
             bad(node, f"unknown symbol {node.id!r}{hint}; allowed: {', '.join(allowed)}")
         if isinstance(node, ast.BinOp):
