@@ -10,7 +10,9 @@ from .closed_loop import SIGNALS, ClosedLoop
 from .controller import AdaptiveFuzzyController
 from .differentiators import LevantDifferentiator
 from .disturbances import DeadZoneDisturbance, JumpDisturbance, SinusoidalDisturbance, TrigTerm
+from .expressions import ExpressionDisturbance, ExpressionPlant, ExpressionReference
 from .filtered_error import FilteredError
+from .functions import FunctionDisturbance, FunctionPlant
 from .fuzzy import FuzzyBasis, gaussmf
 from .interop import to_nlsys
 from .measurement import Measurement
@@ -31,7 +33,12 @@ __all__ = [
     "ConstantGainObserver",
     "DeadZoneDisturbance",
     "Example1Plant",
+    "ExpressionDisturbance",
+    "ExpressionPlant",
+    "ExpressionReference",
     "FilteredError",
+    "FunctionDisturbance",
+    "FunctionPlant",
     "FuzzyBasis",
     "JumpDisturbance",
     "LevantDifferentiator",

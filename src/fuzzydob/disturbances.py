@@ -253,12 +253,22 @@ _ROLES = ("eta_dot", "d", "D", "phi", "phi_dot", "branch")
 _SHARED = ("eta_dot", "D", "phi", "phi_dot")  # the same for every integral disturbance
 
 
-def _kernel_names(prefix: str) -> dict[str, str]:
-    def name(role: str) -> str:
-        shared = prefix != "sinusoid" and role in _SHARED
-        return f"fuzzydob.disturbances:_{'integral' if shared else prefix}_{role}"
+#: Kernels for a disturbance without internal states and with one regime.
+STATELESS = {
+    "dist_eta_dot": "fuzzydob.disturbances:_no_eta_dot",
+    "dist_branch": "fuzzydob.disturbances:_one_branch",
+}
+ZERO_PHI_DOT = "fuzzydob.disturbances:_zero_phi_dot"
 
-    return {f"dist_{role}": name(role) for role in _ROLES}
+
+def _kernel_names(prefix: str) -> dict[str, str]:
+    if prefix == "sinusoid":
+        return {
+            **STATELESS,
+            **{f"dist_{r}": f"fuzzydob.disturbances:_sinusoid_{r}" for r in ("d", "D", "phi")},
+            "dist_phi_dot": ZERO_PHI_DOT,
+        }
+    return {f"dist_{r}": f"fuzzydob.disturbances:_{'integral' if r in _SHARED else prefix}_{r}" for r in _ROLES}
 
 
 # --- compiled kernels ----------------------------------------------------------------------
@@ -352,8 +362,18 @@ def _dead_zone_branch(x, t, eta, dp):
 
 
 @njit(cache=True, inline="always")
-def _sinusoid_eta_dot(x, t, eta, dp, out):
+def _no_eta_dot(x, t, eta, dp, out):
     pass
+
+
+@njit(cache=True, inline="always")
+def _zero_phi_dot(x, dp):
+    return 0.0
+
+
+@njit(cache=True, inline="always")
+def _one_branch(x, t, eta, dp):
+    return 0.0
 
 
 @njit(cache=True, inline="always")
@@ -371,11 +391,3 @@ def _sinusoid_phi(x, dp):
     return abs(dp[0] * dp[1])
 
 
-@njit(cache=True, inline="always")
-def _sinusoid_phi_dot(x, dp):
-    return 0.0
-
-
-@njit(cache=True, inline="always")
-def _sinusoid_branch(x, t, eta, dp):
-    return 0.0

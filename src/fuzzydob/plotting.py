@@ -174,8 +174,11 @@ def plot_weight_norm(ax, result: Result) -> None:
 def plot_integral_state(ax, result: Result, labels: Labels = Labels()) -> None:
     """The disturbance's integral state (``g(x_1, t)`` of (44), ``mu`` of (46)) and its thresholds."""
     names = result.loop.disturbance.state_names
-    if not names:
-        ax.text(0.5, 0.5, "this disturbance has no internal state", ha="center", transform=ax.transAxes)
+    if not names:  # no integral state: show the regime instead
+        ax.step(result.t, result["branch"], where="post", color="tab:cyan", lw=1.0)
+        ax.set_xlabel("time [s]")
+        ax.set_ylabel("disturbance regime")
+        ax.text(0.01, 0.97, f"{result.switch_events} regime switches", transform=ax.transAxes, va="top", fontsize=7, color="0.3")
         return
     ax.plot(result.t, result[names[0]], color="tab:cyan", lw=1.3, label=labels.eta or names[0])
     dist = result.loop.disturbance
