@@ -83,7 +83,8 @@ def test_a_diverging_run_writes_its_files_says_why_and_exits_3(tmp_path, capsys)
     (["run", "--config", "missing.toml", "--out", "x"], "--config: no such file 'missing.toml'"),
     (["reproduce", "--out", "x", "--jobs", "0"], "argument --jobs: must be >= 1, got 0"),
     (["run", "--example", "1", "--observer", "none", "--kdot", "levant", "--out", "x"], "kdot: only the state-gain observer uses k_dot, not 'none'"),
-    (["simulate"], "invalid choice: 'simulate' (choose from 'run', 'reproduce')"),
+    (["simulate"], "invalid choice: 'simulate' (choose from 'run', 'example', 'reproduce')"),
+    (["example", "3"], "argument number: invalid choice: 3 (choose from 1, 2)"),
 ])
 def test_bad_arguments_exit_2_with_one_line(argv, expected, capsys, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
@@ -111,6 +112,16 @@ def test_reproduce_writes_figures_tables_and_index(tmp_path, capsys):
     for ex in (1, 2):
         for obs in ("state-gain", "set-invariance", "constant-gain", "none", "state-gain-levant"):
             assert (out / f"example{ex}" / obs / "trajectory.csv").exists()
+
+
+def test_example_prints_the_shipped_file_which_runs(tmp_path, capsys):
+    assert main(["example", "2"]) == 0
+    text = capsys.readouterr().out
+    assert "[plant]" in text and 'f = "f0 + f1*x2 + f2*x1"' in text
+    mine = tmp_path / "mine.toml"
+    mine.write_text(text.replace("c1 = 2.5", "c1 = 4.0"))
+    assert main(["run", "--config", str(mine), "--t-final", "2", "--out", str(tmp_path / "o")]) == 0
+    assert "c1 = 4.0" in (tmp_path / "o" / "config.toml").read_text()
 
 
 def test_console_script_is_installed(tmp_path):

@@ -45,7 +45,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = _Parser(prog="fuzzydob", description="Disturbance-observer-based adaptive fuzzy control (Lv, Baldi, Liu 2019).")
     p.add_argument("--version", action="version", version=f"fuzzydob {__version__}")
-    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser, metavar="{run,reproduce}")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser, metavar="{run,example,reproduce}")
 
     def sim_options(q, default_t_final=None):
         q.add_argument("--t-final", type=_positive_float("t_final"), default=default_t_final, metavar="S", help="horizon in seconds (default 30)")
@@ -65,6 +65,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a field, e.g. --set controller.c1=5 --set observer.kdot.L=20 (repeatable)")
     sim_options(r)
+
+    ex = sub.add_parser("example", help="print the shipped experiment file of Example 1 or 2 (to copy and edit)")
+    ex.add_argument("number", type=int, choices=(1, 2))
 
     rep = sub.add_parser("reproduce", help="both examples with every observer: figures, tables, index.html")
     rep.add_argument("--jobs", type=int, default=None, metavar="N", help="parallel processes (default: every core)")
@@ -138,6 +141,11 @@ def main(argv: list[str] | None = None) -> int:
         args = build_parser().parse_args(argv)
         if args.command == "run":
             return _cmd_run(args)
+        if args.command == "example":
+            from .paper import experiment_file
+
+            sys.stdout.write(experiment_file(args.number).read_text())
+            return 0
         return _cmd_reproduce(args)
     except UsageError as exc:
         print(f"fuzzydob: error: {exc}", file=sys.stderr)
