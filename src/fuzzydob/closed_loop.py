@@ -112,7 +112,7 @@ class ClosedLoop:
     def initial_state(self) -> np.ndarray:
         N = self.dims[2]
         W0 = np.zeros(N) if self.W_hat0 is None else np.asarray(self.W_hat0)
-        phi0 = self.disturbance.phi(np.asarray(self.x0))
+        phi0 = self.disturbance.phi(np.asarray(self.x0)) if self.observer.kdot is not None else 0.0
         return np.concatenate([self.x0, self.disturbance.initial_state(), W0, self.observer.initial_state(phi0)])
 
     # --- plain evaluation -----------------------------------------------------------------

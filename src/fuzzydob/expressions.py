@@ -197,11 +197,14 @@ class ExpressionPlant(_Picklable):
         names = {**xs, **{p: _symbol(p) for p in params}}
         f = parse(self.f_expr, names, "plant.f")
         g = parse(self.g_expr, names, "plant.g")
-        if sp.simplify(g) == 0:
+        if sp.expand(g) == 0:
             raise ValueError(f"plant.g: the control gain must not be identically zero, got {self.g_expr!r}")
-        args = [*xs.values(), *(names[p] for p in params)]
+        object.__setattr__(self, "_lam_args", [*xs.values(), *(names[p] for p in params)])
         object.__setattr__(self, "_sym", (f, g))
-        object.__setattr__(self, "_num", tuple(sp.lambdify(args, e, modules="math") for e in (f, g)))
+
+    @functools.cached_property
+    def _num(self):  # the plain evaluation, built on first use (the compiled path never needs it)
+        return tuple(sp.lambdify(self._lam_args, e, modules="math") for e in self._sym)
 
     def f(self, x) -> float:
         return float(self._num[0](*x, *self.parameters.values()))
@@ -287,18 +290,23 @@ class ExpressionDisturbance(_Picklable):
             conds.append(sp.true if when.lower() in OTHERWISE else parse(when, every, f"disturbance.regimes[{i}].when", condition=True))
             ds.append(parse(reg["d"], every, f"disturbance.regimes[{i}].d"))
         # exact k_dot along x_i' = x_(i+1): needs d phi / d x_n = 0
-        grads = [sp.diff(phi, xs[f"x{i + 1}"]) for i in range(self.n)]
-        last_free = sp.simplify(grads[-1].replace(sp.DiracDelta, lambda *a: 0)) == 0
-        phi_dot = sum((grads[i] * xs[f"x{i + 2}"] for i in range(self.n - 1)), sp.Integer(0)) if last_free else sp.Integer(0)
-        phi_dot = phi_dot.replace(sp.DiracDelta, lambda *a: 0)
+        last_free = xs[f"x{self.n}"] not in phi.free_symbols
+        phi_dot = sp.Integer(0)
+        if last_free:
+            phi_dot = sum((sp.diff(phi, xs[f"x{i + 1}"]) * xs[f"x{i + 2}"] for i in range(self.n - 1)), sp.Integer(0))
+            phi_dot = phi_dot.replace(sp.DiracDelta, lambda *a: 0)
         object.__setattr__(self, "_sym", {"rates": rates, "D": D, "phi": phi, "phi_dot": phi_dot, "conds": conds, "ds": ds})
         object.__setattr__(self, "_last_free", bool(last_free))
-        args = [*xs.values(), t, *etas.values(), *ps.values()]
-        lam = functools.partial(sp.lambdify, args, modules="math")
-        object.__setattr__(self, "_num", {
-            "rates": [lam(r) for r in rates], "D": lam(D), "phi": lam(phi), "phi_dot": lam(phi_dot),
-            "conds": [lam(c) for c in conds], "ds": [lam(d) for d in ds],
-        })
+        object.__setattr__(self, "_lam_args", [*xs.values(), t, *etas.values(), *ps.values()])
+
+    @functools.cached_property
+    def _num(self):  # the plain evaluation, built on first use (the compiled path never needs it)
+        lam = functools.partial(sp.lambdify, self._lam_args, modules="math")
+        sym = self._sym
+        return {
+            "rates": [lam(r) for r in sym["rates"]], "D": lam(sym["D"]), "phi": lam(sym["phi"]),
+            "phi_dot": lam(sym["phi_dot"]), "conds": [lam(c) for c in sym["conds"]], "ds": [lam(d) for d in sym["ds"]],
+        }
 
     # --- the disturbance protocol ---------------------------------------------------------
     @property
@@ -389,7 +397,11 @@ class ExpressionReference(_Picklable):
         for _ in range(self.max_order):
             derivs.append(sp.diff(derivs[-1], t))
         object.__setattr__(self, "_sym", derivs)
-        object.__setattr__(self, "_num", [sp.lambdify((t, *ps.values()), e, modules="math") for e in derivs])
+        object.__setattr__(self, "_lam_args", (t, *ps.values()))
+
+    @functools.cached_property
+    def _num(self):
+        return [sp.lambdify(self._lam_args, e, modules="math") for e in self._sym]
 
     def derivatives(self, t: float, order: int) -> np.ndarray:
         return np.array([float(f(t, *self.parameters.values())) for f in self._num[: order + 1]])

@@ -182,9 +182,13 @@ def plot_integral_state(ax, result: Result, labels: Labels = Labels()) -> None:
         return
     ax.plot(result.t, result[names[0]], color="tab:cyan", lw=1.3, label=labels.eta or names[0])
     dist = result.loop.disturbance
-    for attr, sign in (("threshold", 1), ("b0", 1), ("a0", -1)):
-        if hasattr(dist, attr):
-            ax.axhline(sign * getattr(dist, attr), color="0.4", lw=0.8, ls=":")
+    levels = [sign * getattr(dist, attr) for attr, sign in (("threshold", 1), ("b0", 1), ("a0", -1)) if hasattr(dist, attr)]
+    for level in levels:
+        ax.axhline(level, color="0.4", lw=0.8, ls=":")
+    if levels and len(result.t):  # keep the thresholds in view: whether they are reached matters
+        values = [*levels, float(np.nanmin(result[names[0]])), float(np.nanmax(result[names[0]]))]
+        pad = 0.08 * (max(values) - min(values) or 1.0)
+        ax.set_ylim(min(values) - pad, max(values) + pad)
     ax.set_xlabel("time [s]")
     ax.set_ylabel(labels.eta or names[0])
     ax.text(0.01, 0.97, f"{result.switch_events} regime switches (dotted: thresholds)", transform=ax.transAxes,
@@ -230,7 +234,9 @@ def figure_outputs(results: dict[str, Result], title: str, labels: Labels = Labe
 
 def figure_run(result: Result, title: str, labels: Labels = Labels()) -> Figure:
     """One-page summary of one run: output, errors, control, observer, weights, integral state."""
-    fig, axes = plt.subplots(3, 2, figsize=(11, 9), sharex=True, layout="constrained")
+    # a fixed layout: solving the constrained one took a third of `fuzzydob run`
+    fig, axes = plt.subplots(3, 2, figsize=(11, 9), sharex=True)
+    fig.subplots_adjust(left=0.08, right=0.98, bottom=0.06, top=0.94, wspace=0.22, hspace=0.12)
     plot_outputs(axes[0, 0], {result.loop.observer.kind: result}, labels)
     plot_errors(axes[0, 1], result, labels)
     plot_control(axes[1, 0], result, labels)
@@ -324,7 +330,8 @@ def save(fig: Figure, path_stem: str | Path) -> list[Path]:
     stem = Path(path_stem)
     stem.parent.mkdir(parents=True, exist_ok=True)
     paths = [stem.with_suffix(".png"), stem.with_suffix(".pdf")]
-    for p in paths:
-        fig.savefig(p)
+    fig.savefig(paths[0])
+    fig.set_layout_engine("none")  # the layout is done: the PDF reuses it instead of solving it again
+    fig.savefig(paths[1])
     plt.close(fig)
     return paths
