@@ -16,7 +16,7 @@ def _with(loop: ClosedLoop, measurement) -> ClosedLoop:
 @pytest.mark.parametrize("name", ["ex1-state-gain-diagonal", "ex2-set-invariance-grid", "ex1-state-gain-levant-implicit",
                                   "n1-state-gain-levant", "smooth-n2-matrix-Gamma"])
 def test_compiled_equals_numpy_when_the_controller_sees_a_measurement(name):
-    loop = CATALOGUE[name]
+    loop = _with(CATALOGUE[name], Measurement())
     rng = np.random.default_rng(4)
     for _ in range(40):
         s = random_state(loop, rng)

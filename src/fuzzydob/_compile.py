@@ -1,8 +1,9 @@
 """Turn a :class:`~fuzzydob.closed_loop.ClosedLoop` into a compiled step loop.
 
 Each component names its numba kernels (``component.kernels()``) and packs its numbers into a
-float array (``component.params()``).  The *structure* of a loop is the set of kernels and the
-sizes of the state's blocks (``loop.dims``: the plant's order, the number of fuzzy rules...); this
+float array (``component.params()``).  The *structure* of a loop is the set of kernels, the
+sizes of the state's blocks (``loop.dims``: the plant's order, the number of fuzzy rules...) and
+whether the controller is sampled-data (``loop.measurement``); this
 module renders ``_loop_template.py`` with their imports into a small module in the kernel cache
 directory, named by a hash of everything it depends on, and imports it.  Because the module is a
 real file, numba's ``cache=True`` stores the machine code beside it: a second process, or a
@@ -75,9 +76,10 @@ def _template() -> str:
     return resources.files("fuzzydob").joinpath("_loop_template.py").read_text()
 
 
-def _source(names: dict[str, str], dims: tuple[int, int, int, int]) -> str:
+def _source(names: dict[str, str], dims: tuple[int, int, int, int], measured: bool) -> str:
     lines = [f"from {names[r].split(':')[0]} import {names[r].split(':')[1]} as {r}" for r in ROLES]
     lines.append("N_X, N_ETA, N_W, N_Z = {}, {}, {}, {}".format(*dims))
+    lines.append(f"MEASURED = {measured}")
     return _template().replace(MARKER, "\n".join(lines))
 
 
@@ -124,7 +126,7 @@ def load_source(name: str, source: str) -> ModuleType:
 
 def load(loop) -> ModuleType:
     """The compiled module (``evaluate``, ``integrate``) for ``loop``'s structure."""
-    source = _source(structure(loop), loop.dims)
+    source = _source(structure(loop), loop.dims, loop.measurement is not None)
     return load_source(f"fuzzydob_loop_{_fingerprint(source)}", source)
 
 
@@ -148,6 +150,8 @@ def pack(loop, g_min: float) -> tuple:
 
 def evaluate(loop, t: float, s, g_min: float = 0.0, measured: tuple | None = None) -> tuple[int, np.ndarray, np.ndarray]:
     """One compiled evaluation: ``(status, s', signals)``; the twin of ``ClosedLoop.evaluate``."""
+    if measured is not None and loop.measurement is None:
+        raise ValueError("measured: this loop has no measurement, so its compiled form sees the true state only")
     module = load(loop)
     s = np.ascontiguousarray(s, dtype=float)
     n = loop.n

@@ -54,6 +54,8 @@ def evaluate(t, s, pp, dp, rp, bp, cp, Gm, op, wk, ds, sig, full, xm, tc, meas, 
     yd = wk[n + 1 : 2 * n + 2]
     ph = wk[2 * n + 2 : 2 * n + 2 + N]
     scratch = wk[2 * n + 2 + N :]
+    if not MEASURED:  # a compile-time constant: the continuous loop carries no sampling branches
+        meas = 0
     xc = x if meas == 0 else xm  # what the controller sees
     tcc = t if meas == 0 else tc
 
@@ -147,7 +149,7 @@ def integrate(s0, t0, dt, n_steps, rec_every, method, bound, pp, dp, rp, bp, cp,
     wk = work[7, :]
     xm = work[8, :n]
     _copy(s0, s)
-    measured = sample_every > 0
+    measured = MEASURED and sample_every > 0
     meas = 0
     u_held = 0.0
     tc = t0
