@@ -100,7 +100,7 @@ def run_commands(t_final: float) -> list[dict]:
         rows.append({"name": "fuzzydob run --example 1 (whole process, warm cache)", "seconds": min(times), "target": 3.0})
         t0 = time.perf_counter()
         subprocess.run([exe, "reproduce", "--out", f"{tmp}/rep", "--t-final", str(t_final)], check=True, capture_output=True)
-        rows.append({"name": f"fuzzydob reproduce (8 runs, figures, {os.cpu_count()} cores)", "seconds": time.perf_counter() - t0, "target": 120.0})
+        rows.append({"name": f"fuzzydob reproduce (10 runs, figures, {os.cpu_count()} cores)", "seconds": time.perf_counter() - t0, "target": 120.0})
     return rows
 
 
