@@ -109,3 +109,18 @@ def test_invalid_expression_plants(kwargs, message):
     with pytest.raises(ValueError) as info:
         ExpressionPlant(**{"n": 2, "f_expr": "x1", "g_expr": "1", **kwargs})
     assert message in str(info.value)
+
+
+def test_filtered_error_from_q_and_basis_inputs_in_a_file():
+    data = config.read(experiment_file(1))
+    data["filtered_error"] = {"q": 2.0}
+    loop, _ = config.from_dict(config.apply_overrides(data, ["basis.inputs=[1, 2]"]))
+    assert loop.filtered_error.lambdas == (4.0, 4.0)
+    assert loop.basis.inputs == (1, 2)
+    assert simulate(loop, 2.0).ok
+    with pytest.raises(ValueError, match="filtered_error.q: must be > 0"):
+        config.from_dict({**data, "filtered_error": {"q": -1}})
+    with pytest.raises(ValueError, match="give either lambdas or q"):
+        config.load(experiment_file(1), ["filtered_error.q=2"])
+    with pytest.raises(ValueError, match="basis.inputs: the plant has states x1..x3"):
+        config.load(experiment_file(1), ["basis.inputs=[4]"])

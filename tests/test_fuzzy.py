@@ -70,3 +70,17 @@ def test_gaussmf():
 def test_invalid_bases_are_rejected(kwargs):
     with pytest.raises(ValueError, match="basis"):
         FuzzyBasis(**kwargs)
+
+
+def test_a_basis_on_chosen_inputs_equals_the_basis_of_those_states():
+    x = np.array([0.3, -1.2, 2.5])
+    for rules in ("diagonal", "grid"):
+        chosen = FuzzyBasis(rules=rules, inputs=(1, 3))
+        full_on_two = FuzzyBasis(rules=rules)
+        np.testing.assert_allclose(chosen.evaluate(x), full_on_two.evaluate(x[[0, 2]]), rtol=1e-14)
+        out = np.empty(chosen.n_rules(3))
+        (_diagonal_basis if rules == "diagonal" else _grid_basis)(x, chosen.params(), out, np.empty(chosen.scratch_size()))
+        np.testing.assert_allclose(out, chosen.evaluate(x), rtol=1e-12)
+    assert FuzzyBasis(rules="grid", inputs=(2,)).n_rules(3) == 5
+    with pytest.raises(ValueError, match="basis.inputs"):
+        FuzzyBasis(inputs=(0, 1))

@@ -58,6 +58,7 @@ class ClosedLoop:
                 f"filtered_error.lambdas: need n - 1 = {n - 1} values for n = {n}, "
                 f"got {len(self.filtered_error.lambdas)}"
             )
+        self.basis.check(n)
         N = self.basis.n_rules(n)
         G = self.controller.Gamma_matrix
         if G is not None and G.shape != (N, N):

@@ -206,6 +206,13 @@ def component_from_dict(path: str, table: Any, classes: dict[str, type]):
         raise _located(path, exc) from None
 
 
+def _located_call(path: str, build):
+    try:
+        return build()
+    except ValueError as exc:
+        raise _located(path, exc) from None
+
+
 def from_dict(data: dict[str, Any]) -> tuple[ClosedLoop, Settings]:
     """Inverse of :func:`to_dict`, checking every key and value."""
     _check_keys("config", data, {"fuzzydob", "simulation", "initial", *SLOTS})
@@ -227,8 +234,17 @@ def from_dict(data: dict[str, Any]) -> tuple[ClosedLoop, Settings]:
         if slot not in data:
             continue
         table = data[slot]
+        n = getattr(parts.get("plant"), "n", len(x0))
         if slot == "disturbance" and isinstance(table, dict) and table.get("type") == "expression" and "n" not in table:
-            table = {**table, "n": getattr(parts.get("plant"), "n", len(x0))}
+            table = {**table, "n": n}
+        if slot == "filtered_error" and isinstance(table, dict) and "q" in table:
+            # the binomial form of (4), (d/dt + q)^(n-1) e_1: written back resolved, as lambdas
+            if "lambdas" in table:
+                raise ValueError("filtered_error: give either lambdas or q (binomial lambdas of (4)), not both")
+            _check_keys("filtered_error", table, {"type", "q"})
+            q = _convert("filtered_error.q", table["q"], float)
+            parts[slot] = _located_call("filtered_error", lambda: FilteredError.from_q(q, n))
+            continue
         parts[slot] = component_from_dict(slot, table, SLOTS[slot])
     try:
         loop = ClosedLoop(x0=x0, W_hat0=W0, **parts)

@@ -43,7 +43,7 @@ def gaussmf(x, mean, sigma):
 
 @dataclass(frozen=True)
 class FuzzyBasis:
-    """Normalized Gaussian fuzzy basis on the full state ``x`` (the ``varphi(x)`` of (6)).
+    """Normalized Gaussian fuzzy basis (the ``varphi(x)`` of (6)), by default on the full state.
 
     Parameters
     ----------
@@ -53,12 +53,17 @@ class FuzzyBasis:
         Width: each set is ``exp(-(x_i - c_l)^2 / (2 sigma^2))``.  The default ``sqrt(2)``
         gives the paper's ``exp(-(x_i - c_l)^2 / 4)``.
     rules
-        ``"diagonal"`` (``len(centres)`` rules) or ``"grid"`` (``len(centres)**n`` rules).
+        ``"diagonal"`` (``len(centres)`` rules) or ``"grid"`` (``len(centres)**k`` rules for
+        ``k`` inputs).
+    inputs
+        Which states feed the fuzzy system, numbered from 1 (``(1, 2)`` for ``x_1, x_2``);
+        ``None`` (the default, the paper's choice) for all of them.
     """
 
     centres: tuple[float, ...] = (-2.0, -1.0, 0.0, 1.0, 2.0)
     sigma: float = math.sqrt(2.0)
     rules: str = "diagonal"
+    inputs: tuple[int, ...] | None = None
 
     kind: ClassVar[str] = "gaussian"
 
@@ -72,15 +77,27 @@ class FuzzyBasis:
             raise ValueError(f"basis.sigma: must be > 0, got {self.sigma}")
         if self.rules not in RULE_BASES:
             raise ValueError(f"basis.rules: must be one of {', '.join(RULE_BASES)}, got {self.rules!r}")
+        if self.inputs is not None:
+            inputs = tuple(self.inputs)
+            if not inputs or any(isinstance(i, bool) or not isinstance(i, int) or i < 1 for i in inputs) or len(set(inputs)) != len(inputs):
+                raise ValueError(f"basis.inputs: must be distinct state numbers >= 1 (1 for x1), got {self.inputs!r}")
+            object.__setattr__(self, "inputs", inputs)
+
+    def check(self, n: int) -> None:
+        if self.inputs is not None and max(self.inputs) > n:
+            raise ValueError(f"basis.inputs: the plant has states x1..x{n}, got {self.inputs!r}")
 
     def n_rules(self, n: int) -> int:
-        """Number of rules (length of ``varphi``) for an ``n``-dimensional input."""
+        """Number of rules (length of ``varphi``) for an ``n``-state plant."""
         m = len(self.centres)
-        return m if self.rules == "diagonal" else m**n
+        return m if self.rules == "diagonal" else m ** (n if self.inputs is None else len(self.inputs))
 
     def evaluate(self, x) -> np.ndarray:
         """``varphi(x)``: finite, non-negative, summing to one for any finite ``x``."""
-        x = np.clip(np.asarray(x, dtype=float), -X_CLIP, X_CLIP)
+        x = np.asarray(x, dtype=float)
+        if self.inputs is not None:
+            x = x[[i - 1 for i in self.inputs]]
+        x = np.clip(x, -X_CLIP, X_CLIP)
         c = np.asarray(self.centres)
         inv2s2 = 1.0 / (2.0 * self.sigma**2)
         if self.rules == "diagonal":
@@ -104,7 +121,9 @@ class FuzzyBasis:
         return {"basis": f"fuzzydob.fuzzy:{fn}"}
 
     def params(self) -> np.ndarray:
-        return np.array([1.0 / (2.0 * self.sigma**2), *self.centres])
+        """``[1 / (2 sigma^2), k, input indices (k, 0-based), centres]``; ``k = 0``: all states."""
+        idx = [] if self.inputs is None else [i - 1 for i in self.inputs]
+        return np.array([1.0 / (2.0 * self.sigma**2), float(len(idx)), *idx, *self.centres])
 
     def scratch_size(self) -> int:
         """Workspace the compiled kernel needs beyond its output."""
@@ -127,33 +146,43 @@ def _normalize_log(v):
 
 
 @njit(cache=True, inline="always")
+def _input(x, bp, i):
+    """The i-th input of the fuzzy system, clipped."""
+    v = x[i] if bp[1] == 0.0 else x[int(bp[2 + i])]
+    return min(max(v, -X_CLIP), X_CLIP)
+
+
+@njit(cache=True, inline="always")
 def _diagonal_basis(x, bp, out, work):
     inv2s2 = bp[0]
-    n = x.size
-    # sum_i (2 c x_i - c^2) = 2 c S - n c^2 with S = sum_i x_i
+    k = x.size if bp[1] == 0.0 else int(bp[1])
+    c0 = 2 + int(bp[1])
+    # sum_i (2 c x_i - c^2) = 2 c S - k c^2 with S = sum_i x_i
     S = 0.0
-    for i in range(n):
-        S += min(max(x[i], -X_CLIP), X_CLIP)
-    for j in range(bp.size - 1):
-        c = bp[1 + j]
-        out[j] = (2.0 * c * S - n * c * c) * inv2s2
+    for i in range(k):
+        S += _input(x, bp, i)
+    for j in range(bp.size - c0):
+        c = bp[c0 + j]
+        out[j] = (2.0 * c * S - k * c * c) * inv2s2
     _normalize_log(out)
 
 
 @njit(cache=True, inline="always")
 def _grid_basis(x, bp, out, work):
     inv2s2 = bp[0]
-    m = bp.size - 1
+    k = x.size if bp[1] == 0.0 else int(bp[1])
+    c0 = 2 + int(bp[1])
+    m = bp.size - c0
     psi = work[:m]
     out[0] = 1.0
     size = 1
-    for i in range(x.size):
+    for i in range(k):
         # normalized memberships of input i (log domain) ...
-        xi = min(max(x[i], -X_CLIP), X_CLIP)
+        xi = _input(x, bp, i)
         for j in range(m):
-            psi[j] = (2.0 * bp[1 + j] * xi - bp[1 + j] * bp[1 + j]) * inv2s2
+            psi[j] = (2.0 * bp[c0 + j] * xi - bp[c0 + j] * bp[c0 + j]) * inv2s2
         _normalize_log(psi)
-        # ... then expand the product in place, C order (x_1's index varies slowest)
+        # ... then expand the product in place, C order (the first input's index varies slowest)
         for r in range(size - 1, -1, -1):
             v = out[r]
             for j in range(m - 1, -1, -1):
