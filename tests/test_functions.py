@@ -6,7 +6,6 @@ from fractions import Fraction
 import numpy as np
 import pytest
 
-import fuzzydob
 from fuzzydob import (
     AdaptiveFuzzyController, ClosedLoop, FilteredError, FunctionDisturbance, FunctionPlant, LinearPlant,
     SetInvarianceObserver, SinusoidalDisturbance, StateGainObserver, _compile, simulate,

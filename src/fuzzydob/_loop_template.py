@@ -14,7 +14,6 @@
 # or 0x0 when Gamma is a scalar.  Signals follow fuzzydob.closed_loop.SIGNALS, then e_1..e_n.
 import math
 
-import numpy as np
 from numba import njit
 
 # @@STRUCTURE@@
