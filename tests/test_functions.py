@@ -77,3 +77,15 @@ def test_phi_without_its_derivative_needs_the_differentiator():
         _loop(FunctionPlant(2, spring_f, spring_g), dist, StateGainObserver(k0=3.0))
     with_derivative = FunctionDisturbance(friction, lambda x: 0.4 + abs(x[0]), phi_dot_fn=lambda x: math.copysign(1.0, x[0]) * x[1])
     assert simulate(_loop(FunctionPlant(2, spring_f, spring_g), with_derivative, StateGainObserver(k0=3.0)), 5.0).ok
+
+
+def test_a_run_of_python_functions_writes_its_files_and_names_the_functions(tmp_path):
+    from fuzzydob import config
+    from fuzzydob.report import write_run
+
+    loop = _loop(FunctionPlant(2, spring_f, spring_g), FunctionDisturbance(friction, friction_bound))
+    write_run(simulate(loop, 1.0), tmp_path, "python functions")
+    text = (tmp_path / "config.toml").read_text()
+    assert 'type = "python"' in text and "spring_f" in text
+    with pytest.raises(ValueError, match="plant: type 'python' names Python functions; a file cannot load them"):
+        config.load(tmp_path / "config.toml")

@@ -30,6 +30,7 @@ from .controller import AdaptiveFuzzyController
 from .differentiators import LevantDifferentiator
 from .disturbances import DISTURBANCES, TrigTerm
 from .expressions import ExpressionDisturbance, ExpressionPlant, ExpressionReference
+from .functions import FunctionDisturbance, FunctionPlant
 from .filtered_error import FilteredError
 from .fuzzy import FuzzyBasis
 from .measurement import Measurement
@@ -40,8 +41,8 @@ from .simulate import Settings
 
 #: Which component classes may appear in each slot of a loop, by their ``type``.
 SLOTS: dict[str, dict[str, type]] = {
-    "plant": {**PLANTS, ExpressionPlant.kind: ExpressionPlant},
-    "disturbance": {**DISTURBANCES, ExpressionDisturbance.kind: ExpressionDisturbance},
+    "plant": {**PLANTS, ExpressionPlant.kind: ExpressionPlant, FunctionPlant.kind: FunctionPlant},
+    "disturbance": {**DISTURBANCES, ExpressionDisturbance.kind: ExpressionDisturbance, FunctionDisturbance.kind: FunctionDisturbance},
     "observer": OBSERVERS,
     "controller": {AdaptiveFuzzyController.kind: AdaptiveFuzzyController},
     "filtered_error": {FilteredError.kind: FilteredError},
@@ -68,6 +69,8 @@ def _encode(value: Any) -> Any:
         return [_encode(v) for v in value]
     if isinstance(value, dict):
         return {k: _encode(v) for k, v in value.items()}
+    if callable(value):  # a Python function: recorded by name, for the reader (not loadable)
+        return f"{getattr(value, '__module__', '?')}:{getattr(value, '__qualname__', repr(value))}"
     return value
 
 
@@ -187,6 +190,8 @@ def component_from_dict(path: str, table: Any, classes: dict[str, type]):
     if kind not in classes:
         raise ValueError(f"{path}.type: must be one of {', '.join(classes)}, got {_fmt(kind)}")
     cls = classes[kind]
+    if kind == "python":
+        raise ValueError(f"{path}: type 'python' names Python functions; a file cannot load them: build it in Python")
     fields = {_key(f): f for f in dataclasses.fields(cls)}
     _check_keys(path, [k for k in table if k != "type"], fields)
     hints = typing.get_type_hints(cls)
