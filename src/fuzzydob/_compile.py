@@ -109,14 +109,14 @@ def load_source(name: str, source: str) -> ModuleType:
     module = sys.modules.get(name)
     if module is not None:
         return module
-    path = cache_dir() / f"{name}.py"
-    try:
-        if not path.exists() or path.read_text() != source:
-            _write(path, source)
-    except OSError:
-        path = Path(tempfile.gettempdir()) / "fuzzydob" / path.name
-        if not path.exists() or path.read_text() != source:
-            _write(path, source)
+    for folder in (cache_dir(), Path(tempfile.gettempdir()) / "fuzzydob"):  # the temp folder if the cache is read-only
+        path = folder / f"{name}.py"
+        try:
+            if not path.exists() or path.read_text() != source:
+                _write(path, source)
+            break
+        except OSError:
+            continue
     spec = importlib.util.spec_from_file_location(name, path)
     module = importlib.util.module_from_spec(spec)
     sys.modules[name] = module

@@ -8,8 +8,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-from dataclasses import replace
-
 from . import __version__
 
 EXIT_USAGE = 2
@@ -40,15 +38,16 @@ def _positive_float(name: str):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from .observers import OBSERVERS
     from .fuzzy import RULE_BASES
+    from .observers import OBSERVERS
+    from .paper import KDOT
 
     p = _Parser(prog="fuzzydob", description="Disturbance-observer-based adaptive fuzzy control (Lv, Baldi, Liu 2019).")
     p.add_argument("--version", action="version", version=f"fuzzydob {__version__}")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser, metavar="{run,example,reproduce}")
 
-    def sim_options(q, default_t_final=None):
-        q.add_argument("--t-final", type=_positive_float("t_final"), default=default_t_final, metavar="S", help="horizon in seconds (default 30)")
+    def sim_options(q):
+        q.add_argument("--t-final", type=_positive_float("t_final"), default=None, metavar="S", help="horizon in seconds (default 30)")
         q.add_argument("--dt", type=_positive_float("dt"), default=None, metavar="S", help="integration step (default 0.001)")
         q.add_argument("--record-dt", type=_positive_float("record_dt"), default=None, metavar="S", help="record interval (default 0.01)")
         q.add_argument("--method", choices=("rk4", "euler"), default=None, help="fixed-step integrator (default rk4)")
@@ -60,7 +59,7 @@ def build_parser() -> argparse.ArgumentParser:
     src.add_argument("--example", type=int, choices=(1, 2), help="the paper's Example 1 or 2 (its shipped experiment file)")
     src.add_argument("--config", metavar="FILE", help="an experiment file, or the config.toml of an earlier run")
     r.add_argument("--observer", choices=tuple(OBSERVERS), default=None, help="disturbance observer (default state-gain)")
-    r.add_argument("--kdot", choices=("exact", "levant"), default=None,
+    r.add_argument("--kdot", choices=KDOT, default=None,
                    help="k_dot of the state-gain observer: exact chain rule (default) or the sliding-mode differentiator")
     r.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a field, e.g. --set controller.c1=5 --set observer.kdot.L=20 (repeatable)")
@@ -75,9 +74,10 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _settings(args, base):
-    changes = {k: v for k, v in (("t_final", args.t_final), ("dt", args.dt), ("record_dt", args.record_dt), ("method", args.method)) if v is not None}
-    return replace(base, **changes) if changes else base
+def _simulation_flags(args) -> dict:
+    """The simulation settings given on the command line (the others keep their defaults)."""
+    given = {"t_final": args.t_final, "dt": args.dt, "record_dt": args.record_dt, "method": args.method}
+    return {k: v for k, v in given.items() if v is not None}
 
 
 def _cmd_run(args) -> int:
@@ -101,10 +101,7 @@ def _cmd_run(args) -> int:
             title = f"Example {example}, {data['observer'].get('type')}"
         if args.basis is not None:
             data.setdefault("basis", {})["rules"] = args.basis
-        sim = data.setdefault("simulation", {})
-        for key, value in (("t_final", args.t_final), ("dt", args.dt), ("record_dt", args.record_dt), ("method", args.method)):
-            if value is not None:
-                sim[key] = value
+        data.setdefault("simulation", {}).update(_simulation_flags(args))
         loop, settings = config.from_dict(config.apply_overrides(data, args.set))
     except ValueError as exc:
         raise UsageError(str(exc)) from None
@@ -126,7 +123,7 @@ def _cmd_reproduce(args) -> int:
     if args.jobs is not None and args.jobs < 1:
         raise UsageError(f"argument --jobs: must be >= 1, got {args.jobs}")
     try:
-        settings = _settings(args, Settings())
+        settings = Settings(**_simulation_flags(args))
     except ValueError as exc:
         raise UsageError(str(exc)) from None
     rows = reproduce(args.out, settings, basis=args.basis or "diagonal", jobs=args.jobs)

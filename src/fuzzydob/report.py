@@ -59,10 +59,6 @@ def _case(example: int, name: str, basis: str) -> ClosedLoop:
     return paper_example(example, name, basis)
 
 
-def _simulate(loop: ClosedLoop, settings: Settings) -> Result:
-    return run(loop, settings)
-
-
 def _fmt(v) -> str:
     if isinstance(v, float):
         return f"{v:.4g}"
@@ -83,11 +79,11 @@ def reproduce(out: str | Path, settings: Settings = Settings(), basis: str = "di
     say(f"simulating {len(cases)} runs on {jobs} process(es) (the first run of a structure compiles it once) ...")
     if jobs == 1:
         for i, (ex, obs) in enumerate(cases, 1):
-            results[ex, obs] = _simulate(_case(ex, obs, basis), settings)
+            results[ex, obs] = run(_case(ex, obs, basis), settings)
             say(f"[{i}/{len(cases)}] example {ex}, {obs}: {results[ex, obs].status.value}")
     else:
         with ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
-            futures = {pool.submit(_simulate, _case(ex, obs, basis), settings): (ex, obs) for ex, obs in cases}
+            futures = {pool.submit(run, _case(ex, obs, basis), settings): (ex, obs) for ex, obs in cases}
             for i, fut in enumerate(as_completed(futures), 1):
                 ex, obs = futures[fut]
                 results[ex, obs] = fut.result()
