@@ -68,6 +68,44 @@ def matched_baseline() -> None:
     print()
 
 
+def peaks() -> None:
+    print("### Example 1: peak output in the first 5 s\n")
+    for obs in OBSERVERS:
+        r = simulate(paper_example(1, obs), 30.0)
+        print(f"- {obs}: {r['y'][r.t < 5].max():.3f}")
+    print()
+
+
+def differentiator() -> None:
+    from fuzzydob import LevantDifferentiator
+
+    print("### The sliding-mode differentiator on known signals (L = 1, after t = 5 s)\n")
+    print("| h | method | max error / (L h) | total variation of the error, t >= 5 |")
+    print("|---|---|---|---|")
+    for h in (0.01, 0.001):
+        t = np.arange(0.0, 20.0 + h / 2, h)
+        for method in ("explicit", "implicit"):
+            err = LevantDifferentiator(L=1.0, method=method).run(np.sin(t), h)[:, 1] - np.cos(t)
+            late = err[t >= 5]
+            print(f"| {h:g} | {method} | {np.max(np.abs(late)) / h:.2f} | {np.sum(np.abs(np.diff(late))):.3g} |")
+    print("\n### The differentiator in the paper's examples (L = 10)\n")
+    for ex in (1, 2):
+        exact = simulate(paper_example(ex, "state-gain"), 30.0, record_dt=1e-3)
+        est = simulate(paper_example(ex, "state-gain", kdot="levant"), 30.0)
+        loop = est.loop
+        X = np.column_stack([exact[f"x{i + 1}"] for i in range(loop.n)])
+        k_dot = np.array([loop.disturbance.phi_dot(x) for x in X])
+        smooth = np.abs(np.diff(k_dot)) < 0.05  # away from the jumps of k_dot (Example 2's kinks)
+        k_ddot = np.abs(np.diff(k_dot) / 1e-3)[smooth]
+        Xe = np.column_stack([est[f"x{i + 1}"] for i in range(loop.n)])
+        err = np.abs(est["k_dot"] - np.array([loop.disturbance.phi_dot(x) for x in Xe]))[est.t >= 2.0]
+        print(f"- Example {ex}: max |phi''| away from jumps {k_ddot.max():.2f}; k_dot error after 2 s: "
+              f"max {err.max():.2g}, median {np.median(err):.2g}; rms e1 exact "
+              f"{metrics(simulate(paper_example(ex, 'state-gain'), 30.0))['rms_e1_last10s']:.5f}, "
+              f"estimated {metrics(est)['rms_e1_last10s']:.5f}")
+    print()
+
+
 def design_parameters() -> None:
     print("### Remark 7: larger gains, smaller residual (Example 1, set-invariance observer)\n")
     print("| c1 | c2 | rms e1 (last 10 s) | max |u| |")
@@ -83,6 +121,8 @@ def design_parameters() -> None:
 
 
 if __name__ == "__main__":
+    peaks()
+    differentiator()
     design_parameters()
     regimes()
     matched_baseline()

@@ -29,7 +29,7 @@ EXAMPLES = (1, 2)
 KDOT = ("exact", "levant")
 #: Default Lipschitz constant of the differentiator for both examples: along the exact-k_dot
 #: runs, |d^2 phi / dt^2| stays below 5.1 (Example 1) and, away from theta = 0 where phi has a
-#: kink, below 1.8 (Example 2); see docs/differentiator.md.
+#: kink, below 7.6 (Example 2); see docs/differentiator.md.
 KDOT_L = 10.0
 
 
