@@ -5,7 +5,7 @@ from pathlib import Path
 
 import pytest
 
-from fuzzydob.cli import main
+from fuzzydob.front.cli import main
 
 CORPUS = sorted((Path(__file__).parent / "bad_configs").glob("*.toml"))
 

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from fuzzydob.cli import main
+from fuzzydob.front.cli import main
 
 REQUIRED_COLUMNS = ["t", "x1", "x2", "x3", "y", "y_d", "e1", "e_f", "u", "d", "D", "d_hat", "w_norm"]
 REQUIRED_METRICS = ["status", "t_end", "rms_e1_last10s", "max_abs_e1_last10s", "max_abs_u", "switch_events"]

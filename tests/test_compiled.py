@@ -2,7 +2,8 @@
 
 import numpy as np
 
-from fuzzydob import _compile, simulate
+from fuzzydob import simulate
+from fuzzydob.engine import codegen as _compile
 from fuzzydob.closed_loop import ClosedLoop
 
 from conftest import CATALOGUE, random_state

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from fuzzydob import config, simulate
-from fuzzydob.cli import main
+from fuzzydob.front.cli import main
 
 EXAMPLES = sorted((Path(__file__).resolve().parents[1] / "examples").glob("*.toml"))
 

@@ -7,8 +7,9 @@ import pytest
 import sympy as sp
 
 import fuzzydob
-from fuzzydob import _compile, config, simulate
-from fuzzydob.expressions import ExpressionDisturbance, ExpressionPlant, ExpressionReference, parse
+from fuzzydob import config, simulate
+from fuzzydob.engine import codegen as _compile
+from fuzzydob.authoring.expressions import ExpressionDisturbance, ExpressionPlant, ExpressionReference, parse
 from fuzzydob.paper import experiment_file
 
 X = {f"x{i}": sp.Symbol(f"x{i}", real=True) for i in (1, 2, 3)}

@@ -6,9 +6,10 @@ from fractions import Fraction
 import numpy as np
 import pytest
 
+from fuzzydob.engine import codegen as _compile
 from fuzzydob import (
     AdaptiveFuzzyController, ClosedLoop, FilteredError, FunctionDisturbance, FunctionPlant, LinearPlant,
-    SetInvarianceObserver, SinusoidalDisturbance, StateGainObserver, _compile, simulate,
+    SetInvarianceObserver, SinusoidalDisturbance, StateGainObserver, simulate,
 )
 
 
@@ -81,7 +82,7 @@ def test_phi_without_its_derivative_needs_the_differentiator():
 
 def test_a_run_of_python_functions_writes_its_files_and_names_the_functions(tmp_path):
     from fuzzydob import config
-    from fuzzydob.report import write_run
+    from fuzzydob.front.report import write_run
 
     loop = _loop(FunctionPlant(2, spring_f, spring_g), FunctionDisturbance(friction, friction_bound))
     write_run(simulate(loop, 1.0), tmp_path, "python functions")

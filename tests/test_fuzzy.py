@@ -6,7 +6,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from fuzzydob import FuzzyBasis, gaussmf
-from fuzzydob.fuzzy import _diagonal_basis, _grid_basis
+from fuzzydob.system.fuzzy import _diagonal_basis, _grid_basis
 
 finite = st.floats(allow_nan=False, allow_infinity=False, min_value=-1e300, max_value=1e300)
 states = st.integers(1, 4).flatmap(lambda n: st.lists(finite, min_size=n, max_size=n))

@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 import fuzzydob
-from fuzzydob import ClosedLoop, Measurement, _compile, simulate
+from fuzzydob import ClosedLoop, Measurement, simulate
+from fuzzydob.engine import codegen as _compile
 
 from conftest import CATALOGUE, random_state
 

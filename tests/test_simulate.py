@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 import fuzzydob
-from fuzzydob import LinearPlant, Settings, Status, _compile, simulate
+from fuzzydob import LinearPlant, Settings, Status, simulate
+from fuzzydob.engine import codegen as _compile
 
 from conftest import CATALOGUE
 
@@ -62,7 +63,7 @@ def test_numbers_never_trigger_a_compilation():
 def test_a_second_process_loads_the_compiled_loop_from_the_cache(tmp_path):
     code = textwrap.dedent("""
         import fuzzydob
-        from fuzzydob import _compile
+        from fuzzydob.engine import codegen as _compile
         loop = fuzzydob.paper_example(2, observer="constant-gain")
         fuzzydob.simulate(loop, t_final=0.5)
         m = _compile.load(loop).integrate

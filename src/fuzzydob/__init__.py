@@ -4,23 +4,24 @@ Implements Lv, Baldi and Liu, "The non-smoothness problem in disturbance observe
 set-invariance-based adaptive fuzzy control method", IEEE Trans. Fuzzy Systems 27(3), 2019.
 """
 
-__version__ = "0.1.0"
+from ._version import __version__
 
 from .closed_loop import SIGNALS, ClosedLoop
-from .controller import AdaptiveFuzzyController
-from .differentiators import LevantDifferentiator
-from .disturbances import DeadZoneDisturbance, JumpDisturbance, SinusoidalDisturbance, TrigTerm
-from .expressions import ExpressionDisturbance, ExpressionPlant, ExpressionReference
-from .filtered_error import FilteredError
-from .functions import FunctionDisturbance, FunctionPlant
-from .fuzzy import FuzzyBasis, gaussmf
-from .interop import to_nlsys
-from .measurement import Measurement
+from .system.controller import AdaptiveFuzzyController
+from .system.differentiators import LevantDifferentiator
+from .system.disturbances import DeadZoneDisturbance, JumpDisturbance, SinusoidalDisturbance, TrigTerm
+from .authoring.expressions import ExpressionDisturbance, ExpressionPlant, ExpressionReference
+from .system.filtered_error import FilteredError
+from .authoring.functions import FunctionDisturbance, FunctionPlant
+from .system.fuzzy import FuzzyBasis, gaussmf
+from .front.interop import to_nlsys
+from .io import config
+from .system.sensing.sampled import Measurement
 from .metrics import metrics
-from .observers import OBSERVERS, ConstantGainObserver, NoObserver, SetInvarianceObserver, StateGainObserver
+from .system.dob.observers import OBSERVERS, ConstantGainObserver, NoObserver, SetInvarianceObserver, StateGainObserver
 from .paper import Airframe, example1_disturbance, example2_disturbance, paper_example, remark2_case1, remark2_case2
-from .plants import Example1Plant, LinearPlant
-from .references import SinusoidReference
+from .system.plants import Example1Plant, LinearPlant
+from .system.references import SinusoidReference
 from .result import Result, Status
 from .simulate import Settings, simulate
 

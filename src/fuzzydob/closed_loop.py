@@ -14,11 +14,11 @@ from typing import Any
 
 import numpy as np
 
-from .controller import AdaptiveFuzzyController
-from .filtered_error import FilteredError
-from .fuzzy import FuzzyBasis
-from .measurement import Measurement
-from .references import SinusoidReference
+from .system.controller import AdaptiveFuzzyController
+from .system.filtered_error import FilteredError
+from .system.fuzzy import FuzzyBasis
+from .system.sensing.sampled import Measurement
+from .system.references import SinusoidReference
 
 #: Algebraic signals computed with the state derivative, in this order (then ``e1..en``).
 SIGNALS = ("y_d", "e_f", "u", "d", "D", "d_hat", "w_norm", "k", "branch", "g", "k_dot")

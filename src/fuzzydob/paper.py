@@ -16,14 +16,14 @@ from pathlib import Path
 from typing import ClassVar
 
 from .closed_loop import ClosedLoop
-from .controller import AdaptiveFuzzyController
-from .differentiators import LevantDifferentiator
-from .disturbances import DeadZoneDisturbance, JumpDisturbance, TrigTerm
-from .filtered_error import FilteredError
-from .fuzzy import FuzzyBasis
-from .observers import OBSERVERS, ConstantGainObserver, NoObserver, SetInvarianceObserver, StateGainObserver
-from .plants import Example1Plant, LinearPlant
-from .references import SinusoidReference
+from .system.controller import AdaptiveFuzzyController
+from .system.differentiators import LevantDifferentiator
+from .system.disturbances import DeadZoneDisturbance, JumpDisturbance, TrigTerm
+from .system.filtered_error import FilteredError
+from .system.fuzzy import FuzzyBasis
+from .system.dob.observers import OBSERVERS, ConstantGainObserver, NoObserver, SetInvarianceObserver, StateGainObserver
+from .system.plants import Example1Plant, LinearPlant
+from .system.references import SinusoidReference
 
 EXAMPLES = (1, 2)
 KDOT = ("exact", "levant")

@@ -8,7 +8,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from . import _compile
+from .engine import codegen as _compile
 from .closed_loop import ClosedLoop
 from .result import Result, Status
 

@@ -32,7 +32,7 @@ class Example1Plant:
         return 1.0 + math.exp(x[0] ** 2 * x[1])
 
     def kernels(self) -> dict[str, str]:
-        return {"plant_f": "fuzzydob.plants:_example1_f", "plant_g": "fuzzydob.plants:_example1_g"}
+        return {"plant_f": "fuzzydob.system.plants:_example1_f", "plant_g": "fuzzydob.system.plants:_example1_g"}
 
     def params(self) -> np.ndarray:
         return np.zeros(0)
@@ -73,7 +73,7 @@ class LinearPlant:
         return self.b
 
     def kernels(self) -> dict[str, str]:
-        return {"plant_f": "fuzzydob.plants:_linear_f", "plant_g": "fuzzydob.plants:_linear_g"}
+        return {"plant_f": "fuzzydob.system.plants:_linear_f", "plant_g": "fuzzydob.system.plants:_linear_g"}
 
     def params(self) -> np.ndarray:
         return np.array([self.a0, self.b, *self.a])

@@ -16,7 +16,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
-from .result import Result  # noqa: E402
+from ..result import Result  # noqa: E402
 
 OBSERVER_STYLE = {
     "state-gain": ("tab:blue", "-", "state-gain observer (Sec. III)"),

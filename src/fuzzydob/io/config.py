@@ -24,20 +24,20 @@ from typing import Any
 
 import tomli_w
 
-from . import __version__
-from .closed_loop import ClosedLoop
-from .controller import AdaptiveFuzzyController
-from .differentiators import LevantDifferentiator
-from .disturbances import DISTURBANCES, TrigTerm
-from .expressions import ExpressionDisturbance, ExpressionPlant, ExpressionReference
-from .functions import FunctionDisturbance, FunctionPlant
-from .filtered_error import FilteredError
-from .fuzzy import FuzzyBasis
-from .measurement import Measurement
-from .observers import OBSERVERS
-from .plants import PLANTS
-from .references import SinusoidReference
-from .simulate import Settings
+from .._version import __version__
+from ..closed_loop import ClosedLoop
+from ..system.controller import AdaptiveFuzzyController
+from ..system.differentiators import LevantDifferentiator
+from ..system.disturbances import DISTURBANCES, TrigTerm
+from ..authoring.expressions import ExpressionDisturbance, ExpressionPlant, ExpressionReference
+from ..authoring.functions import FunctionDisturbance, FunctionPlant
+from ..system.filtered_error import FilteredError
+from ..system.fuzzy import FuzzyBasis
+from ..system.sensing.sampled import Measurement
+from ..system.dob.observers import OBSERVERS
+from ..system.plants import PLANTS
+from ..system.references import SinusoidReference
+from ..simulate import Settings
 
 #: Which component classes may appear in each slot of a loop, by their ``type``.
 SLOTS: dict[str, dict[str, type]] = {

@@ -21,7 +21,7 @@ from typing import ClassVar
 import numpy as np
 from numba import njit
 
-from .differentiators import LevantDifferentiator, _levant_step
+from ..differentiators import LevantDifferentiator, _levant_step
 
 
 def _positive(name: str, value: float) -> None:
@@ -108,8 +108,8 @@ class StateGainObserver:
     def kernels(self) -> dict[str, str]:
         names = _kernel_names("state_gain")
         if self.kdot is not None:
-            names["obs_k_dot"] = "fuzzydob.observers:_levant_k_dot"
-            names["obs_update"] = "fuzzydob.observers:_levant_update"
+            names["obs_k_dot"] = "fuzzydob.system.dob.observers:_levant_k_dot"
+            names["obs_update"] = "fuzzydob.system.dob.observers:_levant_update"
         return names
 
     def params(self) -> np.ndarray:
@@ -228,9 +228,9 @@ OBSERVERS = {cls.kind: cls for cls in (StateGainObserver, SetInvarianceObserver,
 
 
 def _kernel_names(prefix: str) -> dict[str, str]:
-    names = {f"obs_{role}": f"fuzzydob.observers:_{prefix}_{role}" for role in ("gain", "d_hat", "z_dot")}
-    names["obs_k_dot"] = "fuzzydob.observers:_exact_k_dot"
-    names["obs_update"] = "fuzzydob.observers:_no_update"
+    names = {f"obs_{role}": f"fuzzydob.system.dob.observers:_{prefix}_{role}" for role in ("gain", "d_hat", "z_dot")}
+    names["obs_k_dot"] = "fuzzydob.system.dob.observers:_exact_k_dot"
+    names["obs_update"] = "fuzzydob.system.dob.observers:_no_update"
     return names
 
 

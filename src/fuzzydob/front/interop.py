@@ -9,7 +9,7 @@ python-control's tools (``input_output_response``, linearization with ``lineariz
 
 from __future__ import annotations
 
-from .closed_loop import ClosedLoop
+from ..closed_loop import ClosedLoop
 
 DEFAULT_OUTPUTS = ("y", "y_d", "e1", "e_f", "u", "d_hat")
 

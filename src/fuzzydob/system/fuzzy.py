@@ -118,7 +118,7 @@ class FuzzyBasis:
     # --- compiled form -------------------------------------------------------------------
     def kernels(self) -> dict[str, str]:
         fn = "_diagonal_basis" if self.rules == "diagonal" else "_grid_basis"
-        return {"basis": f"fuzzydob.fuzzy:{fn}"}
+        return {"basis": f"fuzzydob.system.fuzzy:{fn}"}
 
     def params(self) -> np.ndarray:
         """``[1 / (2 sigma^2), k, input indices (k, 0-based), centres]``; ``k = 0``: all states."""

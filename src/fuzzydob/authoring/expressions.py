@@ -142,7 +142,7 @@ def _unpack(names: list[tuple[str, str]]) -> str:
 
 @functools.cache
 def _module_for(source: str) -> str:
-    from . import _compile
+    from ..engine import codegen as _compile
 
     key = hashlib.sha256(source.encode()).hexdigest()[:16]
     return _compile.load_source(f"fuzzydob_expr_{key}", source).__name__

@@ -18,14 +18,15 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Callable
 
-from . import config, plotting
-from .closed_loop import ClosedLoop
-from .metrics import metrics
-from .observers import OBSERVERS
-from .paper import EXAMPLES, paper_example
+from ..io import config
+from . import plotting
+from ..closed_loop import ClosedLoop
+from ..metrics import metrics
+from ..system.dob.observers import OBSERVERS
+from ..paper import EXAMPLES, paper_example
 from .plotting import Labels
-from .result import Result
-from .simulate import Settings, run
+from ..result import Result
+from ..simulate import Settings, run
 
 LABELS = {
     1: Labels(eta="$g(x_1,t)$"),

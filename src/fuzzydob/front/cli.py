@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import argparse
 import sys
-from . import __version__
+from .._version import __version__
 
 EXIT_USAGE = 2
 EXIT_FAILED_RUN = 3
@@ -38,9 +38,9 @@ def _positive_float(name: str):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from .fuzzy import RULE_BASES
-    from .observers import OBSERVERS
-    from .paper import KDOT
+    from ..system.fuzzy import RULE_BASES
+    from ..system.dob.observers import OBSERVERS
+    from ..paper import KDOT
 
     p = _Parser(prog="fuzzydob", description="Disturbance-observer-based adaptive fuzzy control (Lv, Baldi, Liu 2019).")
     p.add_argument("--version", action="version", version=f"fuzzydob {__version__}")
@@ -81,10 +81,11 @@ def _simulation_flags(args) -> dict:
 
 
 def _cmd_run(args) -> int:
-    from . import config, paper
+    from .. import paper
+    from ..io import config
     from .plotting import Labels
     from .report import LABELS, write_run
-    from .simulate import run
+    from ..simulate import run
 
     try:
         if args.config:
@@ -118,7 +119,7 @@ def _cmd_run(args) -> int:
 
 def _cmd_reproduce(args) -> int:
     from .report import reproduce
-    from .simulate import Settings
+    from ..simulate import Settings
 
     if args.jobs is not None and args.jobs < 1:
         raise UsageError(f"argument --jobs: must be >= 1, got {args.jobs}")
@@ -139,7 +140,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "run":
             return _cmd_run(args)
         if args.command == "example":
-            from .paper import experiment_file
+            from ..paper import experiment_file
 
             sys.stdout.write(experiment_file(args.number).read_text())
             return 0

@@ -255,20 +255,20 @@ _SHARED = ("eta_dot", "D", "phi", "phi_dot")  # the same for every integral dist
 
 #: Kernels for a disturbance without internal states and with one regime.
 STATELESS = {
-    "dist_eta_dot": "fuzzydob.disturbances:_no_eta_dot",
-    "dist_branch": "fuzzydob.disturbances:_one_branch",
+    "dist_eta_dot": "fuzzydob.system.disturbances:_no_eta_dot",
+    "dist_branch": "fuzzydob.system.disturbances:_one_branch",
 }
-ZERO_PHI_DOT = "fuzzydob.disturbances:_zero_phi_dot"
+ZERO_PHI_DOT = "fuzzydob.system.disturbances:_zero_phi_dot"
 
 
 def _kernel_names(prefix: str) -> dict[str, str]:
     if prefix == "sinusoid":
         return {
             **STATELESS,
-            **{f"dist_{r}": f"fuzzydob.disturbances:_sinusoid_{r}" for r in ("d", "D", "phi")},
+            **{f"dist_{r}": f"fuzzydob.system.disturbances:_sinusoid_{r}" for r in ("d", "D", "phi")},
             "dist_phi_dot": ZERO_PHI_DOT,
         }
-    return {f"dist_{r}": f"fuzzydob.disturbances:_{'integral' if r in _SHARED else prefix}_{r}" for r in _ROLES}
+    return {f"dist_{r}": f"fuzzydob.system.disturbances:_{'integral' if r in _SHARED else prefix}_{r}" for r in _ROLES}
 
 
 # --- compiled kernels ----------------------------------------------------------------------

@@ -53,7 +53,7 @@ class SinusoidReference:
         return out
 
     def kernels(self) -> dict[str, str]:
-        return {"reference": "fuzzydob.references:_sinusoids"}
+        return {"reference": "fuzzydob.system.references:_sinusoids"}
 
     def params(self) -> np.ndarray:
         return np.array([self.offset, *self.amplitudes, *self.omegas, *self.phases])

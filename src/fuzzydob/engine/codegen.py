@@ -30,7 +30,7 @@ from types import ModuleType
 import numba
 import numpy as np
 
-from . import __version__
+from .._version import __version__
 
 ROLES = (
     "plant_f",
@@ -73,7 +73,7 @@ def structure(loop) -> dict[str, str]:
 
 @functools.cache
 def _template() -> str:
-    return resources.files("fuzzydob").joinpath("_loop_template.py").read_text()
+    return resources.files("fuzzydob").joinpath("engine", "_rhs_template.py").read_text()
 
 
 def _source(names: dict[str, str], dims: tuple[int, int, int, int], measured: bool) -> str:

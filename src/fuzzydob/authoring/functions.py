@@ -24,7 +24,7 @@ import numba
 import numpy as np
 from numba import types as nbt
 
-from .disturbances import STATELESS, ZERO_PHI_DOT
+from ..system.disturbances import STATELESS, ZERO_PHI_DOT
 
 _X = nbt.float64[::1]
 
@@ -52,7 +52,7 @@ def _importable(fn) -> tuple[str, str] | None:
 def _wrapper_module(functions: dict[str, tuple[Callable, str]]) -> str:
     """A module of kernels ``name(args) -> fn(call args)``; ``functions`` maps a kernel name to
     (user function, "signature -> call")."""
-    from . import _compile
+    from ..engine import codegen as _compile
 
     head, body, key = ["import math", "", "from numba import njit", ""], [], hashlib.sha256()
     for name, (fn, sig) in functions.items():

@@ -1,0 +1,1 @@
+"""Solvers that integrate a generated right-hand side."""
