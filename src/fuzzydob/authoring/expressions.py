@@ -333,6 +333,10 @@ class ExpressionDisturbance(_Picklable):
                 return i
         return len(self._num["conds"]) - 1
 
+    def thresholds(self) -> tuple[float, ...]:
+        """None drawn: an expression's regimes are conditions, not levels of one state."""
+        return ()
+
     def d(self, x, t, eta) -> float:
         return float(self._num["ds"][self.branch(x, t, eta)](*self._args(x, t, eta)))
 

@@ -158,6 +158,9 @@ class FunctionDisturbance:
     def branch(self, x, t, eta) -> int:
         return 0
 
+    def thresholds(self) -> tuple[float, ...]:
+        return ()
+
     def kernels(self) -> dict[str, str]:
         module = _wrapper_module({
             "dist_d": (self.d_fn, "x, t, eta, dp -> x, t"),

@@ -136,6 +136,10 @@ class JumpDisturbance(_IntegralDisturbance):
     def branch(self, x, t, eta) -> int:
         return 0 if eta[0] < self.threshold else 1
 
+    def thresholds(self) -> tuple[float, ...]:
+        """The values of ``eta`` where the regime changes (drawn in the integral-state panel)."""
+        return (self.threshold,)
+
     def d(self, x, t, eta) -> float:
         """The compounded disturbance ``d(x, t)``."""
         term = self.below if eta[0] < self.threshold else self.above
@@ -175,6 +179,10 @@ class DeadZoneDisturbance(_IntegralDisturbance):
             raise ValueError("disturbance: m, a0, b0 and eta0 must be finite")
         if -self.a0 >= self.b0:
             raise ValueError(f"disturbance: the dead zone needs -a0 < b0, got a0={self.a0}, b0={self.b0}")
+
+    def thresholds(self) -> tuple[float, ...]:
+        """The values of ``eta`` where the regime changes: ``b0`` and ``-a0``."""
+        return (self.b0, -self.a0)
 
     def branch(self, x, t, eta) -> int:
         if eta[0] >= self.b0:
@@ -239,6 +247,9 @@ class SinusoidalDisturbance:
 
     def branch(self, x, t, eta) -> int:
         return 0
+
+    def thresholds(self) -> tuple[float, ...]:
+        return ()
 
     def kernels(self) -> dict[str, str]:
         return _kernel_names("sinusoid")
