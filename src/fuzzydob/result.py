@@ -6,9 +6,13 @@ import csv
 import enum
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:
+    import pandas
+    from matplotlib.figure import Figure
 
 
 class Status(enum.Enum):
@@ -30,6 +34,7 @@ class Result:
     ``result["e1"]`` (or any name in :attr:`names`) is a column; ``result.t`` the times.
     ``y`` is an alias of ``x1``.  A run that stopped early keeps what it recorded, and
     :attr:`status`, :attr:`message` and :attr:`t_end` say where and why.
+    :meth:`to_csv` writes the run, :meth:`to_pandas` tabulates it and :meth:`plot` draws it.
     """
 
     t: np.ndarray
@@ -77,3 +82,52 @@ class Result:
             w = csv.writer(fh)
             w.writerow(cols)
             w.writerows([[repr(float(v)) for v in row] for row in table])
+
+    def to_pandas(self) -> pandas.DataFrame:
+        """The columns of ``trajectory.csv`` as a data frame, one row per record time.
+
+        Returns
+        -------
+        pandas.DataFrame
+            Columns :meth:`csv_columns`, in that order.  As in python-control's
+            ``TimeResponseData.to_pandas``, the time is a column (named ``t`` here, as in
+            ``trajectory.csv``) and the index is the default ``RangeIndex``.
+
+        Raises
+        ------
+        ImportError
+            If pandas, which fuzzydob does not depend on, is not installed.
+        """
+        try:
+            import pandas
+        except ImportError as err:
+            raise ImportError("Result.to_pandas needs pandas: pip install pandas") from err
+        return pandas.DataFrame({c: self.t if c == "t" else self[c] for c in self.csv_columns()})
+
+    def plot(self, kind: str = "summary", title: str | None = None, **kw) -> Figure:
+        """Draw the run on a new figure.
+
+        Parameters
+        ----------
+        kind : {"summary", "outputs"}
+            ``"summary"``: the one-page summary that ``fuzzydob run`` saves
+            (:func:`~fuzzydob.front.plotting.figure_run`); ``"outputs"``: the output against the
+            reference, and ``|e_1|`` (:func:`~fuzzydob.front.plotting.figure_outputs`).
+        title : str, optional
+            The figure's title; by default the observer's name.
+        **kw
+            Passed on to the figure function: ``labels``, a :class:`~fuzzydob.front.plotting.Labels`.
+
+        Returns
+        -------
+        matplotlib.figure.Figure
+            A figure outside pyplot: write it with ``savefig`` or :func:`~fuzzydob.front.plotting.save`.
+        """
+        from .front import plotting  # here, so that importing fuzzydob does not import matplotlib
+
+        title = f"{self.loop.observer.kind} observer" if title is None else title
+        if kind == "summary":
+            return plotting.figure_run(self, title, **kw)
+        if kind == "outputs":
+            return plotting.figure_outputs({self.loop.observer.kind: self}, title, **kw)
+        raise ValueError(f"kind: must be 'summary' or 'outputs', got {kind!r}")

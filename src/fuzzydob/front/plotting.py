@@ -2,6 +2,10 @@
 
 Panel functions draw into a given axes; figure functions compose them into the counterparts of
 the paper's Figs. 2-5 and a one-page summary of a run.  :func:`save` writes PNG and PDF.
+
+Importing this module leaves matplotlib's backend and ``rcParams`` alone: figures are
+:class:`~matplotlib.figure.Figure` objects (no pyplot, no backend) and the house style
+:data:`STYLE` applies only while a figure function builds a figure and :func:`save` writes it.
 """
 
 from __future__ import annotations
@@ -10,13 +14,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import matplotlib
+import numpy as np
+from matplotlib.figure import Figure
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
-
-from ..result import Result  # noqa: E402
+from ..result import Result
 
 OBSERVER_STYLE = {
     "state-gain": ("tab:blue", "-", "state-gain observer (Sec. III)"),
@@ -25,19 +26,18 @@ OBSERVER_STYLE = {
     "none": ("tab:red", ":", "no observer"),
 }
 
-plt.rcParams.update(
-    {
-        "figure.dpi": 110,
-        "savefig.dpi": 150,
-        "axes.grid": True,
-        "grid.alpha": 0.3,
-        "axes.spines.top": False,
-        "axes.spines.right": False,
-        "legend.fontsize": 8,
-        "legend.framealpha": 0.85,
-        "font.size": 9,
-    }
-)
+#: The house style: ``rcParams`` in force while a figure function builds and :func:`save` writes.
+STYLE = {
+    "figure.dpi": 110,
+    "savefig.dpi": 150,
+    "axes.grid": True,
+    "grid.alpha": 0.3,
+    "axes.spines.top": False,
+    "axes.spines.right": False,
+    "legend.fontsize": 8,
+    "legend.framealpha": 0.85,
+    "font.size": 9,
+}
 
 
 @dataclass(frozen=True)
@@ -181,8 +181,7 @@ def plot_integral_state(ax, result: Result, labels: Labels = Labels()) -> None:
         ax.text(0.01, 0.97, f"{result.switch_events} regime switches", transform=ax.transAxes, va="top", fontsize=7, color="0.3")
         return
     ax.plot(result.t, result[names[0]], color="tab:cyan", lw=1.3, label=labels.eta or names[0])
-    dist = result.loop.disturbance
-    levels = [sign * getattr(dist, attr) for attr, sign in (("threshold", 1), ("b0", 1), ("a0", -1)) if hasattr(dist, attr)]
+    levels = result.loop.disturbance.thresholds()
     for level in levels:
         ax.axhline(level, color="0.4", lw=0.8, ls=":")
     if levels and len(result.t):  # keep the thresholds in view: whether they are reached matters
@@ -220,118 +219,129 @@ def plot_error_phase_3d(ax, result: Result) -> None:
 
 def figure_outputs(results: dict[str, Result], title: str, labels: Labels = Labels()) -> Figure:
     """Counterpart of Fig. 2 (Example 1) and Fig. 4(a) (Example 2), with every observer."""
-    fig, (ax, axe) = plt.subplots(2, 1, figsize=(8, 6), sharex=True, height_ratios=[2, 1], layout="constrained")
-    plot_outputs(ax, results, labels)
-    ax.set_xlabel("")
-    for name, r in results.items():
-        axe.plot(r.t, np.abs(r["e1"]), label=_label(r, name), **_style(r))
-    axe.set_yscale("log")
-    axe.set_xlabel("time [s]")
-    axe.set_ylabel(r"$|e_1|$ (log)")
-    fig.suptitle(title)
+    with matplotlib.rc_context(STYLE):
+        fig = Figure(figsize=(8, 6), layout="constrained")
+        ax, axe = fig.subplots(2, 1, sharex=True, height_ratios=[2, 1])
+        plot_outputs(ax, results, labels)
+        ax.set_xlabel("")
+        for name, r in results.items():
+            axe.plot(r.t, np.abs(r["e1"]), label=_label(r, name), **_style(r))
+        axe.set_yscale("log")
+        axe.set_xlabel("time [s]")
+        axe.set_ylabel(r"$|e_1|$ (log)")
+        fig.suptitle(title)
     return fig
 
 
 def figure_run(result: Result, title: str, labels: Labels = Labels()) -> Figure:
     """One-page summary of one run: output, errors, control, observer, weights, integral state."""
-    # a fixed layout: solving the constrained one took a third of `fuzzydob run`
-    fig, axes = plt.subplots(3, 2, figsize=(11, 9), sharex=True)
-    fig.subplots_adjust(left=0.08, right=0.98, bottom=0.06, top=0.94, wspace=0.22, hspace=0.12)
-    plot_outputs(axes[0, 0], {result.loop.observer.kind: result}, labels)
-    plot_errors(axes[0, 1], result, labels)
-    plot_control(axes[1, 0], result, labels)
-    plot_observer(axes[1, 1], result)
-    plot_weight_norm(axes[2, 0], result)
-    plot_integral_state(axes[2, 1], result, labels)
-    for ax in axes[:2].ravel():
-        ax.set_xlabel("")
-    fig.suptitle(f"{title}: {result.message}")
+    with matplotlib.rc_context(STYLE):
+        # a fixed layout: solving the constrained one took a third of `fuzzydob run`
+        fig = Figure(figsize=(11, 9))
+        axes = fig.subplots(3, 2, sharex=True)
+        fig.subplots_adjust(left=0.08, right=0.98, bottom=0.06, top=0.94, wspace=0.22, hspace=0.12)
+        plot_outputs(axes[0, 0], {result.loop.observer.kind: result}, labels)
+        plot_errors(axes[0, 1], result, labels)
+        plot_control(axes[1, 0], result, labels)
+        plot_observer(axes[1, 1], result)
+        plot_weight_norm(axes[2, 0], result)
+        plot_integral_state(axes[2, 1], result, labels)
+        for ax in axes[:2].ravel():
+            ax.set_xlabel("")
+        fig.suptitle(f"{title}: {result.message}")
     return fig
 
 
 def figure_fig3(result: Result, title: str, labels: Labels = Labels()) -> Figure:
     """Counterpart of Fig. 3: (a) errors, (b) control, (c) ``zeta_hat``, ``D_hat``, (d) ``||W_hat||``, ``g``."""
-    fig, axes = plt.subplots(2, 2, figsize=(11, 7), layout="constrained")
-    plot_errors(axes[0, 0], result, labels)
-    plot_control(axes[0, 1], result, labels)
-    plot_observer(axes[1, 0], result)
-    ax = axes[1, 1]
-    plot_weight_norm(ax, result)
-    twin = ax.twinx()
-    twin.spines["right"].set_visible(True)
-    twin.grid(False)
-    name = result.loop.disturbance.state_names[0]
-    twin.plot(result.t, result[name], color="tab:cyan", lw=1.2, ls="--")
-    twin.set_ylabel(f"{labels.eta or name} (dashed)")
-    for tag, a in zip("abcd", axes.ravel()):
-        a.set_title(f"({tag})", loc="left", fontsize=9)
-    fig.suptitle(title)
+    with matplotlib.rc_context(STYLE):
+        fig = Figure(figsize=(11, 7), layout="constrained")
+        axes = fig.subplots(2, 2)
+        plot_errors(axes[0, 0], result, labels)
+        plot_control(axes[0, 1], result, labels)
+        plot_observer(axes[1, 0], result)
+        ax = axes[1, 1]
+        plot_weight_norm(ax, result)
+        twin = ax.twinx()
+        twin.spines["right"].set_visible(True)
+        twin.grid(False)
+        name = result.loop.disturbance.state_names[0]
+        twin.plot(result.t, result[name], color="tab:cyan", lw=1.2, ls="--")
+        twin.set_ylabel(f"{labels.eta or name} (dashed)")
+        for tag, a in zip("abcd", axes.ravel()):
+            a.set_title(f"({tag})", loc="left", fontsize=9)
+        fig.suptitle(title)
     return fig
 
 
 def figure_fig4(results: dict[str, Result], main: str, title: str, labels: Labels = Labels()) -> Figure:
     """Counterpart of Fig. 4: (a) pitch of every observer, (b) ``u``, (c) ``e_1``, (d) ``theta``-``q``."""
     r = results[main]
-    fig, axes = plt.subplots(2, 2, figsize=(11, 7), layout="constrained")
-    plot_outputs(axes[0, 0], results, labels)
-    plot_control(axes[0, 1], r, labels)
-    ax = axes[1, 0]
-    ax.plot(r.t, r["e1"], color="tab:blue", lw=1.1)
-    _robust_ylim(ax, [r["e1"]], r.t)
-    ax.set_xlabel("time [s]")
-    ax.set_ylabel(f"tracking error {labels.error(0)}")
-    plot_phase(axes[1, 1], r, labels)
-    for tag, a in zip("abcd", axes.ravel()):
-        a.set_title(f"({tag})", loc="left", fontsize=9)
-    fig.suptitle(title)
+    with matplotlib.rc_context(STYLE):
+        fig = Figure(figsize=(11, 7), layout="constrained")
+        axes = fig.subplots(2, 2)
+        plot_outputs(axes[0, 0], results, labels)
+        plot_control(axes[0, 1], r, labels)
+        ax = axes[1, 0]
+        ax.plot(r.t, r["e1"], color="tab:blue", lw=1.1)
+        _robust_ylim(ax, [r["e1"]], r.t)
+        ax.set_xlabel("time [s]")
+        ax.set_ylabel(f"tracking error {labels.error(0)}")
+        plot_phase(axes[1, 1], r, labels)
+        for tag, a in zip("abcd", axes.ravel()):
+            a.set_title(f"({tag})", loc="left", fontsize=9)
+        fig.suptitle(title)
     return fig
 
 
 def figure_fig5(result: Result, title: str, labels: Labels = Labels()) -> Figure:
     """Counterpart of Fig. 5: (a) ``e_1, e_2, e_f``, (b) ``zeta_hat``, ``D_hat``, (c) ``||W_hat||``, (d) ``mu``."""
-    fig = plt.figure(figsize=(11, 7), layout="constrained")
-    ax3 = fig.add_subplot(2, 2, 1, projection="3d")
-    plot_error_phase_3d(ax3, result)
-    axes = [ax3, fig.add_subplot(2, 2, 2), fig.add_subplot(2, 2, 3), fig.add_subplot(2, 2, 4)]
-    plot_observer(axes[1], result)
-    plot_weight_norm(axes[2], result)
-    plot_integral_state(axes[3], result, labels)
-    for tag, a in zip("abcd", axes):
-        a.set_title(f"({tag})", loc="left", fontsize=9)
-    fig.suptitle(title)
+    with matplotlib.rc_context(STYLE):
+        fig = Figure(figsize=(11, 7), layout="constrained")
+        ax3 = fig.add_subplot(2, 2, 1, projection="3d")
+        plot_error_phase_3d(ax3, result)
+        axes = [ax3, fig.add_subplot(2, 2, 2), fig.add_subplot(2, 2, 3), fig.add_subplot(2, 2, 4)]
+        plot_observer(axes[1], result)
+        plot_weight_norm(axes[2], result)
+        plot_integral_state(axes[3], result, labels)
+        for tag, a in zip("abcd", axes):
+            a.set_title(f"({tag})", loc="left", fontsize=9)
+        fig.suptitle(title)
     return fig
 
 
 def figure_kdot(pairs: dict[int, tuple[Result, Result]], title: str) -> Figure:
     """Exact ``k_dot`` against its sliding-mode estimate: per example, ``k_dot`` and ``|e_1|``."""
-    fig, axes = plt.subplots(2, len(pairs), figsize=(5.5 * len(pairs), 6.5), squeeze=False, layout="constrained")
-    for col, (ex, (exact, est)) in enumerate(sorted(pairs.items())):
-        ax = axes[0, col]
-        ax.plot(exact.t, exact["k_dot"], color="k", lw=2.0, alpha=0.35, label=r"exact $\dot k$ (chain rule)")
-        ax.plot(est.t, est["k_dot"], color="tab:red", lw=0.9, label=r"differentiator estimate")
-        _robust_ylim(ax, [exact["k_dot"]], exact.t, skip=1.0)
-        ax.set_title(f"Example {ex}", fontsize=10)
-        ax.set_xlabel("time [s]")
-        ax.set_ylabel(r"$\dot k$ [1/s$^2$]" if ex == 2 else r"$\dot k$")
-        ax.legend(loc="upper right")
-        ax = axes[1, col]
-        ax.plot(exact.t, np.abs(exact["e1"]), color="tab:blue", lw=1.1, label="exact $\\dot k$")
-        ax.plot(est.t, np.abs(est["e1"]), color="tab:red", lw=0.9, ls="--", label="estimated $\\dot k$")
-        ax.set_yscale("log")
-        ax.set_xlabel("time [s]")
-        ax.set_ylabel(r"$|e_1|$ (log)")
-        ax.legend(loc="upper right")
-    fig.suptitle(title)
+    with matplotlib.rc_context(STYLE):
+        fig = Figure(figsize=(5.5 * len(pairs), 6.5), layout="constrained")
+        axes = fig.subplots(2, len(pairs), squeeze=False)
+        for col, (ex, (exact, est)) in enumerate(sorted(pairs.items())):
+            ax = axes[0, col]
+            ax.plot(exact.t, exact["k_dot"], color="k", lw=2.0, alpha=0.35, label=r"exact $\dot k$ (chain rule)")
+            ax.plot(est.t, est["k_dot"], color="tab:red", lw=0.9, label=r"differentiator estimate")
+            _robust_ylim(ax, [exact["k_dot"]], exact.t, skip=1.0)
+            ax.set_title(f"Example {ex}", fontsize=10)
+            ax.set_xlabel("time [s]")
+            ax.set_ylabel(r"$\dot k$ [1/s$^2$]" if ex == 2 else r"$\dot k$")
+            ax.legend(loc="upper right")
+            ax = axes[1, col]
+            ax.plot(exact.t, np.abs(exact["e1"]), color="tab:blue", lw=1.1, label="exact $\\dot k$")
+            ax.plot(est.t, np.abs(est["e1"]), color="tab:red", lw=0.9, ls="--", label="estimated $\\dot k$")
+            ax.set_yscale("log")
+            ax.set_xlabel("time [s]")
+            ax.set_ylabel(r"$|e_1|$ (log)")
+            ax.legend(loc="upper right")
+        fig.suptitle(title)
     return fig
 
 
 def save(fig: Figure, path_stem: str | Path) -> list[Path]:
-    """Write ``<stem>.png`` and ``<stem>.pdf`` and close the figure."""
+    """Write ``<stem>.png`` and ``<stem>.pdf`` in the house style; returns their paths."""
     stem = Path(path_stem)
     stem.parent.mkdir(parents=True, exist_ok=True)
     paths = [stem.with_suffix(".png"), stem.with_suffix(".pdf")]
-    fig.savefig(paths[0])
-    fig.set_layout_engine("none")  # the layout is done: the PDF reuses it instead of solving it again
-    fig.savefig(paths[1])
-    plt.close(fig)
+    with matplotlib.rc_context(STYLE):
+        fig.savefig(paths[0])
+        fig.set_layout_engine("none")  # the layout is done: the PDF reuses it instead of solving it again
+        fig.savefig(paths[1])
     return paths
