@@ -53,8 +53,9 @@ def test_invalid_settings_are_rejected_with_the_field_name(kwargs, match):
 def test_numbers_never_trigger_a_compilation():
     a = fuzzydob.paper_example(2, observer="state-gain")
     b = fuzzydob.ClosedLoop(**{**a.__dict__, "x0": (-0.3, 0.2), "controller": fuzzydob.AdaptiveFuzzyController(c1=9.0, gamma=0.1, Gamma=7.0)})
-    module = _compile.load(a)
-    assert _compile.load(b) is module
+    module = _compile.load_solver(a, "fixed")
+    assert _compile.load_solver(b, "fixed") is module
+    assert _compile.load(b) is _compile.load(a)
     simulate(a, t_final=1.0, dt=1e-3)
     simulate(b, t_final=3.0, dt=2e-3, record_dt=0.02, method="euler")
     assert len(module.integrate.signatures) == 1
@@ -66,14 +67,14 @@ def test_a_second_process_loads_the_compiled_loop_from_the_cache(tmp_path):
         from fuzzydob.engine import codegen as _compile
         loop = fuzzydob.paper_example(2, observer="constant-gain")
         fuzzydob.simulate(loop, t_final=0.5)
-        m = _compile.load(loop).integrate
-        print(sum(m.stats.cache_hits.values()), sum(m.stats.cache_misses.values()))
+        m = _compile.load_solver(loop, "fixed").integrate
+        print(sum(m.stats.cache_hits.values()), sum(m.stats.cache_misses.values()), len(_compile.load(loop).evaluate.signatures))
     """)
     env = {**os.environ, "FUZZYDOB_CACHE_DIR": str(tmp_path)}
     first = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True).stdout.split()
     second = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True).stdout.split()
-    assert first == ["0", "1"]
-    assert second == ["1", "0"]
+    assert first == ["0", "1", "1"]  # one compiled variant of the right-hand side per structure
+    assert second == ["1", "0", "0"]
 
 
 def test_euler_and_rk4_agree_on_a_fine_step():

@@ -18,7 +18,7 @@ from .front.interop import to_nlsys
 from .io import config
 from .system.sensing.sampled import Measurement
 from .metrics import metrics
-from .system.dob.observers import OBSERVERS, ConstantGainObserver, NoObserver, SetInvarianceObserver, StateGainObserver
+from .system.dob import OBSERVERS, ConstantGainObserver, NoObserver, SetInvarianceObserver, StateGainObserver
 from .paper import Airframe, example1_disturbance, example2_disturbance, paper_example, remark2_case1, remark2_case2
 from .system.plants import Example1Plant, LinearPlant
 from .system.references import SinusoidReference

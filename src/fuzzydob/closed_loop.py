@@ -10,18 +10,32 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 
 from .system.controller import AdaptiveFuzzyController
 from .system.filtered_error import FilteredError
 from .system.fuzzy import FuzzyBasis
-from .system.sensing.sampled import Measurement
+from .layout import BLOCKS, SIGNALS, block_slices
+from .system.base import AbstractDisturbance, AbstractPlant, AbstractReference
+from .system.dob.base import AbstractDisturbanceObserver
 from .system.references import SinusoidReference
+from .system.sensing.base import AbstractSensor
 
-#: Algebraic signals computed with the state derivative, in this order (then ``e1..en``).
-SIGNALS = ("y_d", "e_f", "u", "d", "D", "d_hat", "w_norm", "k", "branch", "g", "k_dot")
+#: The interface each slot's component must implement.
+INTERFACES = {
+    "plant": AbstractPlant,
+    "disturbance": AbstractDisturbance,
+    "observer": AbstractDisturbanceObserver,
+    "controller": AdaptiveFuzzyController,
+    "filtered_error": FilteredError,
+    "reference": AbstractReference,
+    "basis": FuzzyBasis,
+}
+
+
+class SingularGain(ArithmeticError):
+    """The control gain ``|g(x)|`` fell below ``g_min``, where (8) would divide by it."""
 
 
 @dataclass(frozen=True)
@@ -31,21 +45,26 @@ class ClosedLoop:
 
     The disturbance's and the observer's initial states are their own fields (``eta0``,
     ``zeta_hat0``...).  ``W_hat0`` defaults to zero.  ``measurement`` makes the controller a
-    sampled-data one with sensor noise (default: exact continuous measurement).
+    sampled-data one with sensor noise (default: exact continuous measurement).  Derive a
+    variant with ``dataclasses.replace(loop, observer=..., x0=...)``, as for every component.
     """
 
-    plant: Any
-    disturbance: Any
-    observer: Any
+    plant: AbstractPlant
+    disturbance: AbstractDisturbance
+    observer: AbstractDisturbanceObserver
     x0: tuple[float, ...]
     controller: AdaptiveFuzzyController
     filtered_error: FilteredError
-    reference: SinusoidReference = field(default_factory=SinusoidReference)
+    reference: AbstractReference = field(default_factory=SinusoidReference)
     basis: FuzzyBasis = field(default_factory=FuzzyBasis)
     W_hat0: tuple[float, ...] | None = None
-    measurement: Measurement | None = None
+    measurement: AbstractSensor | None = None
 
     def __post_init__(self):
+        for slot, interface in {**INTERFACES, "measurement": AbstractSensor}.items():
+            value = getattr(self, slot)
+            if not isinstance(value, interface) and not (slot == "measurement" and value is None):
+                raise TypeError(f"{slot}: must be a {interface.__name__}, got {type(value).__name__}")
         x0 = tuple(float(v) for v in np.atleast_1d(self.x0))
         object.__setattr__(self, "x0", x0)
         n = self.plant.n
@@ -68,10 +87,8 @@ class ClosedLoop:
             if len(W0) != N:
                 raise ValueError(f"W_hat0: the basis has {N} rules, got {len(W0)} values")
             object.__setattr__(self, "W_hat0", W0)
-        if getattr(self.disturbance, "n", n) != n:
-            raise ValueError(f"disturbance.n: the plant has n = {n} states, got {self.disturbance.n}")
-        if n > getattr(self.reference, "max_order", n):
-            raise ValueError(f"reference: its derivatives are available up to order {self.reference.max_order}, n = {n} needs {n}")
+        self.disturbance.check(n)
+        self.reference.check(n)
         if self.measurement is not None:
             self.measurement.check(n)
         if self.observer.uses_phi and self.observer.kdot is None and self.disturbance.phi_depends_on_last_state(n):
@@ -87,13 +104,18 @@ class ClosedLoop:
         return self.plant.n
 
     @property
-    def dims(self) -> tuple[int, int, int, int]:
-        """``(n, n_eta, N, n_z)``: sizes of the four blocks of the state vector."""
-        return (self.n, self.disturbance.n_eta, self.basis.n_rules(self.n), self.observer.n_z)
+    def sizes(self) -> dict[str, int]:
+        """The size of each block of the state vector (:data:`fuzzydob.layout.BLOCKS`)."""
+        return {"x": self.n, "eta": self.disturbance.n_eta, "W_hat": self.basis.n_rules(self.n), "z": self.observer.n_z}
+
+    @property
+    def dims(self) -> tuple[int, ...]:
+        """The sizes of the blocks, in their order: ``(n, n_eta, N, n_z)``."""
+        return tuple(self.sizes[b] for b in BLOCKS)
 
     @property
     def state_names(self) -> tuple[str, ...]:
-        n, _, N, _ = self.dims
+        n, N = self.n, self.sizes["W_hat"]
         return (
             *(f"x{i + 1}" for i in range(n)),
             *self.disturbance.state_names,
@@ -106,24 +128,23 @@ class ClosedLoop:
         return (*SIGNALS, *(f"e{i + 1}" for i in range(self.n)))
 
     def split(self, s):
-        """``(x, eta, W_hat, z)`` views of a state vector."""
-        n, n_eta, N, _ = self.dims
-        return s[:n], s[n : n + n_eta], s[n + n_eta : n + n_eta + N], s[n + n_eta + N :]
+        """``(x, eta, W_hat, z)``: views of a state vector, one per block."""
+        return tuple(s[lo:hi] for lo, hi in block_slices(self.sizes).values())
 
     def initial_state(self) -> np.ndarray:
-        N = self.dims[2]
-        W0 = np.zeros(N) if self.W_hat0 is None else np.asarray(self.W_hat0)
+        W0 = np.zeros(self.sizes["W_hat"]) if self.W_hat0 is None else np.asarray(self.W_hat0)
         phi0 = self.disturbance.phi(np.asarray(self.x0)) if self.observer.kdot is not None else 0.0
         return np.concatenate([self.x0, self.disturbance.initial_state(), W0, self.observer.initial_state(phi0)])
 
     # --- plain evaluation -----------------------------------------------------------------
-    def evaluate(self, t: float, s, measured: tuple | None = None) -> tuple[np.ndarray, dict[str, float]]:
+    def evaluate(self, t: float, s, measured: tuple | None = None, g_min: float = 0.0) -> tuple[np.ndarray, dict[str, float]]:
         """State derivative and algebraic signals at ``(t, s)``, in plain numpy.
 
         Errors (3), filtered error (4), ``Y_d`` of (7), control (8), adaptation (9), the
         observer's equations and the plant (1) with the disturbance (2).  ``measured`` is
         ``(x_m, t_m, u_held)`` for a sampled-data controller: it then sees the measurement
         ``x_m`` taken at ``t_m`` and applies ``u_held`` (or computes ``u`` when it is ``None``).
+        Raises :class:`SingularGain` when ``|g(x)| < g_min``, as the compiled loop stops there.
         """
         s = np.asarray(s, dtype=float)
         n = self.n
@@ -140,6 +161,8 @@ class ClosedLoop:
         k_dot = obs.k_dot(z, dist.phi_dot(xc))
         D_hat = obs.d_hat(z, xc, e_f, phi)
         g = self.plant.g(xc)
+        if not abs(g) >= g_min:
+            raise SingularGain(f"|g(x)| = {abs(g):g} < g_min = {g_min:g} at t = {t:g}")
         u = ctrl.u(e_f, W_phi, D_hat, Y_d, g) if u_held is None else u_held
         d = dist.d(x, t, eta)
         g_plant = self.plant.g(x)
@@ -176,7 +199,8 @@ class ClosedLoop:
     def post_step(self, s_old, s_new, h: float) -> np.ndarray:
         """``s_new`` with the observer's discrete update after a step of length ``h`` applied
         (the sliding-mode differentiator; the identity for every other observer)."""
-        x_old, x_new = self.split(s_old)[0], self.split(s_new)[0]
-        z_new = self.split(s_new)[3]
-        z = self.observer.update(z_new, self.disturbance.phi(x_old), self.disturbance.phi(x_new), h)
-        return np.concatenate([s_new[: s_new.size - z.size], z])
+        x_old, (x_new, _, _, z_new) = self.split(s_old)[0], self.split(s_new)
+        out = np.array(s_new, dtype=float)
+        lo, hi = block_slices(self.sizes)["z"]
+        out[lo:hi] = self.observer.update(z_new, self.disturbance.phi(x_old), self.disturbance.phi(x_new), h)
+        return out

@@ -21,7 +21,7 @@ from .system.differentiators import LevantDifferentiator
 from .system.disturbances import DeadZoneDisturbance, JumpDisturbance, TrigTerm
 from .system.filtered_error import FilteredError
 from .system.fuzzy import FuzzyBasis
-from .system.dob.observers import OBSERVERS, ConstantGainObserver, NoObserver, SetInvarianceObserver, StateGainObserver
+from .system.dob import OBSERVERS, ConstantGainObserver, NoObserver, SetInvarianceObserver, StateGainObserver
 from .system.plants import Example1Plant, LinearPlant
 from .system.references import SinusoidReference
 

@@ -8,11 +8,12 @@ from typing import ClassVar
 
 import numpy as np
 
-from .engine import codegen as _compile
+from . import layout
+from .engine.solvers import fixed
 from .closed_loop import ClosedLoop
 from .result import Result, Status
 
-METHODS = {"rk4": 0, "euler": 1}
+METHODS = tuple(fixed.METHODS)
 
 
 @dataclass(frozen=True)
@@ -94,30 +95,15 @@ def simulate(loop: ClosedLoop, t_final: float = 30.0, dt: float = 1e-3, **settin
 
 def run(loop: ClosedLoop, cfg: Settings) -> Result:
     """:func:`simulate` with its settings already gathered."""
-    module = _compile.load(loop)
-    s0 = loop.initial_state()
-    n_steps, every = cfg.n_steps, cfg.record_every
-    n_rows = n_steps // every + 1
+    raw = fixed.integrate(loop, cfg)
+    rec = raw.rec
+    status = Status(next(name for name, code in layout.STATUS.items() if code == raw.status))
     names = ("t", *loop.state_names, *loop.signal_names)
-    rec = np.full((n_rows, len(names)), np.nan)
-    s_fail = np.full_like(s0, np.nan)
-    work = np.zeros(module.work_shape(loop.basis.scratch_size()))
-    if loop.measurement is None:
-        sample_every, noise = 0, np.zeros((1, loop.n))
-    else:
-        sample_every = loop.measurement.steps_per_sample(cfg.dt)
-        noise = loop.measurement.noise(n_steps // sample_every + 1, loop.n)
-    status, n_rec, switches, t_fail = module.integrate(
-        s0, 0.0, cfg.dt, n_steps, every, METHODS[cfg.method], cfg.state_bound,
-        *_compile.pack(loop, cfg.g_min), rec, s_fail, work, sample_every, noise,
-    )
-    rec = rec[:n_rec]
-    status = {module.OK: Status.OK, module.DIVERGED: Status.DIVERGED, module.SINGULAR_GAIN: Status.SINGULAR_GAIN}[status]
     n = loop.n
     if status is Status.OK:
-        message, t_end, final = "completed", float(rec[-1, 0]), rec[-1, 1 : 1 + s0.size].copy()
+        message, t_end, final = "completed", float(rec[-1, 0]), rec[-1, 1 : 1 + len(loop.state_names)].copy()
     else:
-        t_end, final = float(t_fail), s_fail
+        t_end, final = raw.t_fail, raw.s_fail
         x = "[" + ", ".join(f"{v:.6g}" for v in final[:n]) + "]"
         if status is Status.DIVERGED:
             message = f"diverged at t = {t_end:.6g} s: the state left |s_i| <= {cfg.state_bound:g} or became non-finite; x = {x}"
@@ -125,5 +111,5 @@ def run(loop: ClosedLoop, cfg: Settings) -> Result:
             message = f"|g(x)| fell below g_min = {cfg.g_min:g} at t = {t_end:.6g} s, x = {x}"
     return Result(
         t=rec[:, 0].copy(), data=rec, names=names, status=status, message=message, t_end=t_end,
-        switch_events=int(switches), final_state=final, loop=loop, settings=cfg,
+        switch_events=raw.switches, final_state=final, loop=loop, settings=cfg,
     )

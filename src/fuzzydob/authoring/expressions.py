@@ -19,12 +19,15 @@ import functools
 import hashlib
 import keyword
 import math
+import types
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
 import numpy as np
 import sympy as sp
 from sympy.printing.pycode import PythonCodePrinter
+
+from ..system.base import AbstractDisturbance, AbstractPlant, AbstractReference
 
 FUNCTIONS = {
     "sin": sp.sin, "cos": sp.cos, "tan": sp.tan, "asin": sp.asin, "acos": sp.acos, "atan": sp.atan,
@@ -123,7 +126,15 @@ def _check_parameters(path: str, parameters, reserved: set[str]) -> dict[str, fl
     return out
 
 
+#: Prefix of every user name in generated code, so that no parameter or state (``math``, ``x``,
+#: ``out``, ``njit``...) can shadow a name the generated code itself uses.
+PREFIX = "v_"
+
+
 class _Printer(PythonCodePrinter):
+    def _print_Symbol(self, expr):
+        return PREFIX + expr.name
+
     def _print_DiracDelta(self, expr):  # derivative of sign(): zero almost everywhere
         return "0.0"
 
@@ -137,20 +148,17 @@ def code(expr) -> str:
 
 
 def _unpack(names: list[tuple[str, str]]) -> str:
-    return "".join(f"    {name} = {src}\n" for name, src in names)
+    """Lines binding the (prefixed) user names to the kernel's arguments."""
+    return "".join(f"    {PREFIX}{name} = {src}\n" for name, src in names)
 
 
 @functools.cache
-def _module_for(source: str) -> str:
-    from ..engine import codegen as _compile
+def _kernel_module(functions: tuple[str, ...]) -> types.ModuleType:
+    """The module of numba kernels with these sources, in the kernel cache."""
+    from ..engine import cache
 
-    key = hashlib.sha256(source.encode()).hexdigest()[:16]
-    return _compile.load_source(f"fuzzydob_expr_{key}", source).__name__
-
-
-def _kernel_module(functions: list[str]) -> str:
-    head = "import math\n\nfrom numba import njit\n\n"
-    return _module_for(head + "\n\n".join(f'@njit(cache=True, inline="always")\n{f}' for f in functions) + "\n")
+    source = "import math\n\nfrom numba import njit\n\n" + "\n\n".join(f'@njit(cache=True, inline="always")\n{f}' for f in functions) + "\n"
+    return cache.write_and_import(f"fuzzydob_expr_{hashlib.sha256(source.encode()).hexdigest()[:16]}", source)
 
 
 def _x_symbols(n: int) -> dict[str, sp.Symbol]:
@@ -174,7 +182,7 @@ def _key(name: str) -> dict:
 
 
 @dataclass(frozen=True)
-class ExpressionPlant(_Picklable):
+class ExpressionPlant(_Picklable, AbstractPlant):
     """``x_n' = f(x) + g(x) u`` with ``f`` and ``g`` written as expressions in ``x1..xn``.
 
     Example: ``ExpressionPlant(n=2, f_expr="-a*x1 - b*x2*abs(x2)", g_expr="1 + 0.5*cos(x1)",
@@ -212,21 +220,26 @@ class ExpressionPlant(_Picklable):
     def g(self, x) -> float:
         return float(self._num[1](*x, *self.parameters.values()))
 
-    def kernels(self) -> dict[str, str]:
+    @functools.cached_property
+    def _kernels(self) -> dict:
         unpack = _unpack([(f"x{i + 1}", f"x[{i}]") for i in range(self.n)] + [(p, f"pp[{j}]") for j, p in enumerate(self.parameters)])
         f, g = self._sym
-        module = _kernel_module([
+        module = _kernel_module((
             f"def plant_f(x, pp):\n{unpack}    return {code(f)}\n",
             f"def plant_g(x, pp):\n{unpack}    return {code(g)}\n",
-        ])
-        return {"plant_f": f"{module}:plant_f", "plant_g": f"{module}:plant_g"}
+        ))
+        return {"plant_f": module.plant_f, "plant_g": module.plant_g}
+
+    def kernels(self) -> dict:
+        """``f`` and ``g`` printed into numba kernels (rendered once per component)."""
+        return self._kernels
 
     def params(self) -> np.ndarray:
         return np.array(list(self.parameters.values()), dtype=float)
 
 
 @dataclass(frozen=True)
-class ExpressionDisturbance(_Picklable):
+class ExpressionDisturbance(_Picklable, AbstractDisturbance):
     """A compounded disturbance written as expressions (Assumption 1).
 
     ``states`` name its internal states (integrals such as ``g(x_1, t)``), ``rates`` give their
@@ -352,10 +365,19 @@ class ExpressionDisturbance(_Picklable):
     def phi_depends_on_last_state(self, n: int) -> bool:
         return not self._last_free
 
-    def kernels(self) -> dict[str, str]:
+    def check(self, n: int) -> None:
+        if self.n != n:
+            raise ValueError(f"disturbance.n: the plant has n = {n} states, got {self.n}")
+
+    def kernels(self) -> dict:
+        """Every role printed into numba kernels (rendered once per component)."""
+        return self._kernels
+
+    @functools.cached_property
+    def _kernels(self) -> dict:
         sym = self._sym
         unpack = _unpack(
-            [(f"x{i + 1}", f"x[{i}]") for i in range(self.n)]
+            [(f"x{i + 1}", f"x[{i}]") for i in range(self.n)] + [("t", "t")]
             + [(name, f"eta[{i}]") for i, name in enumerate(self.states)]
             + [(p, f"dp[{j}]") for j, p in enumerate(self.parameters)]
         )
@@ -363,22 +385,22 @@ class ExpressionDisturbance(_Picklable):
         rates = "".join(f"    out[{i}] = {code(r)}\n" for i, r in enumerate(sym["rates"])) or "    pass\n"
         chooser = "".join(f"    if {code(c)}:\n        return {i}.0\n" for i, c in enumerate(sym["conds"]))
         d_body = "".join(f"    if {code(c)}:\n        return {code(d)}\n" for c, d in zip(sym["conds"], sym["ds"]))
-        module = _kernel_module([
+        module = _kernel_module((
             f"def dist_eta_dot(x, t, eta, dp, out):\n{unpack}{rates}",
             f"def dist_d(x, t, eta, dp):\n{unpack}{d_body}    return {code(sym['ds'][-1])}\n",
             f"def dist_D(x, t, eta, dp):\n{unpack}    return {code(sym['D'])}\n",
             f"def dist_phi(x, dp):\n{unpack_x}    return {code(sym['phi'])}\n",
             f"def dist_phi_dot(x, dp):\n{unpack_x}    return {code(sym['phi_dot'])}\n",
             f"def dist_branch(x, t, eta, dp):\n{unpack}{chooser}    return {len(sym['conds']) - 1}.0\n",
-        ])
-        return {f"dist_{r}": f"{module}:dist_{r}" for r in ("eta_dot", "d", "D", "phi", "phi_dot", "branch")}
+        ))
+        return {f"dist_{r}": getattr(module, f"dist_{r}") for r in ("eta_dot", "d", "D", "phi", "phi_dot", "branch")}
 
     def params(self) -> np.ndarray:
         return np.array(list(self.parameters.values()), dtype=float)
 
 
 @dataclass(frozen=True)
-class ExpressionReference(_Picklable):
+class ExpressionReference(_Picklable, AbstractReference):
     """A reference ``y_d(t)`` written as an expression in ``t``; SymPy gives its derivatives
     (up to order :attr:`max_order`, so for systems with ``n <= max_order``).
 
@@ -410,11 +432,19 @@ class ExpressionReference(_Picklable):
     def derivatives(self, t: float, order: int) -> np.ndarray:
         return np.array([float(f(t, *self.parameters.values())) for f in self._num[: order + 1]])
 
-    def kernels(self) -> dict[str, str]:
-        unpack = _unpack([(p, f"rp[{j}]") for j, p in enumerate(self.parameters)])
+    def check(self, n: int) -> None:
+        if n > self.max_order:
+            raise ValueError(f"reference: its derivatives are available up to order {self.max_order}, n = {n} needs {n}")
+
+    @functools.cached_property
+    def _kernels(self) -> dict:
+        unpack = _unpack([("t", "t")] + [(p, f"rp[{j}]") for j, p in enumerate(self.parameters)])
         lines = "".join(f"    if out.size > {k}:\n        out[{k}] = {code(e)}\n" for k, e in enumerate(self._sym))
-        module = _kernel_module([f"def reference(t, rp, out):\n{unpack}{lines}"])
-        return {"reference": f"{module}:reference"}
+        return {"reference": _kernel_module((f"def reference(t, rp, out):\n{unpack}{lines}",)).reference}
+
+    def kernels(self) -> dict:
+        """``y_d`` and its derivatives printed into a numba kernel (rendered once per component)."""
+        return self._kernels
 
     def params(self) -> np.ndarray:
         return np.array(list(self.parameters.values()), dtype=float)

@@ -14,7 +14,6 @@ function typed at the prompt) works too but is compiled again in each new proces
 from __future__ import annotations
 
 import hashlib
-import inspect
 import sys
 import types
 from dataclasses import dataclass
@@ -24,6 +23,8 @@ import numba
 import numpy as np
 from numba import types as nbt
 
+from ..engine import cache
+from ..system.base import AbstractDisturbance, AbstractPlant
 from ..system.disturbances import STATELESS, ZERO_PHI_DOT
 
 _X = nbt.float64[::1]
@@ -49,25 +50,20 @@ def _importable(fn) -> tuple[str, str] | None:
     return (module, qualname) if mod is not None and getattr(mod, qualname, None) is fn else None
 
 
-def _wrapper_module(functions: dict[str, tuple[Callable, str]]) -> str:
+def _wrapper_module(functions: dict[str, tuple[Callable, str]]) -> types.ModuleType:
     """A module of kernels ``name(args) -> fn(call args)``; ``functions`` maps a kernel name to
     (user function, "signature -> call")."""
-    from ..engine import codegen as _compile
-
-    head, body, key = ["import math", "", "from numba import njit", ""], [], hashlib.sha256()
+    head, body, key = ["from numba import njit", ""], [], hashlib.sha256()
     for name, (fn, sig) in functions.items():
         if fn is None:
             continue
         where = _importable(fn)
-        try:
-            src = inspect.getsource(fn)
-        except (OSError, TypeError):
-            src = None
-        if where is None or src is None:  # a registry module that lives in this process only
+        if where is None:  # a registry module that lives in this process only
             reg = f"fuzzydob_fn_{id(fn):x}_{hashlib.sha256(repr(fn).encode()).hexdigest()[:8]}"
             sys.modules.setdefault(reg, types.ModuleType(reg)).fn = fn
             where = (reg, "fn")
-        key.update((src or repr(fn)).encode())
+        # the function's source and its whole module: a changed helper it calls is a change too
+        key.update(cache.function_fingerprint(fn).encode())
         head.append(f"from {where[0]} import {where[1]} as _user_{name}")
         head.append(f'_jit_{name} = njit(inline="always")(_user_{name})')
         args, call = sig.split(" -> ")
@@ -76,11 +72,11 @@ def _wrapper_module(functions: dict[str, tuple[Callable, str]]) -> str:
     # the users' sources make the name: a changed function is a new module, so numba's cache of
     # a loop that inlined the old one is never reused
     key.update(source.encode())
-    return _compile.load_source(f"fuzzydob_fn_{key.hexdigest()[:16]}", source).__name__
+    return cache.write_and_import(f"fuzzydob_fn_{key.hexdigest()[:16]}", source)
 
 
 @dataclass(frozen=True)
-class FunctionPlant:
+class FunctionPlant(AbstractPlant):
     """``x_n' = f(x) + g(x) u`` with ``f(x)`` and ``g(x)`` plain Python functions."""
 
     n: int
@@ -101,16 +97,16 @@ class FunctionPlant:
     def g(self, x) -> float:
         return float(self.g_fn(np.asarray(x, dtype=float)))
 
-    def kernels(self) -> dict[str, str]:
+    def kernels(self) -> dict:
         module = _wrapper_module({"plant_f": (self.f_fn, "x, pp -> x"), "plant_g": (self.g_fn, "x, pp -> x")})
-        return {"plant_f": f"{module}:plant_f", "plant_g": f"{module}:plant_g"}
+        return {"plant_f": module.plant_f, "plant_g": module.plant_g}
 
     def params(self) -> np.ndarray:
         return np.zeros(0)
 
 
 @dataclass(frozen=True)
-class FunctionDisturbance:
+class FunctionDisturbance(AbstractDisturbance):
     """``d(x, t)``, its smooth part ``D(x, t)`` (default: ``d`` itself) and the bound ``phi(x)``
     on ``|D'|`` as Python functions; ``phi_dot(x)``, the exact ``d phi / dt``, is optional (without
     it the state-gain observer needs the sliding-mode differentiator).  No internal states: for
@@ -161,16 +157,15 @@ class FunctionDisturbance:
     def thresholds(self) -> tuple[float, ...]:
         return ()
 
-    def kernels(self) -> dict[str, str]:
+    def kernels(self) -> dict:
         module = _wrapper_module({
             "dist_d": (self.d_fn, "x, t, eta, dp -> x, t"),
             "dist_D": (self.D_fn or self.d_fn, "x, t, eta, dp -> x, t"),
             "dist_phi": (self.phi_fn, "x, dp -> x"),
             "dist_phi_dot": (self.phi_dot_fn, "x, dp -> x"),
         })
-        names = {**STATELESS, **{f"dist_{r}": f"{module}:dist_{r}" for r in ("d", "D", "phi")}}
-        names["dist_phi_dot"] = f"{module}:dist_phi_dot" if self.phi_dot_fn else ZERO_PHI_DOT
-        return names
+        return {**STATELESS, "dist_d": module.dist_d, "dist_D": module.dist_D, "dist_phi": module.dist_phi,
+                "dist_phi_dot": module.dist_phi_dot if self.phi_dot_fn else ZERO_PHI_DOT}
 
     def params(self) -> np.ndarray:
         return np.zeros(0)

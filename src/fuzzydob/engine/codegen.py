@@ -1,155 +1,155 @@
-"""Turn a :class:`~fuzzydob.closed_loop.ClosedLoop` into a compiled step loop.
+"""Turn a :class:`~fuzzydob.closed_loop.ClosedLoop` into compiled modules.
 
-Each component names its numba kernels (``component.kernels()``) and packs its numbers into a
-float array (``component.params()``).  The *structure* of a loop is the set of kernels, the
-sizes of the state's blocks (``loop.dims``: the plant's order, the number of fuzzy rules...) and
-whether the controller is sampled-data (``loop.measurement``); this
-module renders ``_loop_template.py`` with their imports into a small module in the kernel cache
-directory, named by a hash of everything it depends on, and imports it.  Because the module is a
-real file, numba's ``cache=True`` stores the machine code beside it: a second process, or a
-sweep over gains, initial conditions, horizons and step sizes, loads it instead of compiling.
+Each component returns its numba kernels by role (``component.kernels()``: the function objects
+themselves, defined beside their numpy twins) and packs its numbers into a float array
+(``component.params()``).  The *structure* of a loop is its kernels, the sizes of the state's
+blocks (:data:`fuzzydob.layout.BLOCKS`) and whether the controller is sampled-data.  For each
+structure this module renders two small modules into the kernel cache (:mod:`.cache`):
 
-The cache lives in ``$FUZZYDOB_CACHE_DIR``, else ``$XDG_CACHE_HOME/fuzzydob``, else
-``~/.cache/fuzzydob``.  Deleting it is always safe.
+* the right-hand side, from ``_rhs_template.py``: the imports of the kernels, the constants of
+  :mod:`fuzzydob.layout`, and ``evaluate``, ``phi_sample``, ``discrete_update``;
+* a solver, from a template in ``solvers/``, that imports that right-hand side.
+
+Both are named by a hash of their source and of every source file of the package
+(:func:`.cache.package_fingerprint`), so that an edited kernel never runs stale machine code.
+Because they are real files, numba's ``cache=True`` stores the machine code beside them: a second
+process, or a sweep over gains, initial conditions, horizons and steps, loads it instead of
+compiling.
 """
 
 from __future__ import annotations
 
 import functools
 import hashlib
-import importlib
-import importlib.util
-import inspect
-import os
 import sys
-import tempfile
 from importlib import resources
-from pathlib import Path
 from types import ModuleType
 
-import numba
 import numpy as np
 
+from .. import layout
 from .._version import __version__
+from . import cache
 
-ROLES = (
-    "plant_f",
-    "plant_g",
-    "dist_eta_dot",
-    "dist_d",
-    "dist_D",
-    "dist_phi",
-    "dist_phi_dot",
-    "dist_branch",
-    "reference",
-    "basis",
-    "obs_gain",
-    "obs_d_hat",
-    "obs_z_dot",
-    "obs_k_dot",
-    "obs_update",
-)
-MARKER = "# @@STRUCTURE@@"
-
-def cache_dir() -> Path:
-    """Directory holding the generated loop modules and numba's cache of them."""
-    root = os.environ.get("FUZZYDOB_CACHE_DIR")
-    if not root:
-        base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-        root = os.path.join(base, "fuzzydob")
-    return Path(root)
+#: The kernels a loop needs, by role, and the slot of the loop that provides each.
+ROLES = {
+    "plant_f": "plant",
+    "plant_g": "plant",
+    "dist_eta_dot": "disturbance",
+    "dist_d": "disturbance",
+    "dist_D": "disturbance",
+    "dist_phi": "disturbance",
+    "dist_phi_dot": "disturbance",
+    "dist_branch": "disturbance",
+    "reference": "reference",
+    "basis": "basis",
+    "filtered_error": "filtered_error",
+    "control": "controller",
+    "adaptation": "controller",
+    "obs_gain": "observer",
+    "obs_d_hat": "observer",
+    "obs_z_dot": "observer",
+    "obs_k_dot": "observer",
+    "obs_update": "observer",
+}
+_SLOTS = tuple(dict.fromkeys(ROLES.values()))
 
 
-def structure(loop) -> dict[str, str]:
-    """The kernels (``"module:function"``) of each role: what compilation depends on."""
-    names: dict[str, str] = {}
-    for component in (loop.plant, loop.disturbance, loop.reference, loop.basis, loop.observer):
-        names.update(component.kernels())
-    missing = [r for r in ROLES if r not in names]
+def structure(loop) -> dict:
+    """The kernel of each role: with the block sizes, what compilation depends on."""
+    kernels: dict = {}
+    for slot in _SLOTS:
+        kernels.update(getattr(loop, slot).kernels())
+    missing = [r for r in ROLES if r not in kernels]
     if missing:
         raise ValueError(f"loop: components provide no kernel for {', '.join(missing)}")
-    return {r: names[r] for r in ROLES}
+    return {r: kernels[r] for r in ROLES}
+
+
+def _import_line(role: str, kernel) -> str:
+    fn = getattr(kernel, "py_func", None)
+    module, name = getattr(fn, "__module__", None), getattr(fn, "__name__", None)
+    if fn is None or getattr(sys.modules.get(module), name, None) is not kernel:
+        raise ValueError(f"{role}: the kernel {kernel!r} must be a numba function importable as module.name")
+    return f"from {module} import {name} as {role}"
 
 
 @functools.cache
-def _template() -> str:
-    return resources.files("fuzzydob").joinpath("engine", "_rhs_template.py").read_text()
+def _template(*parts: str) -> str:
+    return resources.files("fuzzydob.engine").joinpath(*parts).read_text()
 
 
-def _source(names: dict[str, str], dims: tuple[int, int, int, int], measured: bool) -> str:
-    lines = [f"from {names[r].split(':')[0]} import {names[r].split(':')[1]} as {r}" for r in ROLES]
-    lines.append("N_X, N_ETA, N_W, N_Z = {}, {}, {}, {}".format(*dims))
-    lines.append(f"MEASURED = {measured}")
-    return _template().replace(MARKER, "\n".join(lines))
+def _header(what: str, template: str, loop) -> str:
+    kinds = ", ".join(f"{slot}={getattr(loop, slot).kind}" for slot in _SLOTS)
+    sizes = ", ".join(f"{b}={n}" for b, n in loop.sizes.items())
+    sampled = "sampled-data" if loop.measurement is not None else "continuous"
+    return (f"# {what}, generated by fuzzydob {__version__} from fuzzydob/engine/{template}; do not edit.\n"
+            f"# Structure: {kinds}; sizes {sizes}; {sampled}.\n")
 
 
-@functools.cache
-def _fingerprint(source: str) -> str:
-    names = [line.split()[1] for line in source.splitlines() if line.startswith("from fuzzydob")]
-    h = hashlib.sha256()
-    # numba does not notice when a called kernel changes, so the kernels' sources are hashed too
-    for module in sorted(set(names)):
-        h.update(inspect.getsource(importlib.import_module(module)).encode())
-    h.update(source.encode())
-    h.update(f"{__version__} {numba.__version__} {np.__version__} {sys.version}".encode())
-    return h.hexdigest()[:16]
+def _constants(loop) -> str:
+    return "\n".join([layout.constants(loop.sizes), f"MEASURED = {loop.measurement is not None}",
+                      f"DISCRETE = {loop.observer.discrete}"])
 
 
-def _write(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
-    with os.fdopen(fd, "w") as fh:
-        fh.write(text)
-    os.replace(tmp, path)  # atomic: concurrent processes write the same text
+def _named(prefix: str, source: str) -> str:
+    h = hashlib.sha256(source.encode())
+    h.update(cache.package_fingerprint().encode())
+    return f"fuzzydob_{prefix}_{h.hexdigest()[:16]}"
 
 
-def load_source(name: str, source: str) -> ModuleType:
-    """Write ``source`` as ``<cache>/<name>.py`` (unless it is there already), import it as
-    module ``name`` and return it.  A real file lets numba cache what it compiles."""
-    module = sys.modules.get(name)
-    if module is not None:
-        return module
-    for folder in (cache_dir(), Path(tempfile.gettempdir()) / "fuzzydob"):  # the temp folder if the cache is read-only
-        path = folder / f"{name}.py"
-        try:
-            if not path.exists() or path.read_text() != source:
-                _write(path, source)
-            break
-        except OSError:
-            continue
-    spec = importlib.util.spec_from_file_location(name, path)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[name] = module
-    spec.loader.exec_module(module)
-    return module
+def _structure_key(loop) -> tuple:
+    return (tuple(structure(loop).values()), tuple(loop.sizes.items()), loop.measurement is not None)
+
+
+_LOADED: dict[tuple, ModuleType] = {}  # per process: (structure, what) -> module
 
 
 def load(loop) -> ModuleType:
-    """The compiled module (``evaluate``, ``integrate``) for ``loop``'s structure."""
-    source = _source(structure(loop), loop.dims, loop.measurement is not None)
-    return load_source(f"fuzzydob_loop_{_fingerprint(source)}", source)
+    """The compiled right-hand side (``evaluate``, ``phi_sample``, ``discrete_update``) of ``loop``."""
+    key = (_structure_key(loop), "rhs")
+    if key not in _LOADED:
+        imports = "\n".join(_import_line(r, k) for r, k in structure(loop).items())
+        body = _template("_rhs_template.py").replace("# @@UNPACK@@", layout.unpack_params())
+        source = _header("The right-hand side of a closed loop", "_rhs_template.py", loop) + body.replace(
+            "# @@STRUCTURE@@", f"{imports}\n\n{_constants(loop)}")
+        _LOADED[key] = cache.write_and_import(_named("rhs", source), source)
+    return _LOADED[key]
 
 
-def pack(loop, g_min: float) -> tuple:
-    """The run-time data of ``loop``: ``(pp, dp, rp, bp, cp, Gm, op)``."""
-    ctrl = loop.controller
-    G = ctrl.Gamma_matrix
-    Gamma_s = 0.0 if G is not None else ctrl.Gamma
-    cp = np.array([ctrl.c1, ctrl.gamma, Gamma_s, g_min, *loop.filtered_error.lambdas])
-    Gm = np.zeros((0, 0)) if G is None else np.ascontiguousarray(G, dtype=float)
-    return (
-        loop.plant.params().astype(float),
-        loop.disturbance.params().astype(float),
-        loop.reference.params().astype(float),
-        loop.basis.params().astype(float),
-        cp,
-        Gm,
-        loop.observer.params().astype(float),
-    )
+def load_solver(loop, family: str) -> ModuleType:
+    """The compiled solver of ``family`` (its template: ``solvers/_<family>_template.py``) for
+    ``loop``'s structure; it imports the structure's right-hand side."""
+    key = (_structure_key(loop), family)
+    if key not in _LOADED:
+        template = f"_{family}_template.py"
+        line = f"from {load(loop).__name__} import discrete_update, evaluate, phi_sample\n\n{_constants(loop)}"
+        source = _header(f"The {family} solver of a closed loop", f"solvers/{template}", loop) + _template(
+            "solvers", template).replace("# @@RHS@@", line)
+        _LOADED[key] = cache.write_and_import(_named(family, source), source)
+    return _LOADED[key]
+
+
+def pack(loop) -> tuple:
+    """The run-time data of ``loop``: one float array per entry of :data:`fuzzydob.layout.PARAMS`."""
+    arrays = {
+        "plant": loop.plant.params(),
+        "disturbance": loop.disturbance.params(),
+        "reference": loop.reference.params(),
+        "basis": loop.basis.params(),
+        "controller": loop.controller.params(),
+        "Gamma": loop.controller.Gamma_param(),
+        "filtered_error": loop.filtered_error.params(),
+        "observer": loop.observer.params(),
+    }
+    return tuple(np.ascontiguousarray(arrays[slot], dtype=float) for slot, _ in layout.PARAMS)
 
 
 def evaluate(loop, t: float, s, g_min: float = 0.0, measured: tuple | None = None) -> tuple[int, np.ndarray, np.ndarray]:
-    """One compiled evaluation: ``(status, s', signals)``; the twin of ``ClosedLoop.evaluate``."""
+    """One compiled evaluation: ``(status, s', signals)``; the twin of ``ClosedLoop.evaluate``.
+
+    ``measured = (x_m, t_m, u_held)`` as in :meth:`ClosedLoop.evaluate` (sampled-data loops only).
+    """
     if measured is not None and loop.measurement is None:
         raise ValueError("measured: this loop has no measurement, so its compiled form sees the true state only")
     module = load(loop)
@@ -157,11 +157,11 @@ def evaluate(loop, t: float, s, g_min: float = 0.0, measured: tuple | None = Non
     n = loop.n
     ds = np.empty_like(s)
     sig = np.empty(module.N_SIG + n)
-    work = np.zeros(module.work_shape(loop.basis.scratch_size()))
+    wk = np.zeros(module.wk_size(loop.basis.scratch_size()))
     if measured is None:
-        meas, xm, tc, u_held = 0, np.zeros(n), 0.0, 0.0
+        sees, xm, tc, u_held = layout.SEES["true-state"], np.zeros(n), 0.0, 0.0
     else:
         xm, tc, u_held = np.ascontiguousarray(measured[0], dtype=float), float(measured[1]), measured[2]
-        meas, u_held = (1, 0.0) if u_held is None else (2, float(u_held))
-    status = module.evaluate(float(t), s, *pack(loop, g_min), work[7], ds, sig, True, xm, tc, meas, u_held)
+        sees, u_held = (layout.SEES["new-sample"], 0.0) if u_held is None else (layout.SEES["held-sample"], float(u_held))
+    status = module.evaluate(float(t), s, pack(loop), wk, ds, sig, True, xm, tc, sees, u_held, float(g_min))
     return int(status), ds, sig

@@ -39,7 +39,7 @@ def _positive_float(name: str):
 
 def build_parser() -> argparse.ArgumentParser:
     from ..system.fuzzy import RULE_BASES
-    from ..system.dob.observers import OBSERVERS
+    from ..system.dob import OBSERVERS
     from ..paper import KDOT
 
     p = _Parser(prog="fuzzydob", description="Disturbance-observer-based adaptive fuzzy control (Lv, Baldi, Liu 2019).")

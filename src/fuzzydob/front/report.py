@@ -22,7 +22,7 @@ from ..io import config
 from . import plotting
 from ..closed_loop import ClosedLoop
 from ..metrics import metrics
-from ..system.dob.observers import OBSERVERS
+from ..system.dob import OBSERVERS
 from ..paper import EXAMPLES, paper_example
 from .plotting import Labels
 from ..result import Result

@@ -34,7 +34,7 @@ from ..authoring.functions import FunctionDisturbance, FunctionPlant
 from ..system.filtered_error import FilteredError
 from ..system.fuzzy import FuzzyBasis
 from ..system.sensing.sampled import Measurement
-from ..system.dob.observers import OBSERVERS
+from ..system.dob import OBSERVERS
 from ..system.plants import PLANTS
 from ..system.references import SinusoidReference
 from ..simulate import Settings

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 from typing import ClassVar
 
 import numpy as np
+from numba import njit
 
 
 def _as_gamma(value) -> float | tuple[tuple[float, ...], ...]:
@@ -68,3 +69,40 @@ class AdaptiveFuzzyController:
         r = e_f * np.asarray(phi) - self.gamma * np.asarray(W_hat)
         G = self.Gamma_matrix
         return self.Gamma * r if G is None else G @ r
+
+    # --- compiled form -------------------------------------------------------------------
+    def kernels(self) -> dict:
+        """(8), and (9) for a scalar or a matrix ``Gamma`` (two structures)."""
+        return {"control": _control_u, "adaptation": _adaptation_scalar if self.Gamma_matrix is None else _adaptation_matrix}
+
+    def params(self) -> np.ndarray:
+        """``cp = [c1, gamma, Gamma]`` (``Gamma`` 0 when it is a matrix, passed as :meth:`Gamma_param`)."""
+        return np.array([self.c1, self.gamma, 0.0 if self.Gamma_matrix is not None else self.Gamma])
+
+    def Gamma_param(self) -> np.ndarray:
+        """The matrix ``Gamma`` as a C-contiguous array, or ``0 x 0`` when it is a scalar."""
+        G = self.Gamma_matrix
+        return np.zeros((0, 0)) if G is None else np.ascontiguousarray(G, dtype=float)
+
+
+@njit(cache=True, inline="always")
+def _control_u(e_f, W_phi, D_hat, Y_d, g, cp):
+    """Control law (8) compiled: ``u = (-c1 e_f - W_hat^T varphi - D_hat - Y_d) / g``."""
+    return (-cp[0] * e_f - W_phi - D_hat - Y_d) / g
+
+
+@njit(cache=True, inline="always")
+def _adaptation_scalar(e_f, ph, W, cp, Gm, out):
+    """Adaptation law (9) compiled, ``Gamma = Gamma I``: ``W_hat' = Gamma (e_f varphi - gamma W_hat)``."""
+    for j in range(out.size):
+        out[j] = cp[2] * (e_f * ph[j] - cp[1] * W[j])
+
+
+@njit(cache=True, inline="always")
+def _adaptation_matrix(e_f, ph, W, cp, Gm, out):
+    """Adaptation law (9) compiled, ``Gamma`` a matrix: ``W_hat' = Gamma (e_f varphi - gamma W_hat)``."""
+    for j in range(out.size):
+        acc = 0.0
+        for l in range(out.size):
+            acc += Gm[j, l] * (e_f * ph[l] - cp[1] * W[l])
+        out[j] = acc

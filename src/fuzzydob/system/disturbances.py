@@ -20,6 +20,8 @@ from typing import ClassVar
 import numpy as np
 from numba import njit
 
+from .base import AbstractDisturbance
+
 
 @dataclass(frozen=True)
 class TrigTerm:
@@ -70,7 +72,7 @@ def _check_integrand(coeffs) -> tuple[float, ...]:
     return coeffs
 
 
-class _IntegralDisturbance:
+class _IntegralDisturbance(AbstractDisturbance):
     """Shared evaluation of the disturbances driven by ``eta' = P(x_1)`` and ``D = m eta``."""
 
     n_eta: ClassVar[int] = 1
@@ -107,6 +109,12 @@ class _IntegralDisturbance:
 
     def phi_depends_on_last_state(self, n: int) -> bool:
         return n == 1 and len(self.integrand) > 1
+
+    def kernels(self) -> dict:
+        """The shared integral kernels, with this disturbance's own ``d`` and ``branch``."""
+        d, branch = self._regime_kernels
+        return {"dist_eta_dot": _integral_eta_dot, "dist_d": d, "dist_D": _integral_D, "dist_phi": _integral_phi,
+                "dist_phi_dot": _integral_phi_dot, "dist_branch": branch}
 
 
 @dataclass(frozen=True)
@@ -145,8 +153,9 @@ class JumpDisturbance(_IntegralDisturbance):
         term = self.below if eta[0] < self.threshold else self.above
         return self.m * eta[0] + term(t)
 
-    def kernels(self) -> dict[str, str]:
-        return _kernel_names("jump")
+    @property
+    def _regime_kernels(self):
+        return _jump_d, _jump_branch
 
     def params(self) -> np.ndarray:
         return _pack(self.m, [self.threshold, *self.below.params(), *self.above.params()], self.integrand)
@@ -197,15 +206,16 @@ class DeadZoneDisturbance(_IntegralDisturbance):
             return self.m * (eta[0] + self.a0) + self.lower(t)
         return 0.0
 
-    def kernels(self) -> dict[str, str]:
-        return _kernel_names("dead_zone")
+    @property
+    def _regime_kernels(self):
+        return _dead_zone_d, _dead_zone_branch
 
     def params(self) -> np.ndarray:
         return _pack(self.m, [self.a0, self.b0, *self.upper.params(), *self.lower.params()], self.integrand)
 
 
 @dataclass(frozen=True)
-class SinusoidalDisturbance:
+class SinusoidalDisturbance(AbstractDisturbance):
     """A smooth, known disturbance ``d = D = amplitude sin(omega t + phase)`` (``eps = 0``).
 
     ``phi = |amplitude omega|`` bounds ``|D'|``; it has no internal state and one regime.
@@ -251,36 +261,14 @@ class SinusoidalDisturbance:
     def thresholds(self) -> tuple[float, ...]:
         return ()
 
-    def kernels(self) -> dict[str, str]:
-        return _kernel_names("sinusoid")
+    def kernels(self) -> dict:
+        return {**STATELESS, "dist_d": _sinusoid_d, "dist_D": _sinusoid_D, "dist_phi": _sinusoid_phi, "dist_phi_dot": _zero_phi_dot}
 
     def params(self) -> np.ndarray:
         return np.array([self.amplitude, self.omega, self.phase])
 
 
 DISTURBANCES = {cls.kind: cls for cls in (JumpDisturbance, DeadZoneDisturbance, SinusoidalDisturbance)}
-
-_ROLES = ("eta_dot", "d", "D", "phi", "phi_dot", "branch")
-_SHARED = ("eta_dot", "D", "phi", "phi_dot")  # the same for every integral disturbance
-
-
-#: Kernels for a disturbance without internal states and with one regime.
-STATELESS = {
-    "dist_eta_dot": "fuzzydob.system.disturbances:_no_eta_dot",
-    "dist_branch": "fuzzydob.system.disturbances:_one_branch",
-}
-ZERO_PHI_DOT = "fuzzydob.system.disturbances:_zero_phi_dot"
-
-
-def _kernel_names(prefix: str) -> dict[str, str]:
-    if prefix == "sinusoid":
-        return {
-            **STATELESS,
-            **{f"dist_{r}": f"fuzzydob.system.disturbances:_sinusoid_{r}" for r in ("d", "D", "phi")},
-            "dist_phi_dot": ZERO_PHI_DOT,
-        }
-    return {f"dist_{r}": f"fuzzydob.system.disturbances:_{'integral' if r in _SHARED else prefix}_{r}" for r in _ROLES}
-
 
 # --- compiled kernels ----------------------------------------------------------------------
 # Parameter layouts of the integral disturbances start with [m, i0] where i0 is the index of the
@@ -322,21 +310,25 @@ def _poly_slope(p, i0, x1):
 
 @njit(cache=True, inline="always")
 def _integral_eta_dot(x, t, eta, dp, out):
+    """``eta' = P(x_1)`` compiled: the integral state of (44), (46), Remark 2."""
     out[0] = _poly(dp, int(dp[1]), x[0])
 
 
 @njit(cache=True, inline="always")
 def _integral_D(x, t, eta, dp):
+    """The smooth part ``D = m eta`` of (2) compiled."""
     return dp[0] * eta[0]
 
 
 @njit(cache=True, inline="always")
 def _integral_phi(x, dp):
+    """``phi(x) = |m P(x_1)|`` (Assumption 1) compiled."""
     return abs(dp[0] * _poly(dp, int(dp[1]), x[0]))
 
 
 @njit(cache=True, inline="always")
 def _integral_phi_dot(x, dp):
+    """``d phi / dt`` along ``x_1' = x_2`` compiled: the exact ``k_dot`` of (14)."""
     i0 = int(dp[1])
     mp = dp[0] * _poly(dp, i0, x[0])
     if mp == 0.0 or x.size < 2:
@@ -346,6 +338,7 @@ def _integral_phi_dot(x, dp):
 
 @njit(cache=True, inline="always")
 def _jump_d(x, t, eta, dp):
+    """The jump disturbance (44) compiled."""
     if eta[0] < dp[2]:
         return dp[0] * eta[0] + _trig(t, dp, 3)
     return dp[0] * eta[0] + _trig(t, dp, 8)
@@ -353,11 +346,13 @@ def _jump_d(x, t, eta, dp):
 
 @njit(cache=True, inline="always")
 def _jump_branch(x, t, eta, dp):
+    """The regime of (44): 0 below the threshold, 1 above."""
     return 0.0 if eta[0] < dp[2] else 1.0
 
 
 @njit(cache=True, inline="always")
 def _dead_zone_d(x, t, eta, dp):
+    """The dead-zone disturbance (46) compiled."""
     if eta[0] >= dp[3]:
         return dp[0] * (eta[0] - dp[3]) + _trig(t, dp, 4)
     if eta[0] <= -dp[2]:
@@ -367,6 +362,7 @@ def _dead_zone_d(x, t, eta, dp):
 
 @njit(cache=True, inline="always")
 def _dead_zone_branch(x, t, eta, dp):
+    """The regime of (46): -1 below -a0, 0 inside, 1 above b0."""
     if eta[0] >= dp[3]:
         return 1.0
     return -1.0 if eta[0] <= -dp[2] else 0.0
@@ -389,6 +385,7 @@ def _one_branch(x, t, eta, dp):
 
 @njit(cache=True, inline="always")
 def _sinusoid_d(x, t, eta, dp):
+    """``d = amplitude sin(omega t + phase)`` compiled."""
     return dp[0] * math.sin(dp[1] * t + dp[2])
 
 
@@ -402,3 +399,8 @@ def _sinusoid_phi(x, dp):
     return abs(dp[0] * dp[1])
 
 
+
+
+#: Kernels for a disturbance without internal states and with one regime.
+STATELESS = {"dist_eta_dot": _no_eta_dot, "dist_branch": _one_branch}
+ZERO_PHI_DOT = _zero_phi_dot

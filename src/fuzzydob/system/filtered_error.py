@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from typing import ClassVar
 
 import numpy as np
+from numba import njit
 
 
 @dataclass(frozen=True)
@@ -65,3 +66,23 @@ class FilteredError:
     def Y_d(self, e, yd_n: float) -> float:
         """``Y_d = -y_d^(n) + sum_(i=1)^(n-1) lambda_i e_(i+1)`` of (7)."""
         return -yd_n + float(np.dot(self.lambdas, np.asarray(e, dtype=float)[1:]))
+
+    # --- compiled form -------------------------------------------------------------------
+    def kernels(self) -> dict:
+        return {"filtered_error": _e_f_Y_d}
+
+    def params(self) -> np.ndarray:
+        """``fp = [lambda_1, ..., lambda_(n-1)]``."""
+        return np.array(self.lambdas, dtype=float)
+
+
+@njit(cache=True, inline="always")
+def _e_f_Y_d(x, yd, fp):
+    """(3), (4) and (7) compiled: ``(e_f, Y_d)`` from the state ``x`` and ``yd = [y_d, ..., y_d^(n)]``."""
+    n = x.size
+    e_f = x[n - 1] - yd[n - 1]
+    Y_d = -yd[n]
+    for i in range(n - 1):
+        e_f += fp[i] * (x[i] - yd[i])
+        Y_d += fp[i] * (x[i + 1] - yd[i + 1])
+    return e_f, Y_d

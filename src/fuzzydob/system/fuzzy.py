@@ -116,9 +116,8 @@ class FuzzyBasis:
         return out
 
     # --- compiled form -------------------------------------------------------------------
-    def kernels(self) -> dict[str, str]:
-        fn = "_diagonal_basis" if self.rules == "diagonal" else "_grid_basis"
-        return {"basis": f"fuzzydob.system.fuzzy:{fn}"}
+    def kernels(self) -> dict:
+        return {"basis": _diagonal_basis if self.rules == "diagonal" else _grid_basis}
 
     def params(self) -> np.ndarray:
         """``[1 / (2 sigma^2), k, input indices (k, 0-based), centres]``; ``k = 0``: all states."""
@@ -154,6 +153,7 @@ def _input(x, bp, i):
 
 @njit(cache=True, inline="always")
 def _diagonal_basis(x, bp, out, work):
+    """``varphi(x)`` of (6) compiled, diagonal rule base (see :meth:`FuzzyBasis.evaluate`)."""
     inv2s2 = bp[0]
     k = x.size if bp[1] == 0.0 else int(bp[1])
     c0 = 2 + int(bp[1])
@@ -169,6 +169,7 @@ def _diagonal_basis(x, bp, out, work):
 
 @njit(cache=True, inline="always")
 def _grid_basis(x, bp, out, work):
+    """``varphi(x)`` of (6) compiled, full grid rule base (see :meth:`FuzzyBasis.evaluate`)."""
     inv2s2 = bp[0]
     k = x.size if bp[1] == 0.0 else int(bp[1])
     c0 = 2 + int(bp[1])

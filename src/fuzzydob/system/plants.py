@@ -14,9 +14,11 @@ from typing import ClassVar
 import numpy as np
 from numba import njit
 
+from .base import AbstractPlant
+
 
 @dataclass(frozen=True)
-class Example1Plant:
+class Example1Plant(AbstractPlant):
     """The third-order plant (43) of the paper's Example 1.
 
     ``f(x) = x_2^3 x_3 + sin(x_1^2 x_2)`` and ``g(x) = 1 + exp(x_1^2 x_2)`` (so ``g > 1``).
@@ -31,15 +33,15 @@ class Example1Plant:
     def g(self, x) -> float:
         return 1.0 + math.exp(x[0] ** 2 * x[1])
 
-    def kernels(self) -> dict[str, str]:
-        return {"plant_f": "fuzzydob.system.plants:_example1_f", "plant_g": "fuzzydob.system.plants:_example1_g"}
+    def kernels(self) -> dict:
+        return {"plant_f": _example1_f, "plant_g": _example1_g}
 
     def params(self) -> np.ndarray:
         return np.zeros(0)
 
 
 @dataclass(frozen=True)
-class LinearPlant:
+class LinearPlant(AbstractPlant):
     """``f(x) = a0 + sum_i a[i] x_(i+1)`` and a constant gain ``g(x) = b`` (``b != 0``).
 
     Example 2's longitudinal aircraft model (45) is this plant with ``n = 2``,
@@ -72,8 +74,8 @@ class LinearPlant:
     def g(self, x) -> float:
         return self.b
 
-    def kernels(self) -> dict[str, str]:
-        return {"plant_f": "fuzzydob.system.plants:_linear_f", "plant_g": "fuzzydob.system.plants:_linear_g"}
+    def kernels(self) -> dict:
+        return {"plant_f": _linear_f, "plant_g": _linear_g}
 
     def params(self) -> np.ndarray:
         return np.array([self.a0, self.b, *self.a])
@@ -81,16 +83,19 @@ class LinearPlant:
 
 @njit(cache=True, inline="always")
 def _example1_f(x, pp):
+    """``f`` of (43) compiled."""
     return x[1] ** 3 * x[2] + math.sin(x[0] ** 2 * x[1])
 
 
 @njit(cache=True, inline="always")
 def _example1_g(x, pp):
+    """``g`` of (43) compiled."""
     return 1.0 + math.exp(x[0] ** 2 * x[1])
 
 
 @njit(cache=True, inline="always")
 def _linear_f(x, pp):
+    """``f(x) = a0 + a^T x`` compiled, ``pp = [a0, b, a...]`` ((45) for Example 2)."""
     acc = pp[0]
     for i in range(x.size):
         acc += pp[2 + i] * x[i]
@@ -99,6 +104,7 @@ def _linear_f(x, pp):
 
 @njit(cache=True, inline="always")
 def _linear_g(x, pp):
+    """``g(x) = b`` compiled."""
     return pp[1]
 
 

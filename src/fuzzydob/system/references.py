@@ -14,9 +14,11 @@ from typing import ClassVar
 import numpy as np
 from numba import njit
 
+from .base import AbstractReference
+
 
 @dataclass(frozen=True)
-class SinusoidReference:
+class SinusoidReference(AbstractReference):
     """``y_d(t) = offset + sum_j amplitudes[j] * sin(omegas[j] * t + phases[j])``.
 
     The paper's reference for both examples is ``0.5 (sin t + sin 0.5 t)``, the default.
@@ -52,8 +54,8 @@ class SinusoidReference:
         out[0] += self.offset
         return out
 
-    def kernels(self) -> dict[str, str]:
-        return {"reference": "fuzzydob.system.references:_sinusoids"}
+    def kernels(self) -> dict:
+        return {"reference": _sinusoids}
 
     def params(self) -> np.ndarray:
         return np.array([self.offset, *self.amplitudes, *self.omegas, *self.phases])
@@ -61,6 +63,7 @@ class SinusoidReference:
 
 @njit(cache=True, inline="always")
 def _sinusoids(t, rp, out):
+    """``[y_d, y_d', ..., y_d^(out.size - 1)]`` at ``t`` compiled, ``rp = [offset, amplitudes, omegas, phases]``."""
     m = (rp.size - 1) // 3
     for k in range(out.size):
         out[k] = 0.0

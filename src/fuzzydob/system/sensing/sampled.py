@@ -18,9 +18,11 @@ from typing import ClassVar
 
 import numpy as np
 
+from .base import AbstractSensor
+
 
 @dataclass(frozen=True)
-class Measurement:
+class Measurement(AbstractSensor):
     """Sampled-data controller with seeded Gaussian sensor noise.
 
     Parameters

@@ -1,0 +1,138 @@
+# Template of the fixed-step solvers (classical RK4 and explicit Euler, chosen at run time).
+# fuzzydob.engine.codegen writes one copy per loop structure, replacing the marker line below by
+# the import of that structure's generated right-hand side (evaluate, phi_sample,
+# discrete_update and the constants of fuzzydob.layout).  It knows no equation of the paper: it
+# steps, samples, records and stops.  Like the right-hand side it allocates nothing (_nrt=False):
+# the caller provides the record, the failure state and the workspace.
+from numba import njit
+
+# @@RHS@@
+
+RK4 = 0
+EULER = 1
+WORK_ROWS = 9
+
+
+def work_shape(wk_len):
+    """Shape of the workspace `integrate` needs (rows: s, k1..k4, tmp, sig, wk, sampled x)."""
+    return (WORK_ROWS, max(N_S, N_SIG + N_x, wk_len))
+
+
+@njit(cache=True, _nrt=False, inline="always")
+def _copy(src, dst):
+    for i in range(src.size):
+        dst[i] = src[i]
+
+
+@njit(cache=True, _nrt=False)
+def integrate(s0, t0, dt, n_steps, rec_every, method, bound, g_min, P, rec, s_fail, work, sample_every, noise):
+    """Fixed-step integration (method RK4 or EULER).
+
+    sample_every = 0: the controller sees the true state continuously.  Otherwise it is a
+    sampled-data controller: every sample_every steps it reads x + noise[j] (row j for the
+    j-th sample), computes u and holds it; the observer's discrete update, if any, runs on the
+    samples.
+
+    Writes one row [t, s, signals] into rec every rec_every steps, counts changes of the
+    disturbance's branch between consecutive steps, and stops at the first non-finite or
+    out-of-bound state (DIVERGED) or vanishing |g| (SINGULAR_GAIN), leaving the offending state
+    in s_fail.  Returns (status, rows written, switching events, time of the failure).
+    """
+    m = N_S
+    n = N_x
+    s = work[0, :m]
+    k1 = work[1, :m]
+    k2 = work[2, :m]
+    k3 = work[3, :m]
+    k4 = work[4, :m]
+    tmp = work[5, :m]
+    sig = work[6, : N_SIG + n]
+    wk = work[7, :]
+    xm = work[8, :n]
+    _copy(s0, s)
+    measured = MEASURED and sample_every > 0
+    # run-time values: a literal True, False or 0 passed to evaluate would compile one more
+    # variant of it (numba specialises on literal arguments)
+    signals_on = n_steps >= 0
+    signals_off = not signals_on
+    sees = SEES_TRUE_STATE if sample_every == 0 else SEES_HELD_SAMPLE
+    u_held = 0.0
+    tc = t0
+    j = 0
+    phi_m = 0.0
+    n_rec = 0
+    switches = 0
+    branch = 0.0
+    status = OK
+    t_fail = t0
+    for step in range(n_steps + 1):
+        t = t0 + step * dt
+        if measured:
+            sees = SEES_HELD_SAMPLE
+            if step % sample_every == 0:  # a new sample
+                for i in range(n):
+                    xm[i] = s[B_x[0] + i] + noise[j, i]
+                j += 1
+                tc = t
+                if DISCRETE:
+                    phi_prev = phi_m
+                    phi_m = phi_sample(xm, P)
+                    if step > 0:
+                        discrete_update(s, phi_prev, phi_m, sample_every * dt, P)
+                sees = SEES_NEW_SAMPLE
+        status = evaluate(t, s, P, wk, k1, sig, signals_on, xm, tc, sees, u_held, g_min)
+        if sees == SEES_NEW_SAMPLE:
+            u_held = sig[SIG_u]
+            sees = SEES_HELD_SAMPLE
+        if status != OK:
+            t_fail = t
+            _copy(s, s_fail)
+            break
+        if step > 0 and sig[SIG_branch] != branch:
+            switches += 1
+        branch = sig[SIG_branch]
+        if step % rec_every == 0:
+            rec[n_rec, 0] = t
+            for i in range(m):
+                rec[n_rec, 1 + i] = s[i]
+            for i in range(sig.size):
+                rec[n_rec, 1 + m + i] = sig[i]
+            n_rec += 1
+        if step == n_steps:
+            break
+        if DISCRETE and not measured:
+            phi_old = phi_sample(s, P)
+        if method == RK4:
+            h2 = 0.5 * dt
+            for i in range(m):
+                tmp[i] = s[i] + h2 * k1[i]
+            status = evaluate(t + h2, tmp, P, wk, k2, sig, signals_off, xm, tc, sees, u_held, g_min)
+            if status == OK:
+                for i in range(m):
+                    tmp[i] = s[i] + h2 * k2[i]
+                status = evaluate(t + h2, tmp, P, wk, k3, sig, signals_off, xm, tc, sees, u_held, g_min)
+            if status == OK:
+                for i in range(m):
+                    tmp[i] = s[i] + dt * k3[i]
+                status = evaluate(t + dt, tmp, P, wk, k4, sig, signals_off, xm, tc, sees, u_held, g_min)
+            if status != OK:
+                t_fail = t
+                _copy(tmp, s_fail)
+                break
+            h6 = dt / 6.0
+            for i in range(m):
+                s[i] += h6 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+        else:
+            for i in range(m):
+                s[i] += dt * k1[i]
+        if DISCRETE and not measured:  # the discrete update, from phi before and after the step
+            discrete_update(s, phi_old, phi_sample(s, P), dt, P)
+        for i in range(m):
+            if not abs(s[i]) <= bound:
+                status = DIVERGED
+                break
+        if status != OK:
+            t_fail = t + dt
+            _copy(s, s_fail)
+            break
+    return status, n_rec, switches, t_fail

@@ -1,0 +1,78 @@
+"""The closed loop's binary interface: one description that the numpy evaluation, the generated
+code and the results all read.
+
+The state of a closed loop is one vector made of named blocks, in the order of :data:`BLOCKS`:
+
+``x``      the plant's states ``x_1..x_n`` of (1)
+``eta``    the disturbance's internal states (the integrals of (44), (46), Remark 2)
+``W_hat``  the fuzzy weights adapted by (9)
+``z``      the disturbance observer's states (``zeta_hat`` of (14) or (29), a differentiator's)
+
+A new block (a state estimate, say) is one more name here and one more component that owns it.
+The algebraic signals computed with the state derivative are :data:`SIGNALS`, in this order,
+followed by the errors ``e_1..e_n`` of (3).  The run-time numbers of a loop travel as one tuple
+of float arrays, one per entry of :data:`PARAMS`.  :func:`constants` renders all of it as the
+constants of a generated module, so that no literal index stands for a name anywhere.
+"""
+
+from __future__ import annotations
+
+#: State blocks, in their order in the state vector.
+BLOCKS = ("x", "eta", "W_hat", "z")
+
+#: Algebraic signals, in their order in the signal vector (then ``e1..en``).
+SIGNALS = ("y_d", "e_f", "u", "d", "D", "d_hat", "w_norm", "k", "branch", "g", "k_dot")
+
+#: The run-time parameter arrays, in their order in the tuple ``P``: (slot, short name).  The
+#: short names are the local names of the arrays in the generated code.
+PARAMS = (
+    ("plant", "pp"),
+    ("disturbance", "dp"),
+    ("reference", "rp"),
+    ("basis", "bp"),
+    ("controller", "cp"),
+    ("Gamma", "Gm"),
+    ("filtered_error", "fp"),
+    ("observer", "op"),
+)
+
+#: How a run ended, as the compiled code reports it.
+STATUS = {"ok": 0, "diverged": 1, "singular-gain": 2}
+
+#: What the controller sees during an evaluation: the true state at ``t``, a new sample (from
+#: which it computes ``u``), or the last sample with the ``u`` held since (sampled-data control).
+SEES = {"true-state": 0, "new-sample": 1, "held-sample": 2}
+
+
+def block_slices(sizes: dict[str, int]) -> dict[str, tuple[int, int]]:
+    """``{block: (start, stop)}`` in the state vector, from each block's size."""
+    out, start = {}, 0
+    for name in BLOCKS:
+        out[name] = (start, start + sizes[name])
+        start += sizes[name]
+    return out
+
+
+def _code(name: str) -> str:
+    return name.upper().replace("-", "_")
+
+
+def constants(sizes: dict[str, int]) -> str:
+    """Python source of the constants a generated module uses: the block sizes ``N_x``, ``N_eta``...
+    and bounds ``B_x = (lo, hi)``..., ``N_S`` (the state's size), the signal indices ``SIG_u``,
+    ``SIG_d``, ``SIG_D``... (names as in :data:`SIGNALS`, so ``d`` and ``D`` stay apart), ``N_SIG``,
+    the status codes ``OK``... and ``SEES_TRUE_STATE``..."""
+    slices = block_slices(sizes)
+    lines = [f"N_{b} = {sizes[b]}" for b in BLOCKS]
+    lines += [f"B_{b} = ({lo}, {hi})" for b, (lo, hi) in slices.items()]
+    lines.append(f"N_S = {sum(sizes[b] for b in BLOCKS)}")
+    lines += [f"SIG_{s} = {i}" for i, s in enumerate(SIGNALS)]
+    lines.append(f"N_SIG = {len(SIGNALS)}")
+    lines += [f"{_code(k)} = {v}" for k, v in STATUS.items()]
+    lines += [f"SEES_{_code(k)} = {v}" for k, v in SEES.items()]
+    return "\n".join(lines)
+
+
+def unpack_params() -> str:
+    """The line that names the parameter arrays in generated code: ``pp, dp, ... = P``."""
+    return ", ".join(short for _, short in PARAMS) + " = P"

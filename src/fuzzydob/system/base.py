@@ -1,0 +1,116 @@
+"""The interfaces of the closed loop's components, each documented once.
+
+A component is a frozen dataclass (derive a variant with ``dataclasses.replace``) with a plain
+numpy evaluation of its equations and, for the compiled loop, ``kernels()`` (the numba twins of
+those methods, by role, each citing the same equation) and ``params()`` (its numbers as one float
+array, in the order its kernels read them).  The disturbance observers' interface is
+:class:`fuzzydob.system.dob.base.AbstractDisturbanceObserver`; what the controller sees,
+:class:`fuzzydob.system.sensing.base.AbstractSensor`.
+"""
+
+from __future__ import annotations
+
+import abc
+from typing import ClassVar
+
+import numpy as np
+
+
+class AbstractComponent(abc.ABC):
+    """What every component of a loop has: a ``kind`` (its ``type`` in files), kernels, numbers."""
+
+    #: The component's name in experiment files (``type = "..."``).
+    kind: ClassVar[str]
+
+    @abc.abstractmethod
+    def kernels(self) -> dict:
+        """The compiled twins of the component's methods, by role (see ``engine.codegen.ROLES``)."""
+
+    @abc.abstractmethod
+    def params(self) -> np.ndarray:
+        """The component's numbers as its kernels read them: run-time data, never compiled in."""
+
+
+class AbstractPlant(AbstractComponent):
+    """A plant of the class (1): ``x_i' = x_(i+1)`` for ``i < n``, ``x_n' = f(x) + g(x) u + d``.
+
+    Roles of its kernels: ``plant_f(x, pp)`` and ``plant_g(x, pp)``.  Every plant has an
+    attribute (a field, a property or a class constant) ``n: int``, its order.
+    """
+
+    @abc.abstractmethod
+    def f(self, x) -> float:
+        """``f(x)``, unknown to the controller (approximated by the fuzzy system (6))."""
+
+    @abc.abstractmethod
+    def g(self, x) -> float:
+        """The known control gain ``g(x)``, which must not vanish."""
+
+
+class AbstractDisturbance(AbstractComponent):
+    """A compounded disturbance ``d(x, t) = D + eps`` (2) satisfying Assumption 1.
+
+    It may own internal states ``eta`` (the block ``eta`` of the state vector).  Roles of its
+    kernels: ``dist_eta_dot``, ``dist_d``, ``dist_D``, ``dist_phi``, ``dist_phi_dot``,
+    ``dist_branch``.
+    """
+
+    @property
+    @abc.abstractmethod
+    def n_eta(self) -> int:
+        """Size of the block ``eta``."""
+
+    @property
+    @abc.abstractmethod
+    def state_names(self) -> tuple[str, ...]:
+        """Names of the states in ``eta``."""
+
+    @abc.abstractmethod
+    def initial_state(self) -> np.ndarray:
+        """``eta(0)``."""
+
+    @abc.abstractmethod
+    def eta_dot(self, x, t, eta) -> np.ndarray:
+        """``eta'``."""
+
+    @abc.abstractmethod
+    def d(self, x, t, eta) -> float:
+        """The disturbance ``d(x, t)`` acting on ``x_n'``."""
+
+    @abc.abstractmethod
+    def D(self, x, t, eta) -> float:
+        """Its smooth part ``D`` of (2)."""
+
+    @abc.abstractmethod
+    def phi(self, x) -> float:
+        """The bound ``phi(x) >= |D'|`` of Assumption 1."""
+
+    @abc.abstractmethod
+    def phi_dot(self, x) -> float:
+        """``d phi / dt`` along ``x_i' = x_(i+1)``: the exact ``k_dot`` of (14)."""
+
+    @abc.abstractmethod
+    def phi_depends_on_last_state(self, n: int) -> bool:
+        """Whether ``phi`` depends on ``x_n`` (then ``phi_dot`` has no closed form)."""
+
+    @abc.abstractmethod
+    def branch(self, x, t, eta) -> int:
+        """The regime that selects ``eps``: a change is a switching event."""
+
+    @abc.abstractmethod
+    def thresholds(self) -> tuple[float, ...]:
+        """Values of ``eta[0]`` where the regime changes (the plots draw them); ``()`` if none."""
+
+    def check(self, n: int) -> None:
+        """Raise ``ValueError`` naming the field if the disturbance does not fit an ``n``-state plant."""
+
+
+class AbstractReference(AbstractComponent):
+    """A reference ``y_d(t)`` with its derivatives (Assumption 2).  Role: ``reference(t, rp, out)``."""
+
+    @abc.abstractmethod
+    def derivatives(self, t: float, order: int) -> np.ndarray:
+        """``[y_d(t), y_d'(t), ..., y_d^(order)(t)]``."""
+
+    def check(self, n: int) -> None:
+        """Raise ``ValueError`` if the derivatives up to order ``n`` are not available."""

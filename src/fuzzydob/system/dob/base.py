@@ -1,0 +1,110 @@
+"""The interface every disturbance observer implements, documented once.
+
+A disturbance observer estimates the smooth part ``D`` of the disturbance (2) from the closed
+loop's signals.  It owns the state block ``z`` (:data:`fuzzydob.layout.BLOCKS`).  In the
+signatures below ``W_phi`` is ``W_hat^T varphi(x)``, ``gu`` is ``g(x) u`` and ``Y_d`` the known
+term of (7); ``phi`` is the disturbance's bound ``phi(x)`` on ``|D'|`` (Assumption 1).
+
+Each method has a compiled twin, a numba kernel in the same file citing the same equation, that
+:meth:`AbstractDisturbanceObserver.kernels` returns by role: ``obs_gain``, ``obs_d_hat``,
+``obs_z_dot``, ``obs_k_dot``, ``obs_update``.  Their numbers travel in ``op =``
+:meth:`~AbstractDisturbanceObserver.params`.
+"""
+
+from __future__ import annotations
+
+import abc
+import math
+from typing import ClassVar
+
+import numpy as np
+from numba import njit
+
+
+def positive(name: str, value: float) -> None:
+    if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+        raise ValueError(f"observer.{name}: must be > 0, got {value}")
+
+
+def finite(name: str, value: float) -> None:
+    if not (isinstance(value, (int, float)) and math.isfinite(value)):
+        raise ValueError(f"observer.{name}: must be finite, got {value}")
+
+
+class AbstractDisturbanceObserver(abc.ABC):
+    """A disturbance observer: its states ``z``, its estimate ``D_hat`` and their dynamics.
+
+    Concrete observers are frozen dataclasses; derive a variant with ``dataclasses.replace``.
+    The defaults here are those of an observer without a differentiator: ``k_dot`` is the exact
+    ``phi_dot`` and there is no discrete update.
+    """
+
+    #: Name in files and on the command line (``--observer``).
+    kind: ClassVar[str]
+    #: Whether the observer uses the disturbance's ``phi`` (then ``k_dot`` must be available).
+    uses_phi: ClassVar[bool] = False
+    #: The sliding-mode differentiator giving ``k_dot``, if any (Remark 5).
+    kdot: ClassVar[None] = None
+
+    @property
+    @abc.abstractmethod
+    def n_z(self) -> int:
+        """Size of the block ``z``."""
+
+    @property
+    @abc.abstractmethod
+    def state_names(self) -> tuple[str, ...]:
+        """Names of the states in ``z`` (columns of the results)."""
+
+    @abc.abstractmethod
+    def initial_state(self, phi0: float = 0.0) -> np.ndarray:
+        """``z(0)``; ``phi0 = phi(x(0))`` for a differentiator that starts on it."""
+
+    @abc.abstractmethod
+    def gain(self, phi: float) -> float:
+        """The observer's gain at ``phi`` (recorded as the signal ``k``)."""
+
+    @abc.abstractmethod
+    def d_hat(self, z, x, e_f, phi) -> float:
+        """The estimate ``D_hat``."""
+
+    @abc.abstractmethod
+    def z_dot(self, z, x, e_f, phi, k_dot, W_phi, gu, Y_d) -> np.ndarray:
+        """``z'``."""
+
+    @abc.abstractmethod
+    def kernels(self) -> dict:
+        """The compiled twins, by role (``obs_gain``, ``obs_d_hat``, ``obs_z_dot``, ...)."""
+
+    @abc.abstractmethod
+    def params(self) -> np.ndarray:
+        """The observer's numbers, ``op``, as its kernels read them."""
+
+    @property
+    def discrete(self) -> bool:
+        """Whether the observer has a discrete update (a differentiator): solvers then call it."""
+        return self.kdot is not None
+
+    def k_dot(self, z, phi_dot: float) -> float:
+        """The ``k_dot`` the observer uses: here the exact ``phi_dot``."""
+        return phi_dot
+
+    def update(self, z, phi_k: float, phi_next: float, h: float) -> np.ndarray:
+        """The discrete update after a step of length ``h``: here none."""
+        return np.asarray(z)
+
+    def exact_kernels(self) -> dict:
+        """``obs_k_dot`` and ``obs_update`` of an observer without a differentiator."""
+        return {"obs_k_dot": _exact_k_dot, "obs_update": _no_update}
+
+
+@njit(cache=True, inline="always")
+def _exact_k_dot(z, phi_dot, op):
+    """``k_dot = phi_dot``, the exact chain rule."""
+    return phi_dot
+
+
+@njit(cache=True, inline="always")
+def _no_update(z, phi_k, phi_next, h, op):
+    """No discrete update."""
+    pass
