@@ -11,7 +11,9 @@ The state of a closed loop is one vector made of named blocks, in the order of :
 A new block (a state estimate, say) is one more name here and one more component that owns it.
 The algebraic signals computed with the state derivative are :data:`SIGNALS`, in this order,
 followed by the errors ``e_1..e_n`` of (3).  The run-time numbers of a loop travel as one tuple
-of float arrays, one per entry of :data:`PARAMS`.  :func:`constants` renders all of it as the
+as one flat float array ``P`` with the offsets ``off`` of each entry of :data:`PARAMS` (a matrix
+is stored row by row): two arguments instead of eight arrays, which measurably shortens every
+call of the right-hand side.  :func:`constants` renders all of it as the
 constants of a generated module, so that no literal index stands for a name anywhere.
 """
 
@@ -23,8 +25,8 @@ BLOCKS = ("x", "eta", "W_hat", "z")
 #: Algebraic signals, in their order in the signal vector (then ``e1..en``).
 SIGNALS = ("y_d", "e_f", "u", "d", "D", "d_hat", "w_norm", "k", "branch", "g", "k_dot")
 
-#: The run-time parameter arrays, in their order in the tuple ``P``: (slot, short name).  The
-#: short names are the local names of the arrays in the generated code.
+#: The run-time parameters, in their order in the flat array ``P``: (slot, short name).  The
+#: short names are the local names of the slices in the generated code.
 PARAMS = (
     ("plant", "pp"),
     ("disturbance", "dp"),
@@ -73,6 +75,6 @@ def constants(sizes: dict[str, int]) -> str:
     return "\n".join(lines)
 
 
-def unpack_params() -> str:
-    """The line that names the parameter arrays in generated code: ``pp, dp, ... = P``."""
-    return ", ".join(short for _, short in PARAMS) + " = P"
+def unpack_params(indent: str = "    ") -> str:
+    """The lines that name the parameter slices in generated code: ``pp = P[off[0] : off[1]]``..."""
+    return f"\n{indent}".join(f"{short} = P[off[{i}] : off[{i + 1}]]" for i, (_, short) in enumerate(PARAMS))

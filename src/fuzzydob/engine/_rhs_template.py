@@ -3,11 +3,11 @@
 # kernels (one per role, see codegen.ROLES) and the constants of fuzzydob.layout (block sizes and
 # bounds, signal indices, status codes), and imports it.  It holds only the assembly: every
 # equation is a kernel that lives beside its numpy twin in fuzzydob/system, citing the same
-# number.  Solvers (fuzzydob/engine/solvers) import `evaluate`, `phi_sample` and
+# number.  Solvers (fuzzydob/engine/solvers) import `evaluate`, `branch_at`, `phi_sample` and
 # `discrete_update` from the generated module; they know nothing of the maths.
 #
-# Every number (gains, initial conditions, horizon, step) is run-time data in the tuple P (its
-# order: fuzzydob.layout.PARAMS), so each structure compiles once and numba's on-disk cache serves
+# Every number (gains, initial conditions, horizon, step) is run-time data in the flat array P,
+# sliced at the offsets off (the order: fuzzydob.layout.PARAMS), so each structure compiles once and numba's on-disk cache serves
 # every later process.  The sizes are compile-time constants because that made the loop 13%
 # faster.  Nothing here allocates: the caller provides all memory (the workspace `wk`), so the
 # code runs without numba's reference-counted runtime (_nrt=False; its atomic counting cost half
@@ -25,8 +25,8 @@ def wk_size(n_basis_scratch):
 
 
 @njit(cache=True, _nrt=False)
-def evaluate(t, s, P, wk, ds, sig, full, xm, tc, sees, u_held, g_min):
-    """State derivative into ds (and, when full, the signals into sig) at (t, s).
+def evaluate(t, s, P, off, wk, ds, sig, full, xm, tc, sees, u_held, g_min):
+    """State derivative into ds (and, when full, the signals into sig; u always) at (t, s).
 
     sees (fuzzydob.layout.SEES): the controller sees the true state at t, or the sample xm
     taken at tc, from which it computes u (new sample) or applies the held u_held.  Returns a
@@ -59,6 +59,7 @@ def evaluate(t, s, P, wk, ds, sig, full, xm, tc, sees, u_held, g_min):
     if not abs(g) >= g_min:
         return SINGULAR_GAIN
     u = u_held if sees == SEES_HELD_SAMPLE else control(e_f, W_phi, D_hat, Y_d, g, cp)
+    sig[SIG_u] = u  # always: a sampled-data controller holds it
     g_plant = g if sees == SEES_TRUE_STATE else plant_g(x, pp)
     d = dist_d(x, t, eta, dp)
     # plant (1), with the true state
@@ -82,7 +83,6 @@ def evaluate(t, s, P, wk, ds, sig, full, xm, tc, sees, u_held, g_min):
         w2 += W[j] * W[j]
     sig[SIG_y_d] = yd_true[0]
     sig[SIG_e_f] = e_f
-    sig[SIG_u] = u
     sig[SIG_d] = d
     sig[SIG_D] = dist_D(x, t, eta, dp)
     sig[SIG_d_hat] = D_hat
@@ -96,15 +96,22 @@ def evaluate(t, s, P, wk, ds, sig, full, xm, tc, sees, u_held, g_min):
     return OK
 
 
-@njit(cache=True, _nrt=False)
-def phi_sample(s, P):
-    """phi(x) at the state s: the signal the observer's discrete update differentiates."""
+@njit(cache=True, _nrt=False, inline="always")
+def branch_at(t, s, P, off):
+    """The disturbance's regime at (t, s), for counting switches between recorded rows."""
     # @@UNPACK@@
-    return dist_phi(s[B_x[0] : B_x[1]], dp)
+    return dist_branch(s[B_x[0] : B_x[1]], t, s[B_eta[0] : B_eta[1]], dp)
 
 
-@njit(cache=True, _nrt=False)
-def discrete_update(s, phi_prev, phi_new, h, P):
+@njit(cache=True, _nrt=False, inline="always")
+def phi_sample(x, P, off):
+    """phi(x): the signal the observer's discrete update differentiates."""
+    # @@UNPACK@@
+    return dist_phi(x, dp)
+
+
+@njit(cache=True, _nrt=False, inline="always")
+def discrete_update(s, phi_prev, phi_new, h, P, off):
     """The observer's discrete update after a step or sample of length h (Remark 5)."""
     # @@UNPACK@@
     obs_update(s[B_z[0] : B_z[1]], phi_prev, phi_new, h, op)

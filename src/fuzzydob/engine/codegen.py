@@ -123,15 +123,16 @@ def load_solver(loop, family: str) -> ModuleType:
     key = (_structure_key(loop), family)
     if key not in _LOADED:
         template = f"_{family}_template.py"
-        line = f"from {load(loop).__name__} import discrete_update, evaluate, phi_sample\n\n{_constants(loop)}"
+        line = f"from {load(loop).__name__} import branch_at, discrete_update, evaluate, phi_sample\n\n{_constants(loop)}"
         source = _header(f"The {family} solver of a closed loop", f"solvers/{template}", loop) + _template(
             "solvers", template).replace("# @@RHS@@", line)
         _LOADED[key] = cache.write_and_import(_named(family, source), source)
     return _LOADED[key]
 
 
-def pack(loop) -> tuple:
-    """The run-time data of ``loop``: one float array per entry of :data:`fuzzydob.layout.PARAMS`."""
+def pack(loop) -> tuple[np.ndarray, np.ndarray]:
+    """The run-time data of ``loop``: ``(P, off)``, the numbers of every entry of
+    :data:`fuzzydob.layout.PARAMS` one after the other (a matrix row by row) and their offsets."""
     arrays = {
         "plant": loop.plant.params(),
         "disturbance": loop.disturbance.params(),
@@ -142,7 +143,9 @@ def pack(loop) -> tuple:
         "filtered_error": loop.filtered_error.params(),
         "observer": loop.observer.params(),
     }
-    return tuple(np.ascontiguousarray(arrays[slot], dtype=float) for slot, _ in layout.PARAMS)
+    parts = [np.asarray(arrays[slot], dtype=float).ravel() for slot, _ in layout.PARAMS]
+    off = np.concatenate([[0], np.cumsum([p.size for p in parts])]).astype(np.int64)
+    return np.concatenate(parts), off
 
 
 def evaluate(loop, t: float, s, g_min: float = 0.0, measured: tuple | None = None) -> tuple[int, np.ndarray, np.ndarray]:
@@ -163,5 +166,5 @@ def evaluate(loop, t: float, s, g_min: float = 0.0, measured: tuple | None = Non
     else:
         xm, tc, u_held = np.ascontiguousarray(measured[0], dtype=float), float(measured[1]), measured[2]
         sees, u_held = (layout.SEES["new-sample"], 0.0) if u_held is None else (layout.SEES["held-sample"], float(u_held))
-    status = module.evaluate(float(t), s, pack(loop), wk, ds, sig, True, xm, tc, sees, u_held, float(g_min))
+    status = module.evaluate(float(t), s, *pack(loop), wk, ds, sig, True, xm, tc, sees, u_held, float(g_min))
     return int(status), ds, sig

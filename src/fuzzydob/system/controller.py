@@ -100,9 +100,10 @@ def _adaptation_scalar(e_f, ph, W, cp, Gm, out):
 
 @njit(cache=True, inline="always")
 def _adaptation_matrix(e_f, ph, W, cp, Gm, out):
-    """Adaptation law (9) compiled, ``Gamma`` a matrix: ``W_hat' = Gamma (e_f varphi - gamma W_hat)``."""
-    for j in range(out.size):
+    """Adaptation law (9) compiled, ``Gamma`` a matrix (``Gm`` row by row): ``W_hat' = Gamma (e_f varphi - gamma W_hat)``."""
+    N = out.size
+    for j in range(N):
         acc = 0.0
-        for l in range(out.size):
-            acc += Gm[j, l] * (e_f * ph[l] - cp[1] * W[l])
+        for l in range(N):
+            acc += Gm[j * N + l] * (e_f * ph[l] - cp[1] * W[l])
         out[j] = acc

@@ -287,9 +287,14 @@ def _ipow(v, k):
 
 @njit(cache=True, inline="always")
 def _trig(t, p, i):
-    # integer powers by multiplication: pow() was a tenth of the run time
+    """A :class:`TrigTerm` compiled: ``offset + amplitude sin(omega t)^a cos(omega t)^b``."""
+    # integer powers by multiplication (pow() was a tenth of the run time), and no sine or cosine
+    # for a zero power (each is a fifth of a trigonometric term's cost; x^0 = 1 exactly)
     wt = p[i + 2] * t
-    return p[i] + p[i + 1] * _ipow(math.sin(wt), int(p[i + 3])) * _ipow(math.cos(wt), int(p[i + 4]))
+    a, b = int(p[i + 3]), int(p[i + 4])
+    sa = _ipow(math.sin(wt), a) if a > 0 else 1.0
+    cb = _ipow(math.cos(wt), b) if b > 0 else 1.0
+    return p[i] + p[i + 1] * sa * cb
 
 
 @njit(cache=True, inline="always")

@@ -25,7 +25,7 @@ def _copy(src, dst):
 
 
 @njit(cache=True, _nrt=False)
-def integrate(s0, t0, dt, n_steps, rec_every, method, bound, g_min, P, rec, s_fail, work, sample_every, noise):
+def integrate(s0, t0, dt, n_steps, rec_every, method, bound, g_min, P, off, rec, s_fail, work, sample_every, noise):
     """Fixed-step integration (method RK4 or EULER).
 
     sample_every = 0: the controller sees the true state continuously.  Otherwise it is a
@@ -33,8 +33,8 @@ def integrate(s0, t0, dt, n_steps, rec_every, method, bound, g_min, P, rec, s_fa
     j-th sample), computes u and holds it; the observer's discrete update, if any, runs on the
     samples.
 
-    Writes one row [t, s, signals] into rec every rec_every steps, counts changes of the
-    disturbance's branch between consecutive steps, and stops at the first non-finite or
+    Writes one row [t, s, signals] into rec every rec_every steps (the signals are computed on
+    those steps only), counts changes of the disturbance's branch between consecutive steps, and stops at the first non-finite or
     out-of-bound state (DIVERGED) or vanishing |g| (SINGULAR_GAIN), leaving the offending state
     in s_fail.  Returns (status, rows written, switching events, time of the failure).
     """
@@ -53,8 +53,7 @@ def integrate(s0, t0, dt, n_steps, rec_every, method, bound, g_min, P, rec, s_fa
     measured = MEASURED and sample_every > 0
     # run-time values: a literal True, False or 0 passed to evaluate would compile one more
     # variant of it (numba specialises on literal arguments)
-    signals_on = n_steps >= 0
-    signals_off = not signals_on
+    signals_off = n_steps < 0
     sees = SEES_TRUE_STATE if sample_every == 0 else SEES_HELD_SAMPLE
     u_held = 0.0
     tc = t0
@@ -76,11 +75,12 @@ def integrate(s0, t0, dt, n_steps, rec_every, method, bound, g_min, P, rec, s_fa
                 tc = t
                 if DISCRETE:
                     phi_prev = phi_m
-                    phi_m = phi_sample(xm, P)
+                    phi_m = phi_sample(xm, P, off)
                     if step > 0:
-                        discrete_update(s, phi_prev, phi_m, sample_every * dt, P)
+                        discrete_update(s, phi_prev, phi_m, sample_every * dt, P, off)
                 sees = SEES_NEW_SAMPLE
-        status = evaluate(t, s, P, wk, k1, sig, signals_on, xm, tc, sees, u_held, g_min)
+        record = step % rec_every == 0
+        status = evaluate(t, s, P, off, wk, k1, sig, record, xm, tc, sees, u_held, g_min)
         if sees == SEES_NEW_SAMPLE:
             u_held = sig[SIG_u]
             sees = SEES_HELD_SAMPLE
@@ -88,10 +88,11 @@ def integrate(s0, t0, dt, n_steps, rec_every, method, bound, g_min, P, rec, s_fa
             t_fail = t
             _copy(s, s_fail)
             break
-        if step > 0 and sig[SIG_branch] != branch:
+        now = sig[SIG_branch] if record else branch_at(t, s, P, off)
+        if step > 0 and now != branch:
             switches += 1
-        branch = sig[SIG_branch]
-        if step % rec_every == 0:
+        branch = now
+        if record:
             rec[n_rec, 0] = t
             for i in range(m):
                 rec[n_rec, 1 + i] = s[i]
@@ -101,20 +102,20 @@ def integrate(s0, t0, dt, n_steps, rec_every, method, bound, g_min, P, rec, s_fa
         if step == n_steps:
             break
         if DISCRETE and not measured:
-            phi_old = phi_sample(s, P)
+            phi_old = phi_sample(s[B_x[0] : B_x[1]], P, off)
         if method == RK4:
             h2 = 0.5 * dt
             for i in range(m):
                 tmp[i] = s[i] + h2 * k1[i]
-            status = evaluate(t + h2, tmp, P, wk, k2, sig, signals_off, xm, tc, sees, u_held, g_min)
+            status = evaluate(t + h2, tmp, P, off, wk, k2, sig, signals_off, xm, tc, sees, u_held, g_min)
             if status == OK:
                 for i in range(m):
                     tmp[i] = s[i] + h2 * k2[i]
-                status = evaluate(t + h2, tmp, P, wk, k3, sig, signals_off, xm, tc, sees, u_held, g_min)
+                status = evaluate(t + h2, tmp, P, off, wk, k3, sig, signals_off, xm, tc, sees, u_held, g_min)
             if status == OK:
                 for i in range(m):
                     tmp[i] = s[i] + dt * k3[i]
-                status = evaluate(t + dt, tmp, P, wk, k4, sig, signals_off, xm, tc, sees, u_held, g_min)
+                status = evaluate(t + dt, tmp, P, off, wk, k4, sig, signals_off, xm, tc, sees, u_held, g_min)
             if status != OK:
                 t_fail = t
                 _copy(tmp, s_fail)
@@ -126,7 +127,7 @@ def integrate(s0, t0, dt, n_steps, rec_every, method, bound, g_min, P, rec, s_fa
             for i in range(m):
                 s[i] += dt * k1[i]
         if DISCRETE and not measured:  # the discrete update, from phi before and after the step
-            discrete_update(s, phi_old, phi_sample(s, P), dt, P)
+            discrete_update(s, phi_old, phi_sample(s[B_x[0] : B_x[1]], P, off), dt, P, off)
         for i in range(m):
             if not abs(s[i]) <= bound:
                 status = DIVERGED

@@ -43,7 +43,7 @@ def integrate(loop, settings) -> RawRun:
         sample_every = loop.measurement.steps_per_sample(settings.dt)
         noise = loop.measurement.noise(n_steps // sample_every + 1, loop.n)
     args = (s0, 0.0, settings.dt, n_steps, every, METHODS[settings.method], settings.state_bound, settings.g_min,
-            codegen.pack(loop), rec, s_fail, work, sample_every, noise)
+            *codegen.pack(loop), rec, s_fail, work, sample_every, noise)
     if module.integrate.signatures:
         out = module.integrate(*args)
     else:  # the first use in this process: one process compiles, the others wait and load it
