@@ -39,3 +39,22 @@ def test_window_must_be_positive():
     t = np.linspace(0, 1, 11)
     with pytest.raises(ValueError, match="window"):
         metrics(_synthetic(t, t, t), window=0.0)
+
+
+def test_tracking_verdict_of_the_paper_runs():
+    """The verdict of docs/outputs.md: both examples track with each of the paper's observers;
+    Example 2 without one completes but does not track, Example 1 without one diverges."""
+    for ex in (1, 2):
+        for obs in ("state-gain", "set-invariance", "constant-gain"):
+            assert metrics(fuzzydob.simulate(fuzzydob.paper_example(ex, observer=obs)))["tracking"] is True, (ex, obs)
+    r = fuzzydob.simulate(fuzzydob.paper_example(2, observer="none"))
+    assert r.ok and metrics(r)["tracking"] is False
+    assert metrics(fuzzydob.simulate(fuzzydob.paper_example(1, observer="none")))["tracking"] is False
+
+
+def test_tracking_verdict_rule():
+    from fuzzydob.metrics import TRACKING_FRACTION, tracks
+
+    assert tracks(True, TRACKING_FRACTION * 0.9, 1.0) and not tracks(True, TRACKING_FRACTION * 1.1, 1.0)
+    assert not tracks(False, 0.0, 1.0) and not tracks(True, float("nan"), 1.0)
+    assert tracks(True, 0.1, 0.0) and not tracks(True, 0.3, 0.0)  # a zero reference: the scale is 1

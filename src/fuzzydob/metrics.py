@@ -15,12 +15,24 @@ def _trapz(y: np.ndarray, t: np.ndarray) -> float:
     return float(np.trapezoid(y, t)) if len(t) > 1 else 0.0
 
 
+#: A run tracks when it completed and its largest ``|e1|`` over the final window is at most this
+#: fraction of the reference's peak ``|y_d|`` over the run (see ``docs/outputs.md``).
+TRACKING_FRACTION = 0.2
+
+
+def tracks(status_ok: bool, max_abs_e1_last: float, peak_y_d: float) -> bool:
+    """The tracking verdict: completed, and ``max |e1|`` over the final window at most
+    :data:`TRACKING_FRACTION` of the peak ``|y_d|`` (with a zero reference: of 1)."""
+    scale = peak_y_d if peak_y_d > 0 else 1.0
+    return bool(status_ok and np.isfinite(max_abs_e1_last) and max_abs_e1_last <= TRACKING_FRACTION * scale)
+
+
 def metrics(result: Result, window: float = 10.0) -> dict[str, float | int | str]:
     """Tracking and effort measures; ``window`` is the final interval for the ``last`` ones.
 
     ``rms_e1_last10s`` and ``max_abs_e1_last10s`` keep their names whatever the window
     (``window`` is reported beside them).  For a run that stopped early the window ends at
-    the last recorded row.
+    the last recorded row.  ``tracking`` is the verdict of :func:`tracks`.
     """
     if not (np.isfinite(window) and window > 0):
         raise ValueError(f"window: must be > 0, got {window}")
@@ -29,7 +41,7 @@ def metrics(result: Result, window: float = 10.0) -> dict[str, float | int | str
     if len(t) == 0:
         nan = float("nan")
         out.update(window=window, rms_e1_last10s=nan, max_abs_e1_last10s=nan, iae_e1=nan, max_abs_u=nan,
-                   control_energy=nan, switch_events=result.switch_events, final_D_error=nan)
+                   control_energy=nan, switch_events=result.switch_events, final_D_error=nan, tracking=False)
         return out
     last = t >= t[-1] - window - 1e-12
     out.update(
@@ -42,4 +54,5 @@ def metrics(result: Result, window: float = 10.0) -> dict[str, float | int | str
         switch_events=result.switch_events,
         final_D_error=float(result["d_hat"][-1] - result["D"][-1]),
     )
+    out["tracking"] = tracks(result.ok, out["max_abs_e1_last10s"], float(np.max(np.abs(result["y_d"]))))
     return out
