@@ -218,3 +218,45 @@ def test_the_architecture_page_adds_an_observer_in_one_file(tmp_path, monkeypatc
     same = simulate(dataclasses.replace(base, observer=fuzzydob.SetInvarianceObserver(c2=5.5, zeta_hat0=0.0)), t_final=2.0)
     assert mine.ok and "z_my" in mine
     np.testing.assert_array_equal(mine["x1"], same["x1"])
+
+
+def test_k_and_k_dot_are_empty_without_a_state_dependent_gain(tmp_path):
+    gain = simulate(fuzzydob.paper_example(1, observer="state-gain"), t_final=0.5)
+    assert np.all(np.isfinite(gain["k"])) and np.all(np.isfinite(gain["k_dot"]))
+    for obs in ("set-invariance", "constant-gain", "none"):
+        r = simulate(fuzzydob.paper_example(1, observer=obs), t_final=0.5)
+        assert np.all(np.isnan(r["k"])) and np.all(np.isnan(r["k_dot"])), obs
+        _, sig = r.loop.evaluate(0.1, r.loop.initial_state())
+        assert np.isnan(sig["k"]) and np.isnan(sig["k_dot"])  # the numpy twin says the same
+    r.to_csv(tmp_path / "t.csv")
+    header, first = (tmp_path / "t.csv").read_text().splitlines()[:2]
+    cells = dict(zip(header.split(","), first.split(",")))
+    assert cells["k"] == "" and cells["k_dot"] == "" and cells["u"] != ""
+
+
+def test_a_record_too_large_is_refused_before_anything_is_allocated():
+    with pytest.raises(ValueError, match=r"^simulation.record_dt: t_final = 1e\+09 s at record_dt = 0.01 s would record 100,000,000,001 rows of 25 columns \(18.2 TiB\); the limit is 4 GiB: raise record_dt or lower t_final$"):
+        simulate(fuzzydob.paper_example(1), t_final=1e9)
+
+
+def test_a_gain_that_changes_sign_between_steps_stops_the_run():
+    """g = x1 - 0.3 never falls below g_min at a step, but it crosses zero: a singular gain."""
+    loop, settings = config.load(experiment_file(1), ["plant.g=x1 - 0.3"])
+    r = simulate(loop, t_final=30.0)
+    assert r.status is fuzzydob.Status.SINGULAR_GAIN
+    assert "changed sign within the step from t = " in r.message
+    assert 0.0 < r.t_end < 30.0
+    g = np.array([loop.plant.g(x) for x in r.data[:, 1:4]])
+    assert np.all(g > 0) and g[-1] < 0.05  # positive at every recorded step, vanishing where it stopped
+    assert abs(loop.plant.g(r.final_state[:3])) > 1e-9  # |g| never below g_min: only its sign says it
+
+
+def test_a_first_run_says_it_compiles_and_how_long_it_took(tmp_path):
+    code = ("import logging, fuzzydob; logging.basicConfig(level=logging.INFO, format='%(message)s'); "
+            "fuzzydob.simulate(fuzzydob.paper_example(2, observer='constant-gain'), t_final=0.1)")
+    env = {**os.environ, "FUZZYDOB_CACHE_DIR": str(tmp_path)}
+    first = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True).stderr
+    second = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True).stderr
+    assert "compiling fuzzydob_fixed_" in first and "(the first run of this structure" in first
+    assert "compiled fuzzydob_fixed_" in first and " s\n" in first
+    assert "compil" not in second

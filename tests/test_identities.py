@@ -32,7 +32,8 @@ def test_estimate_obeys_D_hat_dot_equals_k_times_d_minus_D_hat_plus_f_minus_W_ph
         _, sig = loop.evaluate(t, s)
         x, _, W, _ = loop.split(s)
         W_phi = W @ loop.basis.evaluate(x)
-        expected = sig["k"] * (sig["d"] - sig["d_hat"]) + sig["k"] * (loop.plant.f(x) - W_phi)
+        k = loop.observer.gain(loop.disturbance.phi(x))  # the signal k is left empty for a constant gain
+        expected = k * (sig["d"] - sig["d_hat"]) + k * (loop.plant.f(x) - W_phi)
         assert _d_hat_rate(loop, t, s) == pytest.approx(expected, rel=1e-5, abs=1e-5)
 
 
@@ -65,7 +66,8 @@ def test_bracket_of_14_reduces_to_minus_c1_e_f_under_the_control_law(name):
         x = s[: loop.n]
         ds, sig = loop.evaluate(rng.uniform(0, 30), s)
         k_dot = loop.disturbance.phi_dot(x) if isinstance(loop.observer, StateGainObserver) else 0.0
-        expected = sig["k"] * loop.controller.c1 * sig["e_f"] - k_dot * sig["e_f"]
+        k = loop.observer.gain(loop.disturbance.phi(x))
+        expected = k * loop.controller.c1 * sig["e_f"] - k_dot * sig["e_f"]
         assert ds[-1] == pytest.approx(expected, rel=1e-9, abs=1e-9)
 
 

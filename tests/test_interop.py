@@ -22,3 +22,13 @@ def test_nlsys_response_matches_simulate():
 def test_unknown_outputs_are_rejected():
     with pytest.raises(ValueError, match="unknown signal"):
         fuzzydob.to_nlsys(fuzzydob.paper_example(1), outputs=("y", "speed"))
+
+
+def test_without_python_control_the_message_names_the_extra(monkeypatch):
+    import sys
+
+    import pytest
+
+    monkeypatch.setitem(sys.modules, "control", None)
+    with pytest.raises(ImportError, match=r'pip install "fuzzydob\[control\]"'):
+        fuzzydob.to_nlsys(fuzzydob.paper_example(1))

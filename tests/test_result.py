@@ -32,7 +32,7 @@ def test_to_pandas_is_what_to_csv_writes(result, tmp_path):
         header, *rows = csv.reader(fh)
     df = result.to_pandas()
     assert header == list(df.columns)
-    np.testing.assert_array_equal(np.array(rows, dtype=float), df.to_numpy())
+    np.testing.assert_array_equal(np.array([[float(v) if v else np.nan for v in row] for row in rows]), df.to_numpy())
 
 
 def test_to_pandas_without_pandas_says_how_to_get_it(result, monkeypatch):

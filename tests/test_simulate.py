@@ -30,7 +30,8 @@ def test_a_diverging_run_stops_with_its_time_and_keeps_the_record():
     assert r.status is Status.DIVERGED
     assert 1.0 < r.t_end < 10.0
     assert r.t[-1] <= r.t_end and len(r.t) > 100
-    assert np.all(np.isfinite(r.data))
+    empty = [r.names.index("k"), r.names.index("k_dot")]  # no state-dependent gain: empty by design
+    assert np.all(np.isfinite(np.delete(r.data, empty, axis=1))) and np.all(np.isnan(r.data[:, empty]))
     assert "diverged at t =" in r.message and "x = [" in r.message
 
 

@@ -184,10 +184,10 @@ class ClosedLoop:
             "D": dist.D(x, t, eta),
             "d_hat": D_hat,
             "w_norm": float(np.linalg.norm(W_hat)),
-            "k": obs.gain(phi),
+            "k": obs.gain(phi) if obs.uses_phi else math.nan,  # empty without a state-dependent gain
             "branch": float(dist.branch(x, t, eta)),
             "g": g_plant,
-            "k_dot": k_dot,
+            "k_dot": k_dot if obs.uses_phi else math.nan,
             **{f"e{i + 1}": x[i] - yd_true[i] for i in range(n)},
         }
         return ds, signals

@@ -81,7 +81,8 @@ class Result:
         with open(path, "w", newline="") as fh:
             w = csv.writer(fh)
             w.writerow(cols)
-            w.writerows([[repr(float(v)) for v in row] for row in table])
+            # an empty cell for a value that does not exist (k, k_dot without a state-dependent gain)
+            w.writerows([["" if v != v else repr(float(v)) for v in row] for row in table])
 
     def to_pandas(self) -> pandas.DataFrame:
         """The columns of ``trajectory.csv`` as a data frame, one row per record time.

@@ -107,8 +107,10 @@ def run(loop: ClosedLoop, cfg: Settings) -> Result:
         x = "[" + ", ".join(f"{v:.6g}" for v in final[:n]) + "]"
         if status is Status.DIVERGED:
             message = f"diverged at t = {t_end:.6g} s: the state left |s_i| <= {cfg.state_bound:g} or became non-finite; x = {x}"
-        else:
+        elif abs(loop.plant.g(final[:n])) < cfg.g_min:
             message = f"|g(x)| fell below g_min = {cfg.g_min:g} at t = {t_end:.6g} s, x = {x}"
+        else:  # the solver saw g change sign from one evaluation to the next
+            message = f"the control gain g(x) changed sign within the step from t = {t_end:.6g} s (it vanished in between), x = {x}"
     return Result(
         t=rec[:, 0].copy(), data=rec, names=names, status=status, message=message, t_end=t_end,
         switch_events=raw.switches, final_state=final, loop=loop, settings=cfg,

@@ -61,6 +61,7 @@ def evaluate(t, s, P, off, wk, ds, sig, full, xm, tc, sees, u_held, g_min):
     u = u_held if sees == SEES_HELD_SAMPLE else control(e_f, W_phi, D_hat, Y_d, g, cp)
     sig[SIG_u] = u  # always: a sampled-data controller holds it
     g_plant = g if sees == SEES_TRUE_STATE else plant_g(x, pp)
+    sig[SIG_g] = g_plant  # always: the solver stops where it changes sign
     d = dist_d(x, t, eta, dp)
     # plant (1), with the true state
     for i in range(n - 1):
@@ -87,10 +88,9 @@ def evaluate(t, s, P, off, wk, ds, sig, full, xm, tc, sees, u_held, g_min):
     sig[SIG_D] = dist_D(x, t, eta, dp)
     sig[SIG_d_hat] = D_hat
     sig[SIG_w_norm] = math.sqrt(w2)
-    sig[SIG_k] = obs_gain(phi, op)
+    sig[SIG_k] = obs_gain(phi, op) if STATE_GAIN else math.nan  # no state-dependent gain: empty
     sig[SIG_branch] = dist_branch(x, t, eta, dp)
-    sig[SIG_g] = g_plant
-    sig[SIG_k_dot] = k_dot
+    sig[SIG_k_dot] = k_dot if STATE_GAIN else math.nan
     for i in range(n):
         sig[N_SIG + i] = x[i] - yd_true[i]
     return OK

@@ -89,7 +89,7 @@ def _header(what: str, template: str, loop) -> str:
 
 def _constants(loop) -> str:
     return "\n".join([layout.constants(loop.sizes), f"MEASURED = {loop.measurement is not None}",
-                      f"DISCRETE = {loop.observer.discrete}"])
+                      f"DISCRETE = {loop.observer.discrete}", f"STATE_GAIN = {loop.observer.uses_phi}"])
 
 
 def _named(prefix: str, source: str) -> str:

@@ -5,6 +5,7 @@ inputs; its states are the closed-loop state vector with the names of
 :attr:`ClosedLoop.state_names`, and its outputs are chosen signals.  It evaluates the plain
 numpy right-hand side, so it is slow but independent of the compiled loop: use it to reach
 python-control's tools (``input_output_response``, linearization with ``linearize``...).
+python-control is an optional dependency: ``pip install "fuzzydob[control]"``.
 """
 
 from __future__ import annotations
@@ -18,8 +19,8 @@ def to_nlsys(loop: ClosedLoop, outputs=DEFAULT_OUTPUTS, name: str = "closed_loop
     """The closed loop as ``control.nlsys(updfcn, outfcn, inputs=0, ...)``."""
     try:
         import control
-    except ImportError:  # pragma: no cover - depends on the environment
-        raise ImportError("fuzzydob.to_nlsys needs python-control: pip install control") from None
+    except ImportError:
+        raise ImportError('fuzzydob.to_nlsys needs python-control: pip install "fuzzydob[control]"') from None
     allowed = ("y", *loop.signal_names)
     bad = [o for o in outputs if o not in allowed]
     if bad:

@@ -35,8 +35,9 @@ def integrate(s0, t0, dt, n_steps, rec_every, method, bound, g_min, P, off, rec,
 
     Writes one row [t, s, signals] into rec every rec_every steps (the signals are computed on
     those steps only), counts changes of the disturbance's branch between consecutive steps, and stops at the first non-finite or
-    out-of-bound state (DIVERGED) or vanishing |g| (SINGULAR_GAIN), leaving the offending state
-    in s_fail.  Returns (status, rows written, switching events, time of the failure).
+    out-of-bound state (DIVERGED), or at a vanishing control gain (SINGULAR_GAIN): |g| below
+    g_min, or g changing sign from one evaluation to the next (it vanished in between), leaving
+    the offending state in s_fail.  Returns (status, rows written, switching events, time of the failure).
     """
     m = N_S
     n = N_x
@@ -62,6 +63,7 @@ def integrate(s0, t0, dt, n_steps, rec_every, method, bound, g_min, P, off, rec,
     n_rec = 0
     switches = 0
     branch = 0.0
+    g_prev = 0.0
     status = OK
     t_fail = t0
     for step in range(n_steps + 1):
@@ -81,6 +83,9 @@ def integrate(s0, t0, dt, n_steps, rec_every, method, bound, g_min, P, off, rec,
                 sees = SEES_NEW_SAMPLE
         record = step % rec_every == 0
         status = evaluate(t, s, P, off, wk, k1, sig, record, xm, tc, sees, u_held, g_min)
+        if status == OK and sig[SIG_g] * g_prev < 0.0:
+            status = SINGULAR_GAIN
+        g_prev = sig[SIG_g]
         if sees == SEES_NEW_SAMPLE:
             u_held = sig[SIG_u]
             sees = SEES_HELD_SAMPLE
@@ -108,14 +113,20 @@ def integrate(s0, t0, dt, n_steps, rec_every, method, bound, g_min, P, off, rec,
             for i in range(m):
                 tmp[i] = s[i] + h2 * k1[i]
             status = evaluate(t + h2, tmp, P, off, wk, k2, sig, signals_off, xm, tc, sees, u_held, g_min)
+            if status == OK and sig[SIG_g] * g_prev < 0.0:
+                status = SINGULAR_GAIN
             if status == OK:
                 for i in range(m):
                     tmp[i] = s[i] + h2 * k2[i]
                 status = evaluate(t + h2, tmp, P, off, wk, k3, sig, signals_off, xm, tc, sees, u_held, g_min)
+                if status == OK and sig[SIG_g] * g_prev < 0.0:
+                    status = SINGULAR_GAIN
             if status == OK:
                 for i in range(m):
                     tmp[i] = s[i] + dt * k3[i]
                 status = evaluate(t + dt, tmp, P, off, wk, k4, sig, signals_off, xm, tc, sees, u_held, g_min)
+                if status == OK and sig[SIG_g] * g_prev < 0.0:
+                    status = SINGULAR_GAIN
             if status != OK:
                 t_fail = t
                 _copy(tmp, s_fail)

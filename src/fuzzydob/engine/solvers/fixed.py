@@ -8,13 +8,48 @@ generated right-hand side's.
 
 from __future__ import annotations
 
+import logging
+import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
 from .. import cache, codegen
 
 METHODS = {"rk4": 0, "euler": 1}
+
+#: The most a run may record (the record is allocated before the run): 4 GiB.
+RECORD_LIMIT = 4 * 2**30
+
+log = logging.getLogger("fuzzydob")
+
+
+def _size(n_bytes: float) -> str:
+    for unit in ("B", "KiB", "MiB", "GiB", "TiB", "PiB"):
+        if n_bytes < 1024 or unit == "PiB":
+            return f"{n_bytes:.3g} {unit}"
+        n_bytes /= 1024
+
+
+def check_record(loop, settings) -> None:
+    """Refuse a run whose record would not fit :data:`RECORD_LIMIT`, before allocating it."""
+    rows = settings.n_steps // settings.record_every + 1
+    columns = 1 + loop.initial_state().size + len(loop.signal_names)
+    n_bytes = 8.0 * rows * columns
+    if n_bytes > RECORD_LIMIT:
+        raise ValueError(
+            f"simulation.record_dt: t_final = {settings.t_final:g} s at record_dt = {settings.record_dt:g} s would record "
+            f"{rows:,} rows of {columns} columns ({_size(n_bytes)}); the limit is {_size(RECORD_LIMIT)}: raise record_dt "
+            "or lower t_final"
+        )
+
+
+def _cached(dispatcher) -> bool:
+    """Whether numba's disk cache holds machine code for this function (then it loads, not compiles)."""
+    cache = getattr(dispatcher, "_cache", None)
+    index = getattr(getattr(cache, "_cache_file", None), "_index_path", None)
+    return index is not None and Path(index).exists()
 
 
 @dataclass(frozen=True)
@@ -30,6 +65,7 @@ class RawRun:
 
 def integrate(loop, settings) -> RawRun:
     """Integrate ``loop`` from ``t = 0`` with the fixed step and method of ``settings``."""
+    check_record(loop, settings)
     module = codegen.load_solver(loop, "fixed")
     s0 = loop.initial_state()
     n_steps, every = settings.n_steps, settings.record_every
@@ -48,6 +84,13 @@ def integrate(loop, settings) -> RawRun:
         out = module.integrate(*args)
     else:  # the first use in this process: one process compiles, the others wait and load it
         with cache.compile_lock(module.__name__):
+            compiling = not _cached(module.integrate)
+            if compiling:
+                log.info("compiling %s (the first run of this structure; later runs load it from %s) ...",
+                         module.__name__, cache.cache_dir())
+            started = time.perf_counter()
             out = module.integrate(*args)
+            if compiling:
+                log.info("compiled %s in %.1f s", module.__name__, time.perf_counter() - started)
     status, n_rec, switches, t_fail = out
     return RawRun(rec=rec[:n_rec], status=int(status), switches=int(switches), t_fail=float(t_fail), s_fail=s_fail)
