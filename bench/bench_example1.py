@@ -8,14 +8,18 @@ Example 1 of the paper (state-gain observer, diagonal rule base, 30 s, dt = 1e-3
 * scipy: ``solve_ivp`` with LSODA and the same Python right-hand side;
 * a hand-fused numba loop written only for this benchmark (``handfused.py``): the practical limit.
 
-Every alternative must reach fuzzydob's final output to 1e-6.  Then the whole command
-``fuzzydob run --example 1`` (warm compile cache) and ``fuzzydob reproduce`` are timed as
-separate processes.  Run:  python bench/bench_example1.py [--t-final 30] [--skip-cli] [--json FILE]
+Every alternative must reach fuzzydob's final output to 1e-6.  fuzzydob and the hand-fused loop
+are timed in at least 30 interleaved repetitions (best, median and spread of each, and the ratio
+of the best times).  Then, as separate processes: the compile time of every structure that
+``fuzzydob reproduce`` uses, on an empty kernel cache; ``fuzzydob run --example 1`` on an empty
+cache against the same command warm; and ``fuzzydob reproduce``.
+Run:  python bench/bench_example1.py [--t-final 30] [--repeat 30] [--skip-cli] [--json FILE]
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
 import os
 import platform
@@ -27,28 +31,25 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))  # handfused.py beside this file
+import control
+import numba
+import scipy
+from scipy.integrate import solve_ivp
 
-import control  # noqa: E402
-import numba  # noqa: E402
-import scipy  # noqa: E402
-from scipy.integrate import solve_ivp  # noqa: E402
+import fuzzydob
 
-import fuzzydob  # noqa: E402
-import handfused  # noqa: E402
+
+def _beside(name: str):
+    """A module from a file beside this one (the hand-fused loop), without touching sys.path."""
+    spec = importlib.util.spec_from_file_location(name, Path(__file__).resolve().with_name(f"{name}.py"))
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+handfused = _beside("handfused")
 
 TOL = 1e-6
-
-
-def best_of(fn, repeat: int) -> tuple[float, object]:
-    """Minimum wall time over ``repeat`` calls (after one untimed call) and the last result."""
-    out = fn()
-    times = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        out = fn()
-        times.append(time.perf_counter() - t0)
-    return min(times), out
 
 
 def timed_once(fn) -> tuple[float, object]:
@@ -57,18 +58,35 @@ def timed_once(fn) -> tuple[float, object]:
     return time.perf_counter() - t0, out
 
 
-def run_library_side_by_side(t_final: float, dt: float) -> list[dict]:
+def interleaved(fns: dict, repeat: int) -> dict[str, list[float]]:
+    """Wall times of each function, called in turn ``repeat`` times (after one untimed call each),
+    so that both see the same state of the machine."""
+    for fn in fns.values():
+        fn()
+    times = {name: [] for name in fns}
+    for _ in range(repeat):
+        for name, fn in fns.items():
+            t0 = time.perf_counter()
+            fn()
+            times[name].append(time.perf_counter() - t0)
+    return times
+
+
+def run_library_side_by_side(t_final: float, dt: float, repeat: int) -> tuple[list[dict], dict]:
     loop = fuzzydob.paper_example(1, observer="state-gain", basis="diagonal")
     s0 = loop.initial_state()
     n_steps = round(t_final / dt)
     rows = []
 
-    t, res = best_of(lambda: fuzzydob.simulate(loop, t_final=t_final, dt=dt), repeat=20)
-    y_ref = float(res.final_state[0])
-    rows.append({"name": "fuzzydob simulate (compiled RK4)", "seconds": t, "y_final": y_ref})
-
-    t, (s_end, _) = best_of(lambda: handfused.simulate(handfused.S0, handfused.PARAMS, dt, n_steps, 10), repeat=20)
-    rows.append({"name": "hand-fused numba loop (practical limit)", "seconds": t, "y_final": float(s_end[0])})
+    ours = lambda: fuzzydob.simulate(loop, t_final=t_final, dt=dt)  # noqa: E731
+    hand = lambda: handfused.simulate(handfused.S0, handfused.PARAMS, dt, n_steps, 10)  # noqa: E731
+    times = interleaved({"fuzzydob": ours, "hand": hand}, repeat)
+    spread = {name: {"best": min(v), "median": float(np.median(v)), "worst": max(v), "n": len(v)} for name, v in times.items()}
+    spread["ratio_best"] = spread["fuzzydob"]["best"] / spread["hand"]["best"]
+    spread["ratio_median"] = spread["fuzzydob"]["median"] / spread["hand"]["median"]
+    y_ref = float(ours().final_state[0])
+    rows.append({"name": "fuzzydob simulate (compiled RK4)", "seconds": spread["fuzzydob"]["best"], "y_final": y_ref})
+    rows.append({"name": "hand-fused numba loop (practical limit)", "seconds": spread["hand"]["best"], "y_final": float(hand()[0][0])})
 
     sys_ct = fuzzydob.to_nlsys(loop)
     T = np.linspace(0.0, t_final, n_steps // 10 + 1)
@@ -83,23 +101,48 @@ def run_library_side_by_side(t_final: float, dt: float) -> list[dict]:
         r["abs_diff_vs_fuzzydob"] = abs(r["y_final"] - y_ref)
         r["agrees"] = r["abs_diff_vs_fuzzydob"] <= TOL
         r["ratio_to_fuzzydob"] = r["seconds"] / rows[0]["seconds"]
-    return rows
+    return rows, spread
+
+
+_COMPILE = """
+import sys, time, fuzzydob
+from fuzzydob import paper
+out = []
+for ex in paper.EXAMPLES:
+    for obs, kdot in [("state-gain", "exact"), ("set-invariance", "exact"), ("constant-gain", "exact"), ("none", "exact"), ("state-gain", "levant")]:
+        loop = fuzzydob.paper_example(ex, observer=obs, kdot=kdot)
+        t0 = time.perf_counter(); fuzzydob.simulate(loop, t_final=0.1); cold = time.perf_counter() - t0
+        t0 = time.perf_counter(); fuzzydob.simulate(loop, t_final=0.1); warm = time.perf_counter() - t0
+        print(f"{ex} {obs}{'-levant' if kdot == 'levant' else ''} {cold - warm:.3f}")
+"""
+
+
+def compile_times() -> list[dict]:
+    """Seconds each structure of ``fuzzydob reproduce`` takes to compile, on an empty cache."""
+    with tempfile.TemporaryDirectory() as tmp:
+        out = subprocess.run([sys.executable, "-c", _COMPILE], env={**os.environ, "FUZZYDOB_CACHE_DIR": tmp},
+                             check=True, capture_output=True, text=True).stdout
+    return [{"example": int(ex), "observer": obs, "seconds": float(sec)} for ex, obs, sec in (line.split() for line in out.splitlines())]
 
 
 def run_commands(t_final: float) -> list[dict]:
     exe = str(Path(sys.executable).with_name("fuzzydob"))
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
+        env = {**os.environ, "FUZZYDOB_CACHE_DIR": f"{tmp}/cache"}
         cmd = [exe, "run", "--example", "1", "--observer", "state-gain", "--t-final", str(t_final), "--out", f"{tmp}/run"]
-        subprocess.run(cmd, check=True, capture_output=True)  # warm the compile cache
+        t0 = time.perf_counter()
+        subprocess.run(cmd, check=True, capture_output=True, env=env)  # an empty cache: compiles
+        cold = time.perf_counter() - t0
         times = []
         for _ in range(3):
             t0 = time.perf_counter()
-            subprocess.run(cmd, check=True, capture_output=True)
+            subprocess.run(cmd, check=True, capture_output=True, env=env)
             times.append(time.perf_counter() - t0)
+        rows.append({"name": "fuzzydob run --example 1 (whole process, empty cache)", "seconds": cold, "target": 2.0 * min(times)})
         rows.append({"name": "fuzzydob run --example 1 (whole process, warm cache)", "seconds": min(times), "target": 3.0})
         t0 = time.perf_counter()
-        subprocess.run([exe, "reproduce", "--out", f"{tmp}/rep", "--t-final", str(t_final)], check=True, capture_output=True)
+        subprocess.run([exe, "reproduce", "--out", f"{tmp}/rep", "--t-final", str(t_final)], check=True, capture_output=True, env=env)
         rows.append({"name": f"fuzzydob reproduce (10 runs, figures, {os.cpu_count()} cores)", "seconds": time.perf_counter() - t0, "target": 120.0})
     return rows
 
@@ -108,6 +151,7 @@ def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--t-final", type=float, default=30.0)
     p.add_argument("--dt", type=float, default=1e-3)
+    p.add_argument("--repeat", type=int, default=30, help="interleaved repetitions of fuzzydob and the hand-fused loop")
     p.add_argument("--skip-cli", action="store_true", help="do not time the command-line processes")
     p.add_argument("--json", help="also write the results to this file")
     args = p.parse_args()
@@ -115,24 +159,34 @@ def main() -> int:
     print(f"fuzzydob {fuzzydob.__version__}, numba {numba.__version__}, numpy {np.__version__}, scipy {scipy.__version__}, "
           f"python-control {control.__version__}, Python {platform.python_version()}, {platform.machine()}, {os.cpu_count()} cores")
     print(f"Example 1, state-gain observer, diagonal basis, t_final = {args.t_final:g} s, dt = {args.dt:g} s\n")
-    rows = run_library_side_by_side(args.t_final, args.dt)
+    rows, spread = run_library_side_by_side(args.t_final, args.dt, max(args.repeat, 1))
     print(f"| {'implementation':<52} | {'time [s]':>9} | {'x fuzzydob':>10} | {'|y(T) - y_fuzzydob(T)|':>23} |")
     print(f"|{'-' * 54}|{'-' * 11}:|{'-' * 12}:|{'-' * 25}:|")
     for r in rows:
         print(f"| {r['name']:<52} | {r['seconds']:>9.4f} | {r['ratio_to_fuzzydob']:>10.2f} | {r['abs_diff_vs_fuzzydob']:>23.2e} |")
     by = {r["name"].split()[0]: r for r in rows}
     speedup_ct = by["python-control"]["seconds"] / by["fuzzydob"]["seconds"]
-    vs_hand = by["fuzzydob"]["seconds"] / by["hand-fused"]["seconds"]
-    print(f"\nfuzzydob is {speedup_ct:.0f}x faster than python-control (target >= 30x), "
-          f"{by['scipy']['seconds'] / by['fuzzydob']['seconds']:.0f}x faster than LSODA, "
-          f"and {vs_hand:.2f}x the hand-fused loop's time (target <= 1.5x).")
+    print(f"\nfuzzydob is {speedup_ct:.0f}x faster than python-control (target >= 30x) and "
+          f"{by['scipy']['seconds'] / by['fuzzydob']['seconds']:.0f}x faster than LSODA.")
+    f, h = spread["fuzzydob"], spread["hand"]
+    print(f"Against the hand-fused loop, {f['n']} interleaved repetitions: fuzzydob best {f['best'] * 1e3:.2f} ms, "
+          f"median {f['median'] * 1e3:.2f}, worst {f['worst'] * 1e3:.2f}; hand-fused best {h['best'] * 1e3:.2f} ms, "
+          f"median {h['median'] * 1e3:.2f}, worst {h['worst'] * 1e3:.2f}.\n"
+          f"Ratio of the best times {spread['ratio_best']:.2f}x (target <= 1.3x), of the medians {spread['ratio_median']:.2f}x.")
     ok = all(r["agrees"] for r in rows)
     print("all final outputs agree to 1e-6" if ok else "DISAGREEMENT beyond 1e-6: see the table")
+    compiled = [] if args.skip_cli else compile_times()
+    if compiled:
+        print("\nCompile time per structure on an empty cache (first simulate minus a warm one):")
+        for r in compiled:
+            print(f"  example {r['example']} {r['observer']:<20} {r['seconds']:6.2f} s")
     cli = [] if args.skip_cli else run_commands(args.t_final)
     for r in cli:
-        print(f"{r['name']}: {r['seconds']:.2f} s (target < {r['target']:g} s)")
+        print(f"{r['name']}: {r['seconds']:.2f} s (target < {r['target']:.3g} s)")
+    if len(cli) >= 2:
+        print(f"first run on an empty cache / warm run: {cli[0]['seconds'] / cli[1]['seconds']:.2f}x (target <= 2x)")
     if args.json:
-        Path(args.json).write_text(json.dumps({"library": rows, "commands": cli}, indent=2) + "\n")
+        Path(args.json).write_text(json.dumps({"library": rows, "spread": spread, "compile": compiled, "commands": cli}, indent=2) + "\n")
     return 0 if ok else 1
 
 
