@@ -31,8 +31,25 @@ def test_bad_file_gives_its_message_and_exit_2(path, tmp_path, capsys):
     ("controller.c1.x=1", "--set controller.c1.x=1: controller.c1 is not a table"),
     ("observer.type=set-invariance", "observer: unknown key 'k0'"),
     ("disturbance.parameters.m=abc", "disturbance.parameters.m: must be a finite number, got 'abc'"),
+    ("measurement.sample_time=0.0025", "measurement.sample_time: must be a whole number of steps dt = 0.001, got 0.0025"),
+    ("controller.c1=inf", "controller.c1: must be a finite number, got inf"),
+    ("initial.x0=[nan, 0, 0]", "initial.x0[0]: must be a finite number, got nan"),
+    ('plant.f="9**9**9"', "plant.f: the constant 9**9**9 is too large (about 10^(3.7e8)); numbers must stay within the float range"),
+    ('plant.f="' + "x1+" * 3000 + 'x1"', "plant.f: the expression is 9002 characters long; the limit is 2000"),
+    ('plant.f="x1 + 1e999"', "plant.f: the number 1e999 is too large (about 10^(999))"),
+    ('plant.g="2 + 1/(x1 - x1)"', "plant.g: the expression is undefined or not finite (2 + 1/(x1 - x1) reduces to zoo)"),
+    ('disturbance.regimes=[{when = "true", d = "0"}, {d = "1"}]', 'disturbance.regimes[0].when: "true" may only be the last regime'),
 ])
 def test_bad_overrides(override, expected, tmp_path, capsys):
     assert main(["run", "--example", "1", "--set", override, "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and expected in err[0], err
+
+
+def test_a_binary_config_file_names_the_file_and_the_byte(tmp_path, capsys):
+    path = tmp_path / "binary.toml"
+    path.write_bytes(b"[simulation]\nt_final = 1.0\n\x80\x81")
+    assert main(["run", "--config", str(path), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"fuzzydob: error: --config: {path} is not a UTF-8 text file (byte 0x80 at position 27)"]
+    assert not (tmp_path / "o").exists()

@@ -1,6 +1,7 @@
 """Components written as expressions: safe parsing, symbolic k_dot, and the shipped paper files."""
 
 import pickle
+import time
 
 import numpy as np
 import pytest
@@ -9,7 +10,7 @@ import sympy as sp
 import fuzzydob
 from fuzzydob import config, simulate
 from fuzzydob.engine import codegen as _compile
-from fuzzydob.authoring.expressions import ExpressionDisturbance, ExpressionPlant, ExpressionReference, parse
+from fuzzydob.authoring.expressions import ExpressionDisturbance, ExpressionPlant, ExpressionReference, code, parse
 from fuzzydob.paper import experiment_file
 
 X = {f"x{i}": sp.Symbol(f"x{i}", real=True) for i in (1, 2, 3)}
@@ -125,3 +126,129 @@ def test_filtered_error_from_q_and_basis_inputs_in_a_file():
         config.load(experiment_file(1), ["filtered_error.q=2"])
     with pytest.raises(ValueError, match="basis.inputs: the plant has states x1..x3"):
         config.load(experiment_file(1), ["basis.inputs=[4]"])
+
+
+@pytest.mark.parametrize("text, message", [
+    ("9**9**9", "the constant 9**9**9 is too large (about 10^(3.7e8)); numbers must stay within the float range"),
+    ("x1 + 10**400", "the constant 10**400 is too large (about 10^(400))"),
+    ("1" * 400 + "*x1", "the number 1111111111111111111111111...1111111111111111111111111 is too large (about 10^(399))"),
+    ("x1 + 1e999", "the number 1e999 is too large (about 10^(999))"),
+    ("-1e999*x2", "the number 1e999 is too large"),
+    ("exp(1000)*x1", "the constant exp(1000) is too large (about 10^(434))"),
+    ("1e308*10 + x1", "the constant 1e308*10 is too large (about 10^(309))"),
+    ("sqrt(2)**(10**9)", "the constant sqrt(2)**(10**9) is too large (about 10^(1.5e8))"),
+    ("(2*sqrt(-1))**(10**9)", "the constant (2*sqrt(-1))**(10**9) is too large"),
+])
+def test_numbers_beyond_the_float_range_are_refused_at_once(text, message):
+    started = time.perf_counter()
+    with pytest.raises(ValueError) as info:
+        parse(text, X, "plant.f")
+    assert str(info.value) == f"plant.f: {message}" or str(info.value).startswith(f"plant.f: {message}")
+    assert time.perf_counter() - started < 1.0
+
+
+@pytest.mark.parametrize("text, value", [
+    ("(1000001/1000000)**(10**8)", 2.6879827392112661e43),  # exactly it would have 6e8 digits: floating point
+    ("9**-9**9", 0.0),                                        # below the float range: merely zero
+    ("2**1023", 2.0**1023),
+])
+def test_powers_of_numbers_are_taken_in_floating_point_when_exact_arithmetic_would_explode(text, value):
+    started = time.perf_counter()
+    expr = parse(text, X, "plant.f")
+    assert time.perf_counter() - started < 1.0
+    assert float(eval(code(expr))) == pytest.approx(value, rel=1e-12)
+
+
+def test_integers_beyond_int64_are_printed_as_floats():
+    """numba refuses an integer literal beyond int64."""
+    assert code(parse("2**70*x1", X, "f")) == "1.1805916207174113e+21*v_x1"
+    assert code(parse("x1/2**80", X, "f")) == "(8.2718061255302767e-25)*v_x1"
+    assert code(parse("x1/2", X, "f")) == "(1/2)*v_x1"
+    plant = ExpressionPlant(n=1, f_expr="x1*2**70", g_expr="1")
+    assert plant.kernels()["plant_f"](np.array([2.0]), np.zeros(0)) == 2.0**71
+
+
+@pytest.mark.parametrize("text, message", [
+    ("x1+" * 3000 + "x1", "the expression is 9002 characters long; the limit is 2000"),
+    ("(" * 500 + "x1" + ")" * 500, "cannot parse"),
+    ("(" * 500 + "x1" + ")" * 500, "(too many nested parentheses)"),
+    ("-" * 1500 + "x1", "the expression is nested 1501 deep; the limit is 50"),
+    ("x1**" * 60 + "x1", "the expression is nested 61 deep; the limit is 50"),
+    ("sin(" * 60 + "x1" + ")" * 60, "the expression is nested 61 deep; the limit is 50"),
+])
+def test_long_or_deep_expressions_are_refused_with_the_limit(text, message):
+    with pytest.raises(ValueError) as info:
+        parse(text, X, "plant.f")
+    assert str(info.value).startswith("plant.f: ") and message in str(info.value)
+
+
+def _deep(frames, call):
+    return call() if frames == 0 else _deep(frames - 1, call)
+
+
+def test_long_flat_sums_and_the_deepest_allowed_nesting_parse_even_deep_in_a_call_stack():
+    """A run of + - (or * /) is one level, built without recursion; at the depth limit SymPy's
+    derivatives and the printing still have room on the stack."""
+    flat = "+".join(f"{i}*x1**{i % 7}" for i in range(200))
+    assert _deep(300, lambda: parse(flat, X, "f")) == sum(i * X["x1"] ** (i % 7) for i in range(200))
+    assert parse("x1*" * 600 + "x1", X, "f") == X["x1"] ** 601
+    assert parse("x1 - x2 - x3 / x1 / x2", X, "f") == X["x1"] - X["x2"] - X["x3"] / X["x1"] / X["x2"]
+    deepest = "sin(" * 49 + "x1" + ")" * 49
+    dist = _deep(300, lambda: ExpressionDisturbance(n=2, regimes=({"d": deepest},), D_expr=deepest, phi_expr=deepest))
+    assert _deep(300, dist.kernels)["dist_phi_dot"] is not None
+
+
+@pytest.mark.parametrize("text, message", [
+    ("2 + 1/(x1 - x1)", "the expression is undefined or not finite (2 + 1/(x1 - x1) reduces to zoo)"),
+    ("log(0)*x1", "the expression is undefined or not finite (log(0)*x1 reduces to zoo*x1)"),
+    ("0/0 + x1", "reduces to nan"),
+    ("sqrt(-1)*x1", "the expression is undefined or not finite (sqrt(-1)*x1 reduces to I*x1)"),
+    ("x1 + asin(2)", "the expression is undefined or not finite (asin(2) reduces to 1.5708 - 1.31696*I)"),
+    ("(-8)**(1/3)", "reduces to 1.0 + 1.73205*I"),
+    ("tan(pi/2)", "(tan(pi/2) reduces to zoo)"),
+    ("min()", "(min() reduces to oo)"),
+    ("sin()", "sin takes exactly 1 argument (0 given) (in 'sin()')"),
+    ("atan2(x1)", "atan2 takes exactly 2 arguments (1 given)"),
+])
+def test_undefined_complex_or_infinite_expressions_are_refused(text, message):
+    with pytest.raises(ValueError) as info:
+        parse(text, X, "plant.g")
+    assert str(info.value).startswith("plant.g: ") and message in str(info.value)
+
+
+@pytest.mark.parametrize("text, message", [
+    ("x1 < 1/(x1 - x1)", "the expression is undefined or not finite (1/(x1 - x1) reduces to zoo)"),
+    ("x1 < sqrt(-1)", "(sqrt(-1) reduces to I)"),
+    ("x1", "must be a condition such as 'eta < 0.5', got 'x1'"),
+    ("x1 < 1 and x2", "'x2' is not a condition such as 'eta < 0.5' (in 'x1 < 1 and x2')"),
+    ("not x2", "'x2' is not a condition"),
+])
+def test_bad_conditions_are_refused(text, message):
+    with pytest.raises(ValueError) as info:
+        parse(text, X, "disturbance.regimes[0].when", condition=True)
+    assert str(info.value).startswith("disturbance.regimes[0].when: ") and message in str(info.value)
+
+
+@pytest.mark.parametrize("first, said", [
+    ({"when": "otherwise"}, '"otherwise"'),
+    ({"when": "true"}, '"true"'),
+    ({"when": ""}, '""'),
+    ({"when": "1 < 2"}, '"1 < 2" (always true)'),
+    ({}, '"otherwise" (the default)'),
+])
+def test_an_always_true_regime_must_be_the_last(first, said):
+    regimes = ({**first, "d": "0"}, {"when": "x1 > 0", "d": "1"}, {"when": "otherwise", "d": "2"})
+    with pytest.raises(ValueError) as info:
+        ExpressionDisturbance(n=2, regimes=regimes, D_expr="0", phi_expr="1")
+    assert str(info.value) == (f"disturbance.regimes[0].when: {said} may only be the last regime "
+                               "(the regimes after it would never apply)")
+    last = ExpressionDisturbance(n=2, regimes=(regimes[1], {**first, "d": "2"}), D_expr="0", phi_expr="1")
+    assert last.branch([1.0, 0.0], 0.0, ()) == 0 and last.branch([-1.0, 0.0], 0.0, ()) == 1
+
+
+def test_the_zero_gain_check_expands_only_what_is_small():
+    started = time.perf_counter()
+    ExpressionPlant(n=2, f_expr="x1", g_expr="(x1 + x2 + 1)**300")  # would take a minute to expand
+    assert time.perf_counter() - started < 1.0
+    with pytest.raises(ValueError, match="plant.g: the control gain must not be identically zero"):
+        ExpressionPlant(n=2, f_expr="x1", g_expr="(x1 + 1)**2 - x1**2 - 2*x1 - 1")

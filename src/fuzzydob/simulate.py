@@ -75,6 +75,37 @@ class Settings:
         return self._whole("record_dt", self.record_dt)
 
 
+def check_consistency(loop: ClosedLoop, settings: Settings) -> None:
+    """Raise ``ValueError`` naming the field when ``loop`` and ``settings`` do not fit together.
+
+    The rules between fields that neither the loop nor the settings can check alone (those within
+    each, such as ``record_dt`` against ``dt``, are theirs):
+
+    - the sample time of a sampled-data controller is a whole number of steps ``dt``;
+    - the initial state lies within ``state_bound`` (a run would otherwise stop as diverged after
+      its first step).
+
+    Parameters
+    ----------
+    loop
+        The closed loop.
+    settings
+        The simulation settings it is to run with.
+    """
+    if loop.measurement is not None:
+        loop.measurement.steps_per_sample(settings.dt)
+    try:
+        s0 = loop.initial_state()  # evaluates phi(x0) for a differentiator that starts on it
+    except (ArithmeticError, ValueError) as exc:
+        raise ValueError(f"disturbance.phi: cannot be evaluated at the initial state x0 = {loop.x0} ({exc})") from None
+    for name, value in zip(loop.state_names, s0):
+        if not abs(value) <= settings.state_bound:
+            raise ValueError(
+                f"simulation.state_bound: the initial state must lie within |s_i| <= {settings.state_bound:g}, "
+                f"got {name}(0) = {value:g}"
+            )
+
+
 def simulate(loop: ClosedLoop, t_final: float = 30.0, dt: float = 1e-3, **settings) -> Result:
     """Simulate ``loop`` from ``t = 0`` to ``t_final`` with a fixed step ``dt``.
 
@@ -95,6 +126,7 @@ def simulate(loop: ClosedLoop, t_final: float = 30.0, dt: float = 1e-3, **settin
 
 def run(loop: ClosedLoop, cfg: Settings) -> Result:
     """:func:`simulate` with its settings already gathered."""
+    check_consistency(loop, cfg)
     raw = fixed.integrate(loop, cfg)
     rec = raw.rec
     status = Status(next(name for name, code in layout.STATUS.items() if code == raw.status))

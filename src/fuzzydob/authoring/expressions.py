@@ -4,10 +4,13 @@ Expressions are strings in the states ``x1..xn``, the time ``t``, the disturbanc
 and named ``parameters``, with ``+ - * / **``, numbers, ``pi`` and the functions of
 :data:`FUNCTIONS`; conditions add ``< <= > >=``, ``and``, ``or``, ``not``.  They are parsed with
 Python's ``ast`` module against that whitelist and turned into SymPy expressions node by node:
-nothing is ever evaluated as code.  SymPy then gives the derivatives (``k_dot`` of the state-gain
-observer by the chain rule, the reference's derivatives), and each component is printed into a
-small module of numba kernels in the kernel cache.  Parameter *values* are run-time data: a sweep
-over them compiles nothing; the expressions and the parameter *names* are the structure.
+nothing is ever evaluated as code.  An expression has at most :data:`MAX_LENGTH` characters and
+:data:`MAX_DEPTH` levels of nesting, every number in it stays within the float range, and it must
+not reduce to something undefined, complex or infinite (``1/(x1 - x1)``).  SymPy then gives
+the derivatives (``k_dot`` of the state-gain observer by the chain rule, the reference's
+derivatives), and each component is printed into a small module of numba kernels in the kernel
+cache.  Parameter *values* are run-time data: a sweep over them compiles nothing; the
+expressions and the parameter *names* are the structure.
 """
 
 from __future__ import annotations
@@ -19,10 +22,12 @@ import functools
 import hashlib
 import keyword
 import math
+import sys
 import types
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
+import mpmath
 import numpy as np
 import sympy as sp
 from sympy.printing.pycode import PythonCodePrinter
@@ -35,32 +40,144 @@ FUNCTIONS = {
     "sqrt": sp.sqrt, "abs": sp.Abs, "Abs": sp.Abs, "sign": sp.sign, "min": sp.Min, "max": sp.Max,
 }
 CONSTANTS = {"pi": sp.pi}
-_BINOPS = {ast.Add: sp.Add, ast.Sub: lambda a, b: a - b, ast.Mult: sp.Mul, ast.Div: lambda a, b: a / b, ast.Pow: sp.Pow}
 _COMPARE = {ast.Lt: sp.Lt, ast.LtE: sp.Le, ast.Gt: sp.Gt, ast.GtE: sp.Ge}
+#: Runs of ``+ -`` (or of ``* /``) are built flat, as SymPy stores them, without recursing along them.
+_CHAINS = {ast.Add: sp.Add, ast.Sub: sp.Add, ast.Mult: sp.Mul, ast.Div: sp.Mul}
+_OPERAND = {ast.Add: lambda v: v, ast.Sub: lambda v: -v, ast.Mult: lambda v: v, ast.Div: lambda v: sp.Pow(v, -1)}
+_CONDITIONS = (sp.core.relational.Relational, sp.logic.boolalg.BooleanFunction, sp.logic.boolalg.BooleanAtom)
 OTHERWISE = ("otherwise", "true", "")
+
+#: The longest expression (in characters) and the deepest nesting (a run of ``+ -`` or of ``* /``
+#: is one level) that are parsed: beyond them Python's parser and SymPy's recursive algorithms
+#: (derivatives, printing) would exhaust the stack.
+MAX_LENGTH = 2000
+MAX_DEPTH = 50
+#: Every number stays within the float range, ``10^(+-308.25)``.
+_LOG10_MAX = math.log10(sys.float_info.max)
+#: Exact powers of numbers whose result would need more bits than this are taken in floating point.
+_EXACT_BITS = 2**16
 
 
 def _symbol(name: str) -> sp.Symbol:
     return sp.Symbol(name, real=True)
 
 
+def _chain(node) -> type | None:
+    """``sp.Add`` or ``sp.Mul`` for a node ``a + b``, ``a - b``, ``a * b`` or ``a / b``, else None."""
+    return _CHAINS.get(type(node.op)) if isinstance(node, ast.BinOp) else None
+
+
+def _depth(tree: ast.Expression) -> int:
+    """How deep ``tree`` nests, counted without recursion (a run of ``+ -`` or ``* /`` is one level)."""
+    deepest, todo = 0, [(tree.body, 1)]
+    while todo:
+        node, depth = todo.pop()
+        deepest = max(deepest, depth)
+        for child in ast.iter_child_nodes(node):
+            if isinstance(child, ast.expr):
+                flat = child is getattr(node, "left", None) and _chain(node) is not None and _chain(child) is _chain(node)
+                todo.append((child, depth if flat else depth + 1))
+    return deepest
+
+
+def _log10_abs(value: sp.Expr) -> float | None:
+    """``log10 |value|`` of a numeric constant (mpmath evaluates it beyond the float range too);
+    None when it is zero or not finite."""
+    magnitude = abs(value.evalf(17))
+    if not (magnitude.is_Float and magnitude.is_finite) or magnitude == 0:
+        return None
+    return float(mpmath.log10(mpmath.mpf(magnitude)))
+
+
+def _decimal_exponent(mag: float) -> str:
+    """``400`` or ``3.7e8``: the decimal exponent of a number, for messages."""
+    if not math.isfinite(mag) or abs(mag) < 1e5:
+        return f"{mag:.0f}"
+    mantissa, exponent = f"{mag:.1e}".split("e")
+    return f"{mantissa}e{int(exponent)}"
+
+
+def _finite_real(value: sp.Expr) -> bool:
+    """Whether a numeric constant is a finite real number (``asin(2)`` is not)."""
+    v = value.evalf(17)
+    return bool(v.is_real and v.is_finite)
+
+
 def parse(text: Any, names: dict[str, sp.Symbol], path: str, condition: bool = False) -> sp.Basic:
-    """SymPy expression of ``text``; ``names`` are the symbols it may use, ``path`` names the field."""
+    """SymPy expression of ``text``; ``names`` are the symbols it may use, ``path`` names the field.
+
+    Raises ``ValueError`` naming ``path`` for anything outside the whitelist, an expression longer
+    than :data:`MAX_LENGTH` characters or nested deeper than :data:`MAX_DEPTH`, a number beyond
+    the float range (``1e999``, ``9**9**9``: powers of numbers are estimated before SymPy computes
+    them exactly) and an expression that is undefined, complex or not finite (``1/(x1 - x1)``).
+    """
     if not isinstance(text, (str, int, float)) or isinstance(text, bool):
         raise ValueError(f"{path}: must be an expression (a string), got {text!r}")
+    if isinstance(text, float) and not math.isfinite(text):
+        raise ValueError(f"{path}: must be a finite number, got {text!r}")
+    src = str(text).strip()
+    if len(src) > MAX_LENGTH:
+        raise ValueError(f"{path}: the expression is {len(src)} characters long; the limit is {MAX_LENGTH}")
     try:
-        tree = ast.parse(str(text).strip(), mode="eval")
+        tree = ast.parse(src, mode="eval")
     except SyntaxError as exc:
         raise ValueError(f"{path}: cannot parse {text!r} ({exc.msg})") from None
+    except (RecursionError, MemoryError):
+        raise ValueError(f"{path}: the expression is nested too deep for Python's parser; the limit is {MAX_DEPTH}") from None
+    depth = _depth(tree)
+    if depth > MAX_DEPTH:
+        raise ValueError(f"{path}: the expression is nested {depth} deep; the limit is {MAX_DEPTH}")
 
     def bad(node, what):
         raise ValueError(f"{path}: {what} (in {text!r})")
 
+    def segment(node) -> str:
+        return " ".join((ast.get_source_segment(src, node) or ast.unparse(node)).split())
+
+    def in_range(node, mag: float, what: str = "constant") -> None:
+        if mag > _LOG10_MAX:  # (below the range a number is merely zero in floating point)
+            written = segment(node)
+            written = written if len(written) <= 60 else f"{written[:25]}...{written[-25:]}"
+            raise ValueError(
+                f"{path}: the {what} {written} is too large (about 10^({_decimal_exponent(mag)})); "
+                "numbers must stay within the float range"
+            )
+
+    def constant(node, value, what: str = "constant"):
+        """``value``, refused when it is a number beyond the float range."""
+        if isinstance(value, sp.Expr) and value.is_number:
+            mag = _log10_abs(value)
+            if mag is not None:
+                in_range(node, mag, what)
+        return value
+
+    def power(node, base, exp):
+        """``base**exp``: with numeric operands, the size of the result is estimated first (SymPy
+        computes such powers exactly: ``9**9**9`` would never end)."""
+        if base.is_number and exp.is_number:
+            mag, e = _log10_abs(base), exp.evalf(17)
+            if mag is not None and e.is_real and e.is_finite:
+                in_range(node, float(e) * mag)
+                bits = max((max(abs(r.p), r.q).bit_length() for r in base.atoms(sp.Rational)), default=0)
+                if bits * abs(float(e)) > _EXACT_BITS:  # e.g. (1000001/1000000)**10**8
+                    base = base.evalf(17)
+        return sp.Pow(base, exp)
+
+    def defined(what: str, expr) -> None:
+        """Refuse ``expr`` (written ``what``) when it is or holds something undefined, complex or
+        not finite."""
+        if expr.has(sp.zoo, sp.oo, -sp.oo, sp.nan, sp.I):
+            raise ValueError(f"{path}: the expression is undefined or not finite ({what} reduces to {expr})")
+        for sub in sp.preorder_traversal(expr):
+            if isinstance(sub, sp.Expr) and sub.is_number and not _finite_real(sub):
+                raise ValueError(f"{path}: the expression is undefined or not finite ({sub} reduces to {sub.evalf(6)})")
+
     def walk(node, cond: bool):
-        if isinstance(node, ast.Expression):
-            return walk(node.body, cond)
         if isinstance(node, ast.Constant) and isinstance(node.value, (int, float)) and not isinstance(node.value, bool):
-            return sp.Integer(node.value) if isinstance(node.value, int) else sp.Float(repr(node.value), 17)
+            if isinstance(node.value, float) and not math.isfinite(node.value):  # a literal beyond the float range
+                in_range(node, float(mpmath.log10(mpmath.mpf(segment(node).replace("_", "")))), "number")
+            value = sp.Integer(node.value) if isinstance(node.value, int) else sp.Float(repr(node.value), 17)
+            return constant(node, value, "number")
         if isinstance(node, ast.Name):
             if node.id in names:
                 return names[node.id]
@@ -73,41 +190,63 @@ def parse(text: Any, names: dict[str, sp.Symbol], path: str, condition: bool = F
         if isinstance(node, ast.BinOp):
             if isinstance(node.op, ast.BitXor):
                 bad(node, "'^' is not a power: write '**'")
-            if type(node.op) not in _BINOPS:
+            if isinstance(node.op, ast.Pow):
+                return constant(node, power(node, walk(node.left, False), walk(node.right, False)))
+            kind = _chain(node)
+            if kind is None:
                 bad(node, f"operator {type(node.op).__name__} is not allowed")
-            return _BINOPS[type(node.op)](walk(node.left, False), walk(node.right, False))
+            whole, operands = node, []
+            while _chain(node) is kind:  # down the left side of a + b - c ..., without recursion
+                operands.append((node.op, node.right))
+                node = node.left
+            args = [walk(node, False)] + [_OPERAND[type(op)](walk(right, False)) for op, right in reversed(operands)]
+            return constant(whole, kind(*args))
         if isinstance(node, ast.UnaryOp):
             if isinstance(node.op, ast.USub):
                 return -walk(node.operand, False)
             if isinstance(node.op, ast.UAdd):
                 return walk(node.operand, False)
             if isinstance(node.op, ast.Not) and cond:
-                return sp.Not(walk(node.operand, True))
+                return sp.Not(condition_of(node.operand))
             bad(node, f"operator {type(node.op).__name__} is not allowed here")
         if isinstance(node, ast.Call):
             fn = node.func.id if isinstance(node.func, ast.Name) else None
             if fn not in FUNCTIONS or node.keywords:
                 bad(node, f"unknown function {fn or ast.unparse(node.func)!r}; allowed: {', '.join(sorted(FUNCTIONS))}")
-            return FUNCTIONS[fn](*(walk(a, False) for a in node.args))
+            args = [walk(a, False) for a in node.args]
+            try:
+                value = FUNCTIONS[fn](*args)
+            except (TypeError, ValueError) as exc:  # e.g. sin(): "sin takes exactly 1 argument (0 given)"
+                bad(node, str(exc))
+            return constant(node, value)
         if cond and isinstance(node, ast.Compare):
             parts, left = [], walk(node.left, False)
+            defined(segment(node.left), left)
             for op, comp in zip(node.ops, node.comparators):
                 if type(op) not in _COMPARE:
                     bad(node, f"comparison {type(op).__name__} is not allowed (use < <= > >=)")
                 right = walk(comp, False)
+                defined(segment(comp), right)
                 parts.append(_COMPARE[type(op)](left, right))
                 left = right
             return sp.And(*parts)
         if cond and isinstance(node, ast.BoolOp):
             op = sp.And if isinstance(node.op, ast.And) else sp.Or
-            return op(*(walk(v, True) for v in node.values))
+            return op(*(condition_of(v) for v in node.values))
         bad(node, f"{type(node).__name__} is not allowed")
 
-    expr = walk(tree, condition)
-    if condition and not isinstance(expr, (sp.logic.boolalg.Boolean, sp.core.relational.Relational)):
+    def condition_of(node):
+        value = walk(node, True)
+        if not isinstance(value, _CONDITIONS):
+            bad(node, f"{segment(node)!r} is not a condition such as 'eta < 0.5'")
+        return value
+
+    expr = walk(tree.body, condition)
+    if condition and not isinstance(expr, _CONDITIONS):
         raise ValueError(f"{path}: must be a condition such as 'eta < 0.5', got {text!r}")
     if not condition and not isinstance(expr, sp.Expr):
         raise ValueError(f"{path}: must be an expression, not a condition, got {text!r}")
+    defined(src, expr)
     return expr
 
 
@@ -126,6 +265,30 @@ def _check_parameters(path: str, parameters, reserved: set[str]) -> dict[str, fl
     return out
 
 
+_EXPAND_LIMIT = 10_000
+
+
+def _expanded_size(expr) -> int:
+    """An upper bound on the number of terms ``sp.expand`` makes of ``expr`` or of any argument
+    in it, capped just above :data:`_EXPAND_LIMIT`."""
+    if expr.is_Add:
+        size = sum(_expanded_size(a) for a in expr.args)
+    elif expr.is_Mul:
+        size = math.prod(_expanded_size(a) for a in expr.args)
+    elif expr.is_Pow and expr.exp.is_Rational and abs(expr.exp) > 1:  # (a + b)**k: multinomial
+        base = _expanded_size(expr.base)
+        size = base if base == 1 else base ** min(int(abs(expr.exp)), 64)
+    else:
+        size = max((_expanded_size(a) for a in expr.args), default=1)
+    return min(size, _EXPAND_LIMIT + 1)
+
+
+def _identically_zero(expr) -> bool:
+    """Whether ``expr`` expands to zero; an expansion that would be large (``(x1 + x2)**300``) is
+    not tried."""
+    return expr == 0 or (_expanded_size(expr) <= _EXPAND_LIMIT and sp.expand(expr) == 0)
+
+
 #: Prefix of every user name in generated code, so that no parameter or state (``math``, ``x``,
 #: ``out``, ``njit``...) can shadow a name the generated code itself uses.
 PREFIX = "v_"
@@ -140,6 +303,13 @@ class _Printer(PythonCodePrinter):
 
     def _print_Heaviside(self, expr):
         return f"(0.0 if {self._print(expr.args[0])} < 0 else 1.0)"
+
+    # numba refuses integer literals beyond int64 (2**70, or a derivative's coefficient): floats
+    def _print_Integer(self, expr):
+        return super()._print_Integer(expr) if abs(expr.p) < 2**63 else self._print_Float(sp.Float(expr, 17))
+
+    def _print_Rational(self, expr):
+        return super()._print_Rational(expr) if max(abs(expr.p), expr.q) < 2**63 else self._print_Float(sp.Float(expr, 17))
 
 
 def code(expr) -> str:
@@ -205,7 +375,7 @@ class ExpressionPlant(_Picklable, AbstractPlant):
         names = {**xs, **{p: _symbol(p) for p in params}}
         f = parse(self.f_expr, names, "plant.f")
         g = parse(self.g_expr, names, "plant.g")
-        if sp.expand(g) == 0:
+        if _identically_zero(g):
             raise ValueError(f"plant.g: the control gain must not be identically zero, got {self.g_expr!r}")
         object.__setattr__(self, "_lam_args", [*xs.values(), *(names[p] for p in params)])
         object.__setattr__(self, "_sym", (f, g))
@@ -300,7 +470,16 @@ class ExpressionDisturbance(_Picklable, AbstractDisturbance):
             if unknown or "d" not in reg:
                 raise ValueError(f"disturbance.regimes[{i}]: needs the keys 'when' and 'd' only, got {sorted(reg)}")
             when = str(reg.get("when", "otherwise")).strip()
-            conds.append(sp.true if when.lower() in OTHERWISE else parse(when, every, f"disturbance.regimes[{i}].when", condition=True))
+            cond = sp.true if when.lower() in OTHERWISE else parse(when, every, f"disturbance.regimes[{i}].when", condition=True)
+            if cond == sp.true and i < len(self.regimes) - 1:
+                said = f'"{when}"' if when.lower() in OTHERWISE else f'"{when}" (always true)'
+                if "when" not in reg:
+                    said = '"otherwise" (the default)'
+                raise ValueError(
+                    f"disturbance.regimes[{i}].when: {said} may only be the last regime "
+                    "(the regimes after it would never apply)"
+                )
+            conds.append(cond)
             ds.append(parse(reg["d"], every, f"disturbance.regimes[{i}].d"))
         # exact k_dot along x_i' = x_(i+1): needs d phi / d x_n = 0
         last_free = xs[f"x{self.n}"] not in phi.free_symbols

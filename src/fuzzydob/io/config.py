@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import math
 import re
 import tomllib
 import types
@@ -37,7 +38,7 @@ from ..system.sensing.sampled import Measurement
 from ..system.dob import OBSERVERS
 from ..system.plants import PLANTS
 from ..system.references import SinusoidReference
-from ..simulate import Settings
+from ..simulate import Settings, check_consistency
 
 #: Which component classes may appear in each slot of a loop, by their ``type``.
 SLOTS: dict[str, dict[str, type]] = {
@@ -99,7 +100,7 @@ def dumps(loop: ClosedLoop, settings: Settings, meta: dict[str, Any] | None = No
 
 
 def dump(path: str | Path, loop: ClosedLoop, settings: Settings, meta: dict[str, Any] | None = None) -> None:
-    Path(path).write_text(dumps(loop, settings, meta))
+    Path(path).write_text(dumps(loop, settings, meta), encoding="utf-8")
 
 
 # --- reading ------------------------------------------------------------------------------
@@ -121,6 +122,13 @@ def _is_number(v) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool)
 
 
+def _is_finite(v) -> bool:
+    try:
+        return math.isfinite(v)
+    except OverflowError:  # an integer beyond the float range
+        return False
+
+
 def _convert(path: str, value: Any, hint: Any) -> Any:
     """Check ``value`` against the field's annotation and convert lists to tuples."""
     origin = typing.get_origin(hint)
@@ -136,10 +144,13 @@ def _convert(path: str, value: Any, hint: Any) -> Any:
                 return _convert(path, value, option)
             except ValueError as exc:
                 errors.append(exc)
-        raise errors[0]
+        # the option that got furthest into the value (its message names an item: noise_std[1])
+        raise max(errors, key=lambda exc: len(str(exc).partition(": ")[0]))
     if hint is float:
         if not _is_number(value):
             raise ValueError(f"{path}: must be a number, got {_fmt(value)}")
+        if not _is_finite(value):  # TOML's inf and nan, or an integer beyond the float range
+            raise ValueError(f"{path}: must be a finite number, got {_fmt(value)}")
         return value
     if hint is int:
         if not isinstance(value, int) or isinstance(value, bool):
@@ -209,6 +220,8 @@ def component_from_dict(path: str, table: Any, classes: dict[str, type]):
         return cls(**kwargs)
     except (TypeError, ValueError) as exc:
         raise _located(path, exc) from None
+    except OverflowError as exc:  # e.g. t_final / dt beyond the integers
+        raise ValueError(f"{path}: a value is out of range ({exc})") from None
 
 
 def _located_call(path: str, build):
@@ -219,7 +232,7 @@ def _located_call(path: str, build):
 
 
 def from_dict(data: dict[str, Any]) -> tuple[ClosedLoop, Settings]:
-    """Inverse of :func:`to_dict`, checking every key and value."""
+    """Inverse of :func:`to_dict`, checking every key and value and :func:`check_consistency`."""
     _check_keys("config", data, {"fuzzydob", "simulation", "initial", *SLOTS})
     missing = [slot for slot in REQUIRED if slot not in data]
     if missing:
@@ -234,6 +247,10 @@ def from_dict(data: dict[str, Any]) -> tuple[ClosedLoop, Settings]:
         raise ValueError("initial.x0: missing (the initial plant state, one number per state)")
     x0 = _convert("initial.x0", initial["x0"], tuple[float, ...])
     W0 = _convert("initial.W_hat0", initial.get("W_hat0"), tuple[float, ...] | None)
+    plant_n = data["plant"].get("n") if isinstance(data["plant"], dict) else None
+    if isinstance(plant_n, int) and not isinstance(plant_n, bool) and plant_n >= 1 and plant_n != len(x0):
+        # before building the plant: its size comes from n
+        raise ValueError(f"initial.x0: the plant has n = {plant_n} states, got {len(x0)} initial values {tuple(map(float, x0))}")
     parts = {}
     for slot in SLOTS:
         if slot not in data:
@@ -256,6 +273,7 @@ def from_dict(data: dict[str, Any]) -> tuple[ClosedLoop, Settings]:
     except ValueError as exc:
         msg = str(exc)
         raise ValueError(f"initial.{msg}" if msg.startswith(("x0", "W_hat0")) else msg) from None
+    check_consistency(loop, settings)
     return loop, settings
 
 
@@ -288,11 +306,17 @@ def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any
 def read(path: str | Path) -> dict[str, Any]:
     """The raw tables of an experiment file."""
     try:
-        return tomllib.loads(Path(path).read_text())
+        return tomllib.loads(Path(path).read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise ValueError(f"--config: no such file {str(path)!r}") from None
     except IsADirectoryError:
         raise ValueError(f"--config: {str(path)!r} is a folder, not a file") from None
+    except OSError as exc:
+        raise ValueError(f"--config: cannot read {str(path)!r} ({exc.strerror or exc})") from None
+    except UnicodeDecodeError as exc:
+        raise ValueError(
+            f"--config: {path} is not a UTF-8 text file (byte 0x{exc.object[exc.start]:02x} at position {exc.start})"
+        ) from None
     except tomllib.TOMLDecodeError as exc:
         raise ValueError(f"--config: {path} is not valid TOML ({exc})") from None
 

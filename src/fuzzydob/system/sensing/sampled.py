@@ -59,9 +59,12 @@ class Measurement(AbstractSensor):
             raise ValueError(f"measurement.noise_std: need 1 or n = {n} values, got {len(self.noise_std)}")
 
     def steps_per_sample(self, dt: float) -> int:
+        """Integration steps per sample; ``ValueError`` naming ``measurement.sample_time`` unless
+        it is a whole number of steps ``dt``."""
         if self.sample_time is None:
             return 1
-        k = round(self.sample_time / dt)
+        ratio = self.sample_time / dt
+        k = round(ratio) if math.isfinite(ratio) else 0
         if k < 1 or abs(k * dt - self.sample_time) > 1e-9 * max(1.0, self.sample_time):
             raise ValueError(f"measurement.sample_time: must be a whole number of steps dt = {dt}, got {self.sample_time}")
         return k
