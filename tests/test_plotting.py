@@ -1,12 +1,14 @@
 """Figures: no global matplotlib state, and the panels draw what the components report."""
 
 import dataclasses
+import io
 import struct
 import subprocess
 import sys
 import textwrap
 from types import SimpleNamespace
 
+import numpy as np
 import pytest
 from matplotlib.figure import Figure
 
@@ -64,3 +66,119 @@ def test_the_integral_state_panel_draws_what_the_disturbance_reports():
     assert _threshold_lines(ax) == list(reported)
     lo, hi = ax.get_ylim()
     assert lo < -2.0 and 3.0 < hi
+
+
+@pytest.fixture(scope="module")
+def stopped_at_zero():
+    """Example 1 with a control gain that vanishes at x0: a singular gain at the first step."""
+    data = fuzzydob.config.read(fuzzydob.paper.experiment_file(1))
+    loop, _ = fuzzydob.config.from_dict(fuzzydob.config.apply_overrides(data, ["plant.g=x1 - 0.5"]))
+    result = fuzzydob.simulate(loop, t_final=1.0)
+    assert len(result.t) == 0 and result.status is fuzzydob.Status.SINGULAR_GAIN and result.t_end == 0.0
+    return result
+
+
+def _texts(fig) -> list[str]:
+    return [t.get_text().replace("\n", " ") for ax in fig.axes for t in ax.texts]  # notes are wrapped
+
+
+def test_a_run_that_stopped_at_t0_draws_a_summary_that_says_so(stopped_at_zero, tmp_path):
+    fig = plotting.figure_run(stopped_at_zero, "Example 1, state-gain")
+    paths = plotting.save(fig, tmp_path / "summary")
+    assert all(p.stat().st_size > 0 for p in paths)
+    notes = [t for t in _texts(fig) if t.startswith("stopped at t = 0 s:")]
+    assert len(notes) == 6  # every panel says why it is empty
+    assert "|g(x)| fell below" in notes[0]
+
+
+@pytest.mark.parametrize("rows", [0, 1])
+def test_every_figure_draws_an_empty_or_one_row_result(rows):
+    full = fuzzydob.simulate(fuzzydob.paper_example(2, observer="set-invariance"), t_final=1.0)
+    short = dataclasses.replace(full, t=full.t[:rows], data=full.data[:rows], status=fuzzydob.Status.SINGULAR_GAIN,
+                                message="|g(x)| fell below g_min", t_end=float(full.t[0]))
+    figures = [
+        plotting.figure_run(short, "t"),
+        plotting.figure_outputs({"set-invariance": short}, "t"),
+        plotting.figure_outputs({"set-invariance": short, "other": full}, "t"),
+        plotting.figure_fig3(short, "t"),
+        plotting.figure_fig4({"set-invariance": short, "other": full}, "set-invariance", "t"),
+        plotting.figure_fig5(short, "t"),
+        plotting.figure_kdot({2: (short, short)}, "t"),
+    ]
+    for fig in figures:
+        fig.savefig(io.BytesIO(), format="png")  # drawing, not only building, must not fail or warn
+        legend = [t.get_text() for t in fig.axes[0].get_legend().get_texts()] if fig.axes[0].get_legend() else []
+        said = any(t.startswith("stopped at t = 0 s: |g(x)| fell below") for t in _texts(fig))
+        assert said or any("(stopped at t = 0 s)" in t for t in legend)  # beside a full run: in its legend entry
+
+
+@pytest.fixture(scope="module")
+def example2_runs():
+    return {obs: fuzzydob.simulate(fuzzydob.paper_example(2, observer=obs), t_final=15.0)
+            for obs in ("set-invariance", "none")}
+
+
+def test_a_completed_run_that_does_not_track_is_marked(example2_runs):
+    good, bad = example2_runs["set-invariance"], example2_runs["none"]
+    assert bad.ok and not fuzzydob.metrics(bad)["tracking"] and fuzzydob.metrics(good)["tracking"]
+    fig = plotting.figure_run(bad, "Example 2, none")
+    assert fig.get_suptitle() == "Example 2, none: completed"
+    assert [t.get_text()[:16] for t in fig.texts][1:] == ["does not track: "]  # under the title
+    assert any("(does not track" in t.get_text() for t in fig.axes[0].get_legend().get_texts())
+    assert _texts(fig).count("does not track") == 5  # as a stopped run is marked: every other panel
+    fig = plotting.figure_run(good, "Example 2, set-invariance")
+    assert len(fig.texts) == 1 and "does not track" not in _texts(fig)  # the title alone
+    for fig in (plotting.figure_outputs(example2_runs, "t"), plotting.figure_fig4(example2_runs, "set-invariance", "t")):
+        entries = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
+        assert [e for e in entries if "does not track" in e] == [e for e in entries if e.startswith("no observer")]
+        assert len(entries) == 3
+
+
+def test_k_panels_skip_observers_without_a_state_dependent_gain():
+    runs = {obs: fuzzydob.simulate(fuzzydob.paper_example(1, observer=obs), t_final=3.0) for obs in fuzzydob.OBSERVERS}
+    assert [obs for obs, r in runs.items() if r.loop.observer.uses_phi] == ["state-gain"]
+    assert all(np.isnan(r["k_dot"]).all() for obs, r in runs.items() if obs != "state-gain")
+    fig = plotting.figure_kdot({1: (runs["state-gain"], runs["set-invariance"]), 2: (runs["constant-gain"], runs["none"])}, "t")
+    fig.savefig(io.BytesIO(), format="png")  # no warning (an all-NaN nanmin would warn)
+    top = fig.axes[0], fig.axes[1]
+    assert [line.get_label() for line in top[0].get_lines()] == [r"exact $\dot k$ (chain rule)"]
+    assert top[1].get_lines() == [] and top[1].get_legend() is None
+    assert "set-invariance observer: no state-dependent gain" in " ".join(t.get_text() for t in top[0].texts)
+    assert "constant-gain and none observer: no state-dependent gain" in " ".join(t.get_text() for t in top[1].texts)
+    assert all(ax.get_ylabel() == r"$\dot k$ [1/s$^2$]" for ax in top)  # k is a rate: 1/s
+
+
+def test_the_reference_is_named_after_the_output():
+    assert plotting.Labels().reference == "$y_d$"
+    assert plotting.Labels(states=(r"pitch $\theta$", "q")).reference == r"$\theta_d$"
+    assert plotting.Labels(states=("$x_1$",)).reference == "${x_1}_d$"
+    result = fuzzydob.simulate(fuzzydob.paper_example(2), t_final=0.5)
+    ax = Figure().subplots()
+    plotting.plot_outputs(ax, {"state-gain": result}, plotting.Labels(states=(r"pitch $\theta$",)))
+    assert ax.get_legend().get_texts()[0].get_text() == r"reference $\theta_d$"
+
+
+def test_fig4_keeps_its_legend_off_the_peaks(example2_runs):
+    fig = plotting.figure_fig4(example2_runs, "set-invariance", "t")
+    fig.draw_without_rendering()
+    ax = fig.axes[0]
+    legend = ax.get_legend().get_window_extent().transformed(ax.transData.inverted())
+    peak = max(float(np.max(r["y"][r["y"] < ax.get_ylim()[1]])) for r in example2_runs.values() if fuzzydob.metrics(r)["tracking"])
+    assert legend.y0 > max(peak, float(np.max(example2_runs["set-invariance"]["y_d"])))
+
+
+@pytest.mark.parametrize("title, shown", [("examples/friction_mass.toml", "friction_mass.toml"),
+                                          ("/tmp/run/config.toml", "config.toml"),
+                                          ("Example 1, state-gain", "Example 1, state-gain")])
+def test_the_summary_of_an_experiment_file_is_titled_by_its_name(title, shown):
+    result = fuzzydob.simulate(fuzzydob.paper_example(1), t_final=0.5)
+    assert plotting.figure_run(result, title).get_suptitle().startswith(f"{shown}: completed")
+
+
+def test_the_regime_index_has_integer_ticks():
+    result = fuzzydob.simulate(fuzzydob.paper_example(2), t_final=1.0)
+    stub = SimpleNamespace(state_names=(), thresholds=lambda: ())
+    ax = Figure().subplots()
+    plotting.plot_integral_state(ax, dataclasses.replace(result, loop=SimpleNamespace(disturbance=stub)))
+    ticks = [t for t in ax.get_yticks() if ax.get_ylim()[0] <= t <= ax.get_ylim()[1]]
+    assert ticks and all(float(t).is_integer() for t in ticks)

@@ -10,13 +10,16 @@ Importing this module leaves matplotlib's backend and ``rcParams`` alone: figure
 
 from __future__ import annotations
 
+import textwrap
 from dataclasses import dataclass
 from pathlib import Path
 
 import matplotlib
 import numpy as np
 from matplotlib.figure import Figure
+from matplotlib.ticker import MaxNLocator
 
+from ..metrics import TRACKING_FRACTION, metrics
 from ..result import Result
 
 OBSERVER_STYLE = {
@@ -62,6 +65,16 @@ class Labels:
     def input(self) -> str:
         return f"$u$ [{self.input_unit}]" if self.input_unit else "$u$"
 
+    @property
+    def reference(self) -> str:
+        """The reference's name: the output's symbol with a subscript d (``$\\theta_d$`` for
+        ``pitch $\\theta$``), ``$y_d$`` without a named output."""
+        parts = self.states[0].split("$") if self.states else []
+        symbol = parts[-2].strip() if len(parts) >= 3 else ""
+        if not symbol:
+            return "$y_d$"
+        return f"${{{symbol}}}_d$" if any(c in symbol for c in "_^") else f"${symbol}_d$"
+
 
 def _label(result: Result, fallback: str) -> str:
     return OBSERVER_STYLE.get(result.loop.observer.kind, (None, None, fallback))[2]
@@ -72,17 +85,44 @@ def _style(result: Result):
     return {"color": color, "linestyle": ls, "linewidth": 1.3}
 
 
-def _mark_stop(ax, result: Result) -> None:
+def _fails_to_track(result: Result) -> bool:
+    """A run that completed but does not track (the verdict of :func:`fuzzydob.metrics.tracks`)."""
+    return result.ok and not metrics(result)["tracking"]
+
+
+def _mark_stop(ax, result: Result, verdict: bool = True) -> None:
+    """Mark where a run stopped early, or (``verdict``) that a completed run does not track."""
     if not result.ok:
         ax.axvline(result.t_end, color="tab:red", lw=0.8, alpha=0.6)
         ax.annotate(f"{result.status.value} at t = {result.t_end:.3g} s", (result.t_end, 0.02),
                     xycoords=("data", "axes fraction"), color="tab:red", fontsize=7, ha="right", rotation=90)
+    elif verdict and _fails_to_track(result):
+        ax.annotate("does not track", (result.t_end, 0.02), xycoords=("data", "axes fraction"),
+                    color="tab:red", fontsize=7, ha="right", rotation=90)
+
+
+def _note_short(ax, result: Result, time_axis: bool = True) -> bool:
+    """Say in ``ax`` that ``result`` has too few rows to draw a curve (a run that stopped at
+    once); returns whether it did."""
+    if len(result.t) >= 2:
+        return False
+    if result.ok:
+        note = f"{len(result.t)} recorded row(s): {result.message}"
+    else:
+        note = f"stopped at t = {result.t_end:.3g} s: {result.message}"
+    text = getattr(ax, "text2D", ax.text)  # a 3-D axes places 2-D text with text2D
+    text(0.5, 0.7, textwrap.fill(note, 48), transform=ax.transAxes, ha="center", va="center", fontsize=8,
+         color="tab:red", bbox={"facecolor": "white", "edgecolor": "tab:red", "alpha": 0.9})
+    if time_axis:
+        ax.set_xlim(result.t_end - 1.0, result.t_end + 1.0)
+    return True
 
 
 def _robust_ylim(ax, values, t, skip: float = 2.0) -> None:
     """Scale the y axis to the signals after the first ``skip`` seconds when the initial
     transient would flatten everything else (the transient is then clipped, and said so)."""
-    late = [v[t >= skip] for v in values if len(v) and np.any(t >= skip)]
+    values = [v for v in values if np.any(np.isfinite(v))]  # skip empty and all-NaN signals (k without a gain)
+    late = [v[t >= skip] for v in values if np.any(np.isfinite(v[t >= skip]))]
     if not late:
         return
     lo = min(np.nanmin(v) for v in late)
@@ -95,27 +135,48 @@ def _robust_ylim(ax, values, t, skip: float = 2.0) -> None:
                 ha="right", va="bottom", fontsize=7, color="0.4")
 
 
+def _has_gain(result: Result) -> bool:
+    """Whether the observer has a state-dependent gain, hence signals ``k`` and ``k_dot`` (NaN otherwise)."""
+    return bool(result.loop.observer.uses_phi)
+
+
+def _short_title(title: str) -> str:
+    """A title that is a file's path (``fuzzydob run --config`` passes it): the file's name."""
+    path = Path(title)
+    looks_like_path = path.suffix.lower() == ".toml" or (len(path.parts) > 1 and not any(c.isspace() or c == "$" for c in title))
+    return path.name if looks_like_path and path.name else title
+
+
 # --- panels -------------------------------------------------------------------------------
 
 
-def plot_outputs(ax, results: dict[str, Result], labels: Labels = Labels()) -> None:
+def plot_outputs(ax, results: dict[str, Result], labels: Labels = Labels(), headroom: float = 0.0) -> None:
     """Outputs ``y`` of several runs against the reference ``y_d`` (Figs. 2 and 4(a)).
 
-    The axis is scaled to the reference; a run that leaves it says when in its legend entry.
+    The axis is scaled to the reference (and ``headroom`` times its span more at the top, for
+    the legend); a run that leaves it says when in its legend entry, as does a run that
+    completed but does not track.
     """
-    ref = next(iter(results.values()))
+    ref = max(results.values(), key=lambda r: len(r.t))  # the longest run: a run may have stopped at t = 0
     yd = ref["y_d"]
-    span = float(np.ptp(yd)) if len(yd) else 1.0
-    lo, hi = float(np.min(yd)) - 0.35 * span, float(np.max(yd)) + 0.35 * span
-    lo, hi = min(lo, *(float(r["y"][0]) for r in results.values())), max(hi, *(float(r["y"][0]) for r in results.values()))
-    ax.plot(ref.t, yd, color="k", lw=2.2, alpha=0.35, label="reference $y_d$")
+    span = (float(np.ptp(yd)) if len(yd) else 0.0) or 1.0
+    lo, hi = (float(np.min(yd)) - 0.35 * span, float(np.max(yd)) + 0.35 * span) if len(yd) else (-span, span)
+    starts = [float(r["y"][0]) for r in results.values() if len(r.t)]
+    lo, hi = min([lo, *starts]), max([hi, *starts])
+    hi += headroom * (hi - lo)
+    ax.plot(ref.t, yd, color="k", lw=2.2, alpha=0.35, label=f"reference {labels.reference}")
     for name, r in results.items():
-        label = _label(r, name)
+        notes = ["does not track"] if _fails_to_track(r) else []
+        if len(r.t) < 2 and not r.ok:
+            notes.append(f"stopped at t = {r.t_end:.3g} s")
         outside = np.flatnonzero((r["y"] < lo) | (r["y"] > hi))
         if len(outside):
-            label += f" (leaves the plot at t = {r.t[outside[0]]:.3g} s)"
+            notes.append(f"leaves the plot at t = {r.t[outside[0]]:.3g} s")
+        label = _label(r, name) + (" (" + ";\n".join(notes) + ")" if notes else "")  # a note a line: narrow legends
         ax.plot(r.t, r["y"], label=label, **_style(r))
-        _mark_stop(ax, r)
+        _mark_stop(ax, r, verdict=False)  # the legend says which run does not track
+    if len(ref.t) < 2:
+        _note_short(ax, ref)
     ax.set_ylim(lo, hi)
     ax.set_xlabel("time [s]")
     ax.set_ylabel(f"output {labels.state(0)}")
@@ -134,6 +195,7 @@ def plot_errors(ax, result: Result, labels: Labels = Labels()) -> None:
     ax.set_xlabel("time [s]")
     ax.set_ylabel("errors")
     ax.legend(loc="upper right", ncol=2)
+    _note_short(ax, result)
     _mark_stop(ax, result)
 
 
@@ -143,6 +205,7 @@ def plot_control(ax, result: Result, labels: Labels = Labels()) -> None:
     _robust_ylim(ax, [result["u"]], result.t)
     ax.set_xlabel("time [s]")
     ax.set_ylabel(f"control {labels.input}")
+    _note_short(ax, result)
     _mark_stop(ax, result)
 
 
@@ -160,6 +223,7 @@ def plot_observer(ax, result: Result) -> None:
     ax.set_xlabel("time [s]")
     ax.set_ylabel("disturbance and estimate")
     ax.legend(loc="upper right", ncol=2)
+    _note_short(ax, result)
     _mark_stop(ax, result)
 
 
@@ -168,6 +232,7 @@ def plot_weight_norm(ax, result: Result) -> None:
     ax.plot(result.t, result["w_norm"], color="tab:brown", lw=1.2)
     ax.set_xlabel("time [s]")
     ax.set_ylabel(r"$\|\hat W\|$")
+    _note_short(ax, result)
     _mark_stop(ax, result)
 
 
@@ -178,7 +243,10 @@ def plot_integral_state(ax, result: Result, labels: Labels = Labels()) -> None:
         ax.step(result.t, result["branch"], where="post", color="tab:cyan", lw=1.0)
         ax.set_xlabel("time [s]")
         ax.set_ylabel("disturbance regime")
+        ax.yaxis.set_major_locator(MaxNLocator(integer=True, min_n_ticks=1))  # a regime is an index
         ax.text(0.01, 0.97, f"{result.switch_events} regime switches", transform=ax.transAxes, va="top", fontsize=7, color="0.3")
+        _note_short(ax, result)
+        _mark_stop(ax, result)
         return
     ax.plot(result.t, result[names[0]], color="tab:cyan", lw=1.3, label=labels.eta or names[0])
     levels = result.loop.disturbance.thresholds()
@@ -192,26 +260,31 @@ def plot_integral_state(ax, result: Result, labels: Labels = Labels()) -> None:
     ax.set_ylabel(labels.eta or names[0])
     ax.text(0.01, 0.97, f"{result.switch_events} regime switches (dotted: thresholds)", transform=ax.transAxes,
             va="top", fontsize=7, color="0.3")
+    _note_short(ax, result)
     _mark_stop(ax, result)
 
 
 def plot_phase(ax, result: Result, labels: Labels = Labels()) -> None:
     """Phase portrait ``x_1``-``x_2`` with the reference's (Fig. 4(d))."""
-    ax.plot(result["y_d"], np.gradient(result["y_d"], result.t), color="k", lw=2.2, alpha=0.3, label="reference")
+    yd = result["y_d"]
+    yd_dot = np.gradient(yd, result.t) if len(yd) >= 2 else np.full_like(yd, np.nan)  # a gradient needs two rows
+    ax.plot(yd, yd_dot, color="k", lw=2.2, alpha=0.3, label="reference")
     ax.plot(result["x1"], result["x2"], color="tab:blue", lw=1.0, label="closed loop")
     ax.plot(result["x1"][:1], result["x2"][:1], "o", color="tab:blue", ms=4)
     ax.set_xlabel(labels.state(0))
     ax.set_ylabel(labels.state(1))
     ax.legend(loc="upper right")
+    _note_short(ax, result, time_axis=False)
 
 
 def plot_error_phase_3d(ax, result: Result) -> None:
     """Phase portrait of ``e_1``, ``e_2`` and ``e_f`` (Fig. 5(a)); ``ax`` must be 3-D."""
     ax.plot(result["e1"], result["e2"], result["e_f"], color="tab:blue", lw=0.9)
-    ax.scatter([result["e1"][0]], [result["e2"][0]], [result["e_f"][0]], color="tab:red", s=10)
+    ax.scatter(result["e1"][:1], result["e2"][:1], result["e_f"][:1], color="tab:red", s=10)
     ax.set_xlabel("$e_1$")
     ax.set_ylabel("$e_2$")
     ax.set_zlabel("$e_f$")
+    _note_short(ax, result, time_axis=False)
 
 
 # --- figures ------------------------------------------------------------------------------
@@ -229,6 +302,7 @@ def figure_outputs(results: dict[str, Result], title: str, labels: Labels = Labe
         axe.set_yscale("log")
         axe.set_xlabel("time [s]")
         axe.set_ylabel(r"$|e_1|$ (log)")
+        _note_short(axe, max(results.values(), key=lambda r: len(r.t)))
         fig.suptitle(title)
     return fig
 
@@ -248,7 +322,11 @@ def figure_run(result: Result, title: str, labels: Labels = Labels()) -> Figure:
         plot_integral_state(axes[2, 1], result, labels)
         for ax in axes[:2].ravel():
             ax.set_xlabel("")
-        fig.suptitle(f"{title}: {result.message}")
+        fig.suptitle(f"{_short_title(title)}: {result.message}")
+        if _fails_to_track(result):  # under the title, as the title says where a stopped run stopped
+            m = metrics(result)
+            fig.text(0.5, 0.951, f"does not track: max $|e_1|$ = {m['max_abs_e1_last10s']:.3g} over the last {m['window']:g} s,"
+                     f" more than {TRACKING_FRACTION:.0%} of the peak $|y_d|$", ha="center", color="tab:red", fontsize=8)
     return fig
 
 
@@ -280,13 +358,15 @@ def figure_fig4(results: dict[str, Result], main: str, title: str, labels: Label
     with matplotlib.rc_context(STYLE):
         fig = Figure(figsize=(11, 7), layout="constrained")
         axes = fig.subplots(2, 2)
-        plot_outputs(axes[0, 0], results, labels)
+        plot_outputs(axes[0, 0], results, labels, headroom=0.2)  # the legend above the peaks, not over them
         plot_control(axes[0, 1], r, labels)
         ax = axes[1, 0]
         ax.plot(r.t, r["e1"], color="tab:blue", lw=1.1)
         _robust_ylim(ax, [r["e1"]], r.t)
         ax.set_xlabel("time [s]")
         ax.set_ylabel(f"tracking error {labels.error(0)}")
+        _note_short(ax, r)
+        _mark_stop(ax, r)
         plot_phase(axes[1, 1], r, labels)
         for tag, a in zip("abcd", axes.ravel()):
             a.set_title(f"({tag})", loc="left", fontsize=9)
@@ -317,13 +397,23 @@ def figure_kdot(pairs: dict[int, tuple[Result, Result]], title: str) -> Figure:
         axes = fig.subplots(2, len(pairs), squeeze=False)
         for col, (ex, (exact, est)) in enumerate(sorted(pairs.items())):
             ax = axes[0, col]
-            ax.plot(exact.t, exact["k_dot"], color="k", lw=2.0, alpha=0.35, label=r"exact $\dot k$ (chain rule)")
-            ax.plot(est.t, est["k_dot"], color="tab:red", lw=0.9, label=r"differentiator estimate")
-            _robust_ylim(ax, [exact["k_dot"]], exact.t, skip=1.0)
+            drawn = []
+            for r, style in ((exact, {"color": "k", "lw": 2.0, "alpha": 0.35, "label": r"exact $\dot k$ (chain rule)"}),
+                             (est, {"color": "tab:red", "lw": 0.9, "label": "differentiator estimate"})):
+                if _has_gain(r):  # otherwise k_dot is NaN: there is nothing to draw
+                    ax.plot(r.t, r["k_dot"], **style)
+                    drawn.append(r)
+            constant = sorted({r.loop.observer.kind for r in (exact, est) if not _has_gain(r)})
+            if constant:
+                ax.text(0.01, 0.97, f"{' and '.join(constant)} observer: no state-dependent gain, no $\\dot k$",
+                        transform=ax.transAxes, va="top", fontsize=7, color="0.3")
+            if drawn:
+                _robust_ylim(ax, [drawn[0]["k_dot"]], drawn[0].t, skip=1.0)
+                ax.legend(loc="upper right")
             ax.set_title(f"Example {ex}", fontsize=10)
             ax.set_xlabel("time [s]")
-            ax.set_ylabel(r"$\dot k$ [1/s$^2$]" if ex == 2 else r"$\dot k$")
-            ax.legend(loc="upper right")
+            ax.set_ylabel(r"$\dot k$ [1/s$^2$]")  # k is a rate (D_hat' = k (d - D_hat) + ...): 1/s
+            _note_short(ax, exact)
             ax = axes[1, col]
             ax.plot(exact.t, np.abs(exact["e1"]), color="tab:blue", lw=1.1, label="exact $\\dot k$")
             ax.plot(est.t, np.abs(est["e1"]), color="tab:red", lw=0.9, ls="--", label="estimated $\\dot k$")
@@ -331,6 +421,7 @@ def figure_kdot(pairs: dict[int, tuple[Result, Result]], title: str) -> Figure:
             ax.set_xlabel("time [s]")
             ax.set_ylabel(r"$|e_1|$ (log)")
             ax.legend(loc="upper right")
+            _note_short(ax, exact)
         fig.suptitle(title)
     return fig
 
