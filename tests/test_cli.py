@@ -31,7 +31,8 @@ def test_run_writes_its_files_and_the_config_reproduces_it_exactly(tmp_path, cap
     assert all(k in m for k in REQUIRED_METRICS) and m["status"] == "ok" and m["t_end"] == 2.0
     for name in ("config.toml", "summary.png", "summary.pdf"):
         assert (out / name).stat().st_size > 0
-    assert "completed" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "completed" in printed and f"tracking = {'yes' if m['tracking'] else 'no'}" in printed
 
     again = tmp_path / "b"
     assert main(["run", "--config", str(out / "config.toml"), "--out", str(again)]) == 0
@@ -105,10 +106,17 @@ def test_reproduce_writes_figures_tables_and_index(tmp_path, capsys):
                  "kdot_exact_vs_levant"):
         assert (out / f"{stem}.png").stat().st_size > 10_000 and (out / f"{stem}.pdf").exists()
     table = _rows(out / "metrics.csv")
-    assert len(table) == 1 + 10 and table[0][:3] == ["example", "observer", "status"]
+    assert len(table) == 1 + 10 and table[0][:4] == ["example", "observer", "status", "tracking"]
+    verdicts = [row[3] for row in table[1:]]
+    assert set(verdicts) <= {"True", "False"}
+    assert any(row[2] == "ok" and row[3] == "False" for row in table[1:])  # completed, not tracking (3 s)
     html = (out / "index.html").read_text()
     assert "fig2_example1_outputs.png" in html and "<table>" in html
-    assert (out / "metrics.md").read_text().count("\n") == 2 + 10
+    assert html.count("<td class='bad'>no</td>") == verdicts.count("False")  # each run that does not track, marked
+    assert "<th>tracking</th>" in html and "<th>control_energy<br>([u]^2 s)</th>" in html and "[y] = rad" in html
+    md = (out / "metrics.md").read_text()
+    assert md.count("\n") == 2 + 10 and md.startswith("| example | observer | status | tracking |")
+    assert md.count("| no |") + md.count("| yes |") == 10
     for ex in (1, 2):
         for obs in ("state-gain", "set-invariance", "constant-gain", "none", "state-gain-levant"):
             assert (out / f"example{ex}" / obs / "trajectory.csv").exists()

@@ -16,7 +16,7 @@ def _synthetic(e1, u, t):
     data[:, names.index("u")] = u
     data[:, names.index("d_hat")] = 0.25
     data[:, names.index("D")] = 1.0
-    return Result(t=t, data=data, names=names, status=Status.OK, message="completed", t_end=float(t[-1]),
+    return Result(t=t, data=data, names=names, status=Status.OK, message="completed", t_end=float(t[-1]) if len(t) else 0.0,
                   switch_events=4, final_state=np.zeros(0), loop=loop, settings=fuzzydob.Settings())
 
 
@@ -58,3 +58,15 @@ def test_tracking_verdict_rule():
     assert tracks(True, TRACKING_FRACTION * 0.9, 1.0) and not tracks(True, TRACKING_FRACTION * 1.1, 1.0)
     assert not tracks(False, 0.0, 1.0) and not tracks(True, float("nan"), 1.0)
     assert tracks(True, 0.1, 0.0) and not tracks(True, 0.3, 0.0)  # a zero reference: the scale is 1
+
+
+def test_metrics_of_an_empty_record_and_of_one_row():
+    """A run that stopped at t = 0 records nothing: every measure is NaN, and it does not track."""
+    empty = _synthetic(np.zeros(0), np.zeros(0), np.zeros(0))
+    m = metrics(empty)
+    assert m["tracking"] is False and m["switch_events"] == 4 and m["window"] == 10.0
+    for key in ("rms_e1_last10s", "max_abs_e1_last10s", "iae_e1", "max_abs_u", "control_energy", "final_D_error"):
+        assert math.isnan(m[key]), key
+    assert list(m) == list(metrics(_synthetic(np.ones(3), np.ones(3), np.arange(3.0))))  # the same keys
+    one = metrics(_synthetic(np.array([0.5]), np.array([-2.0]), np.array([0.0])))
+    assert one["rms_e1_last10s"] == 0.5 and one["iae_e1"] == 0.0 and one["control_energy"] == 0.0 and one["max_abs_u"] == 2.0

@@ -32,7 +32,9 @@ def metrics(result: Result, window: float = 10.0) -> dict[str, float | int | str
 
     ``rms_e1_last10s`` and ``max_abs_e1_last10s`` keep their names whatever the window
     (``window`` is reported beside them).  For a run that stopped early the window ends at
-    the last recorded row.  ``tracking`` is the verdict of :func:`tracks`.
+    the last recorded row; an empty record (a run that stopped at ``t = 0``) gives NaN for every
+    measure but ``switch_events``.  ``tracking`` is the verdict of :func:`tracks`.  Every key is
+    described in ``docs/outputs.md``.
     """
     if not (np.isfinite(window) and window > 0):
         raise ValueError(f"window: must be > 0, got {window}")

@@ -1,7 +1,9 @@
 """Command line: ``fuzzydob run`` and ``fuzzydob reproduce``.
 
-Exit codes: 0 success, 2 bad arguments (one line, no traceback), 3 a run that diverged or hit a
-vanishing control gain (its files are still written).
+Exit codes: 0 success, 2 bad arguments (one line, no traceback; found before anything runs: an
+``--out`` that cannot be written, or settings a run refuses), 3 a run that diverged or hit a
+vanishing control gain (its files are still written), 130 interrupted (nothing written: an output
+folder appears only once complete, see :func:`~fuzzydob.front.report.staged`).
 """
 
 from __future__ import annotations
@@ -84,7 +86,7 @@ def _cmd_run(args) -> int:
     from .. import paper
     from ..io import config
     from .plotting import Labels
-    from .report import LABELS, write_run
+    from .report import LABELS, OutputError, staged, write_run
     from ..simulate import run
 
     try:
@@ -106,11 +108,19 @@ def _cmd_run(args) -> int:
         loop, settings = config.from_dict(config.apply_overrides(data, args.set))
     except ValueError as exc:
         raise UsageError(str(exc)) from None
-    result = run(loop, settings)
-    meta = {"example": example} if example else None
-    m = write_run(result, args.out, title, LABELS.get(example, Labels()), meta)
+    try:
+        with staged(args.out) as folder:  # checked and made before the run; in place once complete
+            try:
+                result = run(loop, settings)
+            except ValueError as exc:  # refused before it started, e.g. a record too large
+                raise UsageError(str(exc)) from None
+            meta = {"example": example} if example else None
+            m = write_run(result, folder, title, LABELS.get(example, Labels()), meta)
+    except OutputError as exc:
+        raise UsageError(f"--out {exc}") from None
     print(f"{title}: {result.message}; rms e1 (last {m['window']:g} s) = {m['rms_e1_last10s']:.4g}, "
-          f"max |u| = {m['max_abs_u']:.4g}, switch events = {m['switch_events']}; files in {args.out}")
+          f"max |u| = {m['max_abs_u']:.4g}, switch events = {m['switch_events']}, "
+          f"tracking = {'yes' if m['tracking'] else 'no'}; files in {args.out}")
     if not result.ok:
         print(f"fuzzydob: run {result.status.value}: {result.message}", file=sys.stderr)
         return EXIT_FAILED_RUN
@@ -118,7 +128,7 @@ def _cmd_run(args) -> int:
 
 
 def _cmd_reproduce(args) -> int:
-    from .report import reproduce
+    from .report import OutputError, RunRefused, reproduce
     from ..simulate import Settings
 
     if args.jobs is not None and args.jobs < 1:
@@ -127,7 +137,12 @@ def _cmd_reproduce(args) -> int:
         settings = Settings(**_simulation_flags(args))
     except ValueError as exc:
         raise UsageError(str(exc)) from None
-    rows = reproduce(args.out, settings, basis=args.basis or "diagonal", jobs=args.jobs)
+    try:
+        rows = reproduce(args.out, settings, basis=args.basis or "diagonal", jobs=args.jobs)
+    except OutputError as exc:
+        raise UsageError(f"--out {exc}") from None
+    except RunRefused as exc:
+        raise UsageError(str(exc)) from None
     failed = [f"example {r['example']} {r['observer']}" for r in rows if r["status"] != "ok"]
     if failed:
         print(f"note: runs that did not complete (reported in the table): {', '.join(failed)}", file=sys.stderr)

@@ -2,7 +2,11 @@
 
 A run folder holds ``trajectory.csv``, ``metrics.json``, ``config.toml`` and ``summary.png/.pdf``.
 :func:`reproduce` runs both examples with every observer (in parallel processes), then writes
-the counterparts of Figs. 2-5, ``metrics.csv``, ``metrics.md`` and ``index.html``.
+the counterparts of Figs. 2-5, ``metrics.csv``, ``metrics.md`` and ``index.html``.  Every column
+and key is described in ``docs/outputs.md``.
+
+Both commands build their folder with :func:`staged`, in a hidden ``.partial-<pid>`` folder moved
+into place once complete, so a failed or interrupted command leaves nothing that looks finished.
 """
 
 from __future__ import annotations
@@ -10,18 +14,22 @@ from __future__ import annotations
 import csv
 import html
 import json
+import math
 import multiprocessing
 import os
+import shutil
+import signal
 import sys
+import threading
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from contextlib import contextmanager
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Iterator
 
 from ..io import config
 from . import plotting
 from ..closed_loop import ClosedLoop
-from ..metrics import metrics
+from ..metrics import TRACKING_FRACTION, metrics
 from ..system.dob import OBSERVERS
 from ..paper import EXAMPLES, paper_example
 from .plotting import Labels
@@ -34,21 +42,133 @@ LABELS = {
 }
 
 TABLE_COLUMNS = (
-    "example", "observer", "status", "t_end", "rms_e1_last10s", "max_abs_e1_last10s", "iae_e1",
+    "example", "observer", "status", "tracking", "t_end", "rms_e1_last10s", "max_abs_e1_last10s", "iae_e1",
     "max_abs_u", "control_energy", "switch_events", "final_D_error",
 )
 
 
+#: Units of the metrics: ``[y]``, ``[u]`` and ``[d]`` stand for those of the output, the input and
+#: the disturbance (``[x_n]/s``) where a system does not name them.
+UNITS = {
+    "t_end": "s", "window": "s", "rms_e1_last10s": "[y]", "max_abs_e1_last10s": "[y]", "iae_e1": "[y] s",
+    "max_abs_u": "[u]", "control_energy": "[u]^2 s", "switch_events": "count", "final_D_error": "[d]",
+}
+
+
+def units(labels: Labels, n: int) -> dict[str, str]:
+    """:data:`UNITS` with the concrete units of ``labels`` where it gives them (``n``: the order)."""
+    x_n = labels.units[n - 1] if len(labels.units) >= n else ""
+    known = {
+        "[y]": labels.units[0] if labels.units else "",
+        "[u]": labels.input_unit,
+        "[d]": (x_n[:-2] + "/s^2" if x_n.endswith("/s") else x_n + "/s") if x_n else "",
+    }
+    out = {}
+    for key, unit in UNITS.items():
+        for generic, concrete in known.items():
+            if concrete:
+                unit = unit.replace(generic, concrete)
+        out[key] = unit
+    return out
+
+
+def _json_value(v):
+    """JSON has no NaN or infinity: a measure that does not exist (an empty record) is ``null``
+    (and an empty cell in ``metrics.csv``)."""
+    return None if isinstance(v, float) and not math.isfinite(v) else v
+
+
 def write_run(result: Result, out: str | Path, title: str, labels: Labels = Labels(), meta: dict | None = None) -> dict:
-    """Write one run's files into ``out``; returns its metrics."""
+    """Write one run's files into ``out`` (created if needed); returns its metrics.
+
+    ``metrics.json`` holds the metrics (non-finite values as ``null``) and their ``units``.
+    """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     result.to_csv(out / "trajectory.csv")
     m = metrics(result)
-    (out / "metrics.json").write_text(json.dumps(m, indent=2, allow_nan=True) + "\n")
+    doc = {**{k: _json_value(v) for k, v in m.items()}, "units": units(labels, result.n)}
+    (out / "metrics.json").write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n")
     config.dump(out / "config.toml", result.loop, result.settings, meta)
     plotting.save(plotting.figure_run(result, title, labels), out / "summary")
     return m
+
+
+class OutputError(ValueError):
+    """An output folder that cannot be written, found before anything runs (a one-line message)."""
+
+
+class RunRefused(ValueError):
+    """A run of :func:`reproduce` refused its settings before it started (e.g. a record too large)."""
+
+
+def _problem(out: Path) -> str | None:
+    if out.exists() and not out.is_dir():
+        return "exists and is not a folder"
+    for parent in out.parents:  # the nearest one that exists must be a folder
+        if parent.exists():
+            return None if parent.is_dir() else f"cannot be created: {parent} is not a folder"
+    return None
+
+
+def _remove(path: Path) -> None:
+    if path.is_dir() and not path.is_symlink():
+        shutil.rmtree(path)
+    else:
+        path.unlink()
+
+
+@contextmanager
+def staged(out: str | Path) -> Iterator[Path]:
+    """Build the folder ``out`` elsewhere and move it into place only when the block completes.
+
+    Yields the folder to write into: ``.<name>.partial-<pid>`` beside ``out``, or, when ``out``
+    already exists, ``.partial-<pid>`` inside it (whose entries then replace their namesakes in
+    ``out`` at the end; other files in ``out`` stay).  An exception or a Ctrl-C in the block
+    removes the partial folder and any parent folder made for it, so ``out`` is left as it was;
+    a killed process leaves its ``.partial-<pid>`` folder, named as what it is.  Raises
+    :class:`OutputError` before yielding when ``out`` cannot be written.
+    """
+    given, out = out, Path(os.path.abspath(out))
+    problem = _problem(out)
+    if problem:
+        raise OutputError(f"{given}: {problem}")
+    existed = out.is_dir()
+    partial = out / f".partial-{os.getpid()}" if existed else out.parent / f".{out.name}.partial-{os.getpid()}"
+    made = [p for p in out.parents if not p.exists()]  # nearest first
+
+    def discard():
+        shutil.rmtree(partial, ignore_errors=True)
+        for p in made:
+            try:
+                p.rmdir()
+            except OSError:
+                break
+
+    try:
+        partial.parent.mkdir(parents=True, exist_ok=True)
+        partial.mkdir()
+    except OSError as exc:
+        discard()
+        raise OutputError(f"{given}: cannot be created ({exc.strerror or exc})") from None
+    try:
+        yield partial
+    except BaseException:
+        discard()
+        raise
+    if not existed:
+        partial.rename(out)
+        return
+    for entry in sorted(partial.iterdir()):
+        target = out / entry.name
+        if target.is_dir() or (entry.is_dir() and target.exists()):  # a folder cannot replace in one step
+            aside = out / f".{entry.name}.old-{os.getpid()}"
+            target.rename(aside)
+            entry.rename(target)
+            _remove(aside)
+        else:
+            os.replace(entry, target)
+    partial.rmdir()
 
 
 LEVANT = "state-gain-levant"
@@ -61,39 +181,83 @@ def _case(example: int, name: str, basis: str) -> ClosedLoop:
 
 
 def _fmt(v) -> str:
+    if isinstance(v, bool):
+        return "yes" if v else "no"
     if isinstance(v, float):
         return f"{v:.4g}"
     return str(v)
 
 
+def _run_case(job: tuple) -> tuple:
+    """One run of :func:`reproduce`, maybe in a worker process: ``(case, loop, settings) -> (case, result)``."""
+    case, loop, settings = job
+    try:
+        return case, run(loop, settings)
+    except ValueError as exc:  # raised before the run starts: the settings' fault, not a failed run
+        raise RunRefused(str(exc)) from None
+
+
+def _ignore_sigint() -> None:
+    """Pool initializer: a Ctrl-C reaches the whole process group; only the parent handles it."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+@contextmanager
+def _sigint_ignored() -> Iterator[None]:
+    """Ignore Ctrl-C while worker processes start: they inherit the ignored signal (it survives
+    ``exec``), so none is interrupted before its initializer runs (a Ctrl-C in these
+    milliseconds is lost)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
 def reproduce(out: str | Path, settings: Settings = Settings(), basis: str = "diagonal", jobs: int | None = None,
               progress: Callable[[str], None] | None = None) -> list[dict]:
-    """Both paper examples with every observer: runs, figures, tables and ``index.html``."""
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    """Both paper examples with every observer: runs, figures, tables and ``index.html``.
+
+    The folder is built by :func:`staged` (:class:`OutputError` before any run if ``out``
+    cannot be written); a run that refuses ``settings`` raises :class:`RunRefused`.  On a
+    Ctrl-C the worker processes (which ignore it) are stopped and nothing is written.
+    """
     say = progress or (lambda msg: print(msg, file=sys.stderr, flush=True))
+    t0 = time.perf_counter()
+    with staged(out) as folder:
+        rows = _reproduce(folder, settings, basis, jobs, say)
+    say(f"done in {time.perf_counter() - t0:.1f} s: open {Path(out) / 'index.html'}")
+    return rows
+
+
+def _reproduce(folder: Path, settings: Settings, basis: str, jobs: int | None, say: Callable[[str], None]) -> list[dict]:
     # every observer with exact k_dot, then the state-gain observer with the differentiator
     cases = [(ex, obs) for ex in EXAMPLES for obs in OBSERVERS] + [(ex, LEVANT) for ex in EXAMPLES]
     jobs = max(1, min(jobs or os.cpu_count() or 1, len(cases)))
     results: dict[tuple[int, str], Result] = {}
     t0 = time.perf_counter()
     say(f"simulating {len(cases)} runs on {jobs} process(es) (the first run of a structure compiles it once) ...")
-    if jobs == 1:
-        for i, (ex, obs) in enumerate(cases, 1):
-            results[ex, obs] = run(_case(ex, obs, basis), settings)
-            say(f"[{i}/{len(cases)}] example {ex}, {obs}: {results[ex, obs].status.value}")
-    else:
-        with ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
-            futures = {pool.submit(run, _case(ex, obs, basis), settings): (ex, obs) for ex, obs in cases}
-            for i, fut in enumerate(as_completed(futures), 1):
-                ex, obs = futures[fut]
-                results[ex, obs] = fut.result()
-                say(f"[{i}/{len(cases)}] example {ex}, {obs}: {results[ex, obs].status.value} ({time.perf_counter() - t0:.1f} s)")
+    todo = [(case, _case(*case, basis), settings) for case in cases]
+    pool = None
+    try:
+        if jobs > 1:
+            with _sigint_ignored():  # the workers start here
+                pool = multiprocessing.get_context("spawn").Pool(jobs, initializer=_ignore_sigint)
+        done = pool.imap_unordered(_run_case, todo) if pool else map(_run_case, todo)
+        for i, ((ex, obs), r) in enumerate(done, 1):
+            results[ex, obs] = r
+            say(f"[{i}/{len(cases)}] example {ex}, {obs}: {r.status.value} ({time.perf_counter() - t0:.1f} s)")
+    finally:  # also on Ctrl-C or a refused run: the workers stop at once
+        if pool is not None:
+            pool.terminate()
 
     rows = []
     for i, (ex, obs) in enumerate(cases, 1):
         r = results[ex, obs]
-        m = write_run(r, out / f"example{ex}" / obs, f"Example {ex}, {obs}", LABELS[ex], {"example": ex})
+        m = write_run(r, folder / f"example{ex}" / obs, f"Example {ex}, {obs}", LABELS[ex], {"example": ex})
         rows.append({"example": ex, "observer": obs, **{k: m[k] for k in TABLE_COLUMNS[2:]}})
         say(f"[{i}/{len(cases)}] wrote example{ex}/{obs}/")
 
@@ -116,13 +280,12 @@ def reproduce(out: str | Path, settings: Settings = Settings(), basis: str = "di
          "Remark 5: k_dot exact (chain rule) against the implicit sliding-mode differentiator, both examples"),
     ]
     for stem, fig, caption in specs:
-        plotting.save(fig, out / stem)
+        plotting.save(fig, folder / stem)
         figures.append((stem, caption))
         say(f"figure {stem}.png/.pdf")
 
-    _write_tables(out, rows)
-    _write_index(out, rows, figures, settings, basis)
-    say(f"done in {time.perf_counter() - t0:.1f} s: open {out / 'index.html'}")
+    _write_tables(folder, rows)
+    _write_index(folder, rows, figures, settings, basis)
     return rows
 
 
@@ -130,18 +293,29 @@ def _write_tables(out: Path, rows: list[dict]) -> None:
     with open(out / "metrics.csv", "w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=TABLE_COLUMNS)
         w.writeheader()
-        w.writerows(rows)
+        w.writerows({k: _json_value(v) for k, v in r.items()} for r in rows)  # an empty cell for a NaN
     lines = ["| " + " | ".join(TABLE_COLUMNS) + " |", "|" + "---|" * len(TABLE_COLUMNS)]
     lines += ["| " + " | ".join(_fmt(r[c]) for c in TABLE_COLUMNS) + " |" for r in rows]
     (out / "metrics.md").write_text("\n".join(lines) + "\n")
 
 
+def _units_line(example: int) -> str:
+    u = units(LABELS[example], paper_example(example).n)
+    return f"[y] = {u['rms_e1_last10s']}, [u] = {u['max_abs_u']}, [d] = {u['final_D_error']}"
+
+
+def _bad(column: str, value) -> bool:
+    """A cell to mark: a run that did not complete, or one that does not track."""
+    return (column == "status" and value != "ok") or (column == "tracking" and not value)
+
+
 def _write_index(out: Path, rows: list[dict], figures: list[tuple[str, str]], settings: Settings, basis: str) -> None:
-    head = "".join(f"<th>{html.escape(c)}</th>" for c in TABLE_COLUMNS)
+    head = "".join(f"<th>{html.escape(c)}" + (f"<br>({html.escape(UNITS[c])})" if c in UNITS else "") + "</th>"
+                   for c in TABLE_COLUMNS)
     body = "".join(
         "<tr>" + "".join(
             f"<td><a href='example{r['example']}/{r['observer']}/summary.png'>{html.escape(_fmt(r[c]))}</a></td>"
-            if c == "observer" else f"<td class='{'bad' if c == 'status' and r[c] != 'ok' else ''}'>{html.escape(_fmt(r[c]))}</td>"
+            if c == "observer" else f"<td class='{'bad' if _bad(c, r[c]) else ''}'>{html.escape(_fmt(r[c]))}</td>"
             for c in TABLE_COLUMNS
         ) + "</tr>"
         for r in rows
@@ -156,15 +330,20 @@ def _write_index(out: Path, rows: list[dict], figures: list[tuple[str, str]], se
 <style>
 body {{ font-family: system-ui, sans-serif; max-width: 1200px; margin: 2em auto; padding: 0 1em; color: #222; }}
 table {{ border-collapse: collapse; font-size: 0.85em; }} th, td {{ border: 1px solid #ccc; padding: 0.3em 0.6em; text-align: right; }}
-th {{ background: #f3f3f3; }} td.bad {{ color: #b00; font-weight: bold; }}
+th {{ background: #f3f3f3; }} .bad {{ color: #b00; font-weight: bold; }}
 img {{ max-width: 100%; border: 1px solid #ddd; }} figure {{ margin: 2em 0; }} figcaption {{ color: #555; }}
 </style></head><body>
 <h1>Reproduction of Lv, Baldi and Liu (2019), Examples 1 and 2</h1>
 <p>Fixed-step {html.escape(settings.method.upper())}, dt = {settings.dt:g} s, horizon {settings.t_final:g} s, records every
 {settings.record_dt:g} s, {html.escape(basis)} fuzzy rule base. Each run's folder holds trajectory.csv, metrics.json,
 config.toml (rerun it with <code>fuzzydob run --config</code>) and a summary figure (click an observer).</p>
-<h2>Metrics</h2><p>Error measures over the last 10 s; integrals over the whole run on the record grid;
-switch events counted at every integration step.</p>
+<h2>Metrics</h2><p>Error measures over the last 10 s (of what was recorded, for a run that stopped early);
+integrals over the whole run on the record grid; switch events counted at every integration step.
+A run <em>tracks</em> when it completed and its largest |e1| over the last 10 s is at most
+{TRACKING_FRACTION:g} of the reference's peak |y_d|; a <span class="bad">no</span> marks one that does not.
+Units: [y] and [u] are those of the output and the input, [d] that of the disturbance
+([x_n]/s): unnamed in Example 1; in Example 2, {html.escape(_units_line(2))}.
+Each column is described in <code>docs/outputs.md</code>.</p>
 <table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>
 <p>Also as <a href="metrics.csv">metrics.csv</a> and <a href="metrics.md">metrics.md</a>.</p>
 <h2>Figures</h2>{figs}

@@ -1,0 +1,82 @@
+"""Ctrl-C: a terminal sends SIGINT to the whole process group.  The command exits 130 without a
+traceback (from itself or its worker processes) and leaves no output folder; a rerun completes."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+EXE = Path(sys.executable).with_name("fuzzydob")
+
+pytestmark = pytest.mark.skipif(not (hasattr(os, "killpg") and Path("/proc/self/stat").exists()),
+                                reason="process groups and /proc (Linux)")
+
+
+def _group_size(pgid: int) -> int:
+    """How many processes the group ``pgid`` holds (from /proc)."""
+    n = 0
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()  # state, ppid, pgrp, ...
+        except (OSError, IndexError):
+            continue
+        n += fields[2] == str(pgid)
+    return n
+
+
+def _wait_for(condition, timeout: float = 120.0) -> None:
+    deadline = time.monotonic() + timeout
+    while not condition():
+        assert time.monotonic() < deadline, "the command did not start working in time"
+        time.sleep(0.05)
+
+
+def _interrupt(argv, started) -> subprocess.CompletedProcess:
+    """Start ``fuzzydob argv`` in its own process group, wait until ``started(pgid)``, send SIGINT
+    to the group (as a terminal does) and collect the outcome."""
+    proc = subprocess.Popen([EXE, *argv], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        _wait_for(lambda: proc.poll() is not None or started(proc.pid))
+        assert proc.poll() is None, "the command ended before it could be interrupted"
+        os.killpg(proc.pid, signal.SIGINT)
+        out, err = proc.communicate(timeout=180)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    return subprocess.CompletedProcess(proc.args, proc.returncode, out, err)
+
+
+def _assert_interrupted(done, tmp_path):
+    assert done.returncode == 130, done.stderr
+    assert "Traceback" not in done.stderr and "KeyboardInterrupt" not in done.stderr, done.stderr
+    assert done.stderr.strip().splitlines()[-1] == "fuzzydob: interrupted"
+    assert list(tmp_path.iterdir()) == []  # neither the folder nor its partial sibling
+
+
+def test_ctrl_c_during_reproduce_leaves_nothing_and_a_rerun_completes(tmp_path):
+    out = tmp_path / "D"
+    argv = ["reproduce", "--out", str(out), "--t-final", "2", "--jobs", "2"]
+
+    def working(pgid):  # the partial folder exists and worker processes have started
+        # (the group also holds the command and multiprocessing's resource tracker)
+        return bool(list(tmp_path.glob(".D.partial-*"))) and _group_size(pgid) >= 3
+
+    done = _interrupt(argv, working)
+    _assert_interrupted(done, tmp_path)
+
+    again = subprocess.run([EXE, *argv], capture_output=True, text=True, timeout=600)
+    assert again.returncode == 0, again.stderr
+    assert (out / "index.html").exists() and (out / "metrics.csv").exists()
+    assert [p.name for p in tmp_path.iterdir()] == ["D"]
+
+
+def test_ctrl_c_during_run_leaves_nothing(tmp_path):
+    out = tmp_path / "R"
+    done = _interrupt(["run", "--example", "1", "--t-final", "2", "--out", str(out)],
+                      lambda pgid: bool(list(tmp_path.glob(".R.partial-*"))))
+    _assert_interrupted(done, tmp_path)
