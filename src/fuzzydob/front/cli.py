@@ -9,6 +9,7 @@ folder appears only once complete, see :func:`~fuzzydob.front.report.staged`).
 from __future__ import annotations
 
 import argparse
+import logging
 import sys
 from .._version import __version__
 
@@ -83,10 +84,9 @@ def _simulation_flags(args) -> dict:
 
 
 def _cmd_run(args) -> int:
-    from .. import paper
     from ..io import config
     from .plotting import Labels
-    from .report import LABELS, OutputError, staged, write_run
+    from .report import LABELS, OutputError, example_data, staged, write_run
     from ..simulate import run
 
     try:
@@ -97,10 +97,7 @@ def _cmd_run(args) -> int:
             data, example, title = config.read(args.config), None, str(args.config)
         else:
             example = args.example
-            data = config.read(paper.experiment_file(example))
-            if args.observer is not None or args.kdot is not None:
-                observer = paper.observer_for(example, args.observer or "state-gain", args.kdot or "exact")
-                data["observer"] = config.component_to_dict(observer)
+            data = example_data(example, args.observer, args.kdot)
             title = f"Example {example}, {data['observer'].get('type')}"
         if args.basis is not None:
             data.setdefault("basis", {})["rules"] = args.basis
@@ -149,7 +146,18 @@ def _cmd_reproduce(args) -> int:
     return 0
 
 
+def _log_to_stderr() -> None:
+    """The engine's notes (``compiling ...``) on stderr, as ``fuzzydob: ...`` lines."""
+    log = logging.getLogger("fuzzydob")
+    if not log.handlers:
+        handler = logging.StreamHandler(sys.stderr)
+        handler.setFormatter(logging.Formatter("fuzzydob: %(message)s"))
+        log.addHandler(handler)
+        log.setLevel(logging.INFO)
+
+
 def main(argv: list[str] | None = None) -> int:
+    _log_to_stderr()
     try:
         args = build_parser().parse_args(argv)
         if args.command == "run":

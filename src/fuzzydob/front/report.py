@@ -31,7 +31,8 @@ from . import plotting
 from ..closed_loop import ClosedLoop
 from ..metrics import TRACKING_FRACTION, metrics
 from ..system.dob import OBSERVERS
-from ..paper import EXAMPLES, paper_example
+from .. import paper
+from ..paper import EXAMPLES
 from .plotting import Labels
 from ..result import Result
 from ..simulate import Settings, run
@@ -174,10 +175,23 @@ def staged(out: str | Path) -> Iterator[Path]:
 LEVANT = "state-gain-levant"
 
 
+def example_data(example: int, observer: str | None = None, kdot: str | None = None) -> dict:
+    """The shipped experiment file of Example ``example`` as data, with another observer if asked.
+
+    ``run --example`` and :func:`reproduce` both build the paper's loops from it, so they share
+    their compiled structures (the built-in :func:`~fuzzydob.paper.paper_example` agrees with it
+    to rounding: ``docs/experiments.md``).
+    """
+    data = config.read(paper.experiment_file(example))
+    if observer is not None or kdot is not None:
+        data["observer"] = config.component_to_dict(paper.observer_for(example, observer or "state-gain", kdot or "exact"))
+    return data
+
+
 def _case(example: int, name: str, basis: str) -> ClosedLoop:
-    if name == LEVANT:
-        return paper_example(example, "state-gain", basis, kdot="levant")
-    return paper_example(example, name, basis)
+    data = example_data(example, "state-gain", "levant") if name == LEVANT else example_data(example, name)
+    data.setdefault("basis", {})["rules"] = basis
+    return config.from_dict(data)[0]
 
 
 def _fmt(v) -> str:
@@ -300,7 +314,7 @@ def _write_tables(out: Path, rows: list[dict]) -> None:
 
 
 def _units_line(example: int) -> str:
-    u = units(LABELS[example], paper_example(example).n)
+    u = units(LABELS[example], paper.paper_example(example).n)
     return f"[y] = {u['rms_e1_last10s']}, [u] = {u['max_abs_u']}, [d] = {u['final_D_error']}"
 
 
