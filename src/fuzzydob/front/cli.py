@@ -146,13 +146,17 @@ def _cmd_reproduce(args) -> int:
     return 0
 
 
+class _Stderr(logging.Handler):
+    """The engine's notes (``compiling ...``) as ``fuzzydob: ...`` lines on the current stderr."""
+
+    def emit(self, record: logging.LogRecord) -> None:
+        print(f"fuzzydob: {record.getMessage()}", file=sys.stderr, flush=True)
+
+
 def _log_to_stderr() -> None:
-    """The engine's notes (``compiling ...``) on stderr, as ``fuzzydob: ...`` lines."""
     log = logging.getLogger("fuzzydob")
-    if not log.handlers:
-        handler = logging.StreamHandler(sys.stderr)
-        handler.setFormatter(logging.Formatter("fuzzydob: %(message)s"))
-        log.addHandler(handler)
+    if not any(isinstance(h, _Stderr) for h in log.handlers):
+        log.addHandler(_Stderr())
         log.setLevel(logging.INFO)
 
 
