@@ -24,6 +24,16 @@ def _copy(src, dst):
         dst[i] = src[i]
 
 
+@njit(cache=True, _nrt=False, inline="always")
+def _stage(t, s, P, off, wk, ds, sig, full, xm, tc, sees, u_held, g_min, g_ref):
+    """One evaluation of the right-hand side; SINGULAR_GAIN also when g's sign differs from
+    g_ref's (the gain vanished in between, though never below g_min at an evaluation)."""
+    status = evaluate(t, s, P, off, wk, ds, sig, full, xm, tc, sees, u_held, g_min)
+    if status == OK and sig[SIG_g] * g_ref < 0.0:
+        return SINGULAR_GAIN
+    return status
+
+
 @njit(cache=True, _nrt=False)
 def integrate(s0, t0, dt, n_steps, rec_every, method, bound, g_min, P, off, rec, s_fail, work, sample_every, noise):
     """Fixed-step integration (method RK4 or EULER).
@@ -82,9 +92,7 @@ def integrate(s0, t0, dt, n_steps, rec_every, method, bound, g_min, P, off, rec,
                         discrete_update(s, phi_prev, phi_m, sample_every * dt, P, off)
                 sees = SEES_NEW_SAMPLE
         record = step % rec_every == 0
-        status = evaluate(t, s, P, off, wk, k1, sig, record, xm, tc, sees, u_held, g_min)
-        if status == OK and sig[SIG_g] * g_prev < 0.0:
-            status = SINGULAR_GAIN
+        status = _stage(t, s, P, off, wk, k1, sig, record, xm, tc, sees, u_held, g_min, g_prev)
         g_prev = sig[SIG_g]
         if sees == SEES_NEW_SAMPLE:
             u_held = sig[SIG_u]
@@ -112,21 +120,15 @@ def integrate(s0, t0, dt, n_steps, rec_every, method, bound, g_min, P, off, rec,
             h2 = 0.5 * dt
             for i in range(m):
                 tmp[i] = s[i] + h2 * k1[i]
-            status = evaluate(t + h2, tmp, P, off, wk, k2, sig, signals_off, xm, tc, sees, u_held, g_min)
-            if status == OK and sig[SIG_g] * g_prev < 0.0:
-                status = SINGULAR_GAIN
+            status = _stage(t + h2, tmp, P, off, wk, k2, sig, signals_off, xm, tc, sees, u_held, g_min, g_prev)
             if status == OK:
                 for i in range(m):
                     tmp[i] = s[i] + h2 * k2[i]
-                status = evaluate(t + h2, tmp, P, off, wk, k3, sig, signals_off, xm, tc, sees, u_held, g_min)
-                if status == OK and sig[SIG_g] * g_prev < 0.0:
-                    status = SINGULAR_GAIN
+                status = _stage(t + h2, tmp, P, off, wk, k3, sig, signals_off, xm, tc, sees, u_held, g_min, g_prev)
             if status == OK:
                 for i in range(m):
                     tmp[i] = s[i] + dt * k3[i]
-                status = evaluate(t + dt, tmp, P, off, wk, k4, sig, signals_off, xm, tc, sees, u_held, g_min)
-                if status == OK and sig[SIG_g] * g_prev < 0.0:
-                    status = SINGULAR_GAIN
+                status = _stage(t + dt, tmp, P, off, wk, k4, sig, signals_off, xm, tc, sees, u_held, g_min, g_prev)
             if status != OK:
                 t_fail = t
                 _copy(tmp, s_fail)
