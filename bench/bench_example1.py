@@ -106,11 +106,11 @@ def run_library_side_by_side(t_final: float, dt: float, repeat: int) -> tuple[li
 
 _COMPILE = """
 import sys, time, fuzzydob
-from fuzzydob import paper
-out = []
+from fuzzydob import config, paper
+from fuzzydob.front.report import example_data
 for ex in paper.EXAMPLES:
     for obs, kdot in [("state-gain", "exact"), ("set-invariance", "exact"), ("constant-gain", "exact"), ("none", "exact"), ("state-gain", "levant")]:
-        loop = fuzzydob.paper_example(ex, observer=obs, kdot=kdot)
+        loop = config.from_dict(example_data(ex, obs, kdot))[0]  # as reproduce builds them
         t0 = time.perf_counter(); fuzzydob.simulate(loop, t_final=0.1); cold = time.perf_counter() - t0
         t0 = time.perf_counter(); fuzzydob.simulate(loop, t_final=0.1); warm = time.perf_counter() - t0
         print(f"{ex} {obs}{'-levant' if kdot == 'levant' else ''} {cold - warm:.3f}")
