@@ -120,7 +120,20 @@ def design_parameters() -> None:
     print()
 
 
+def shipped_files() -> None:
+    print("### The shipped experiment files against the built-in paper_example (30 s)\n")
+    print("| example | largest difference of any recorded value (branch aside) |")
+    print("|---|---|")
+    for ex in (1, 2):
+        a = simulate(paper_example(ex), 30.0)
+        b = simulate(fuzzydob.config.load(fuzzydob.paper.experiment_file(ex))[0], 30.0)
+        keep = [i for i, name in enumerate(a.names) if name != "branch"]
+        print(f"| {ex} | {np.max(np.abs(a.data[:, keep] - b.data[:, keep])):.2g} |")
+    print()
+
+
 if __name__ == "__main__":
+    shipped_files()
     peaks()
     differentiator()
     design_parameters()
