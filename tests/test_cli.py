@@ -156,3 +156,19 @@ def test_a_first_run_of_a_structure_says_it_compiles(tmp_path):
     assert lines[0].startswith("fuzzydob: compiling fuzzydob_fixed_") and "(the first run of this structure" in lines[0]
     assert lines[1].startswith("fuzzydob: compiled fuzzydob_fixed_") and lines[1].endswith(" s")
     assert second.stderr == ""
+
+
+def test_no_writable_folder_for_compiled_code_is_one_line(tmp_path):
+    import os
+    import subprocess
+    import sys
+
+    (tmp_path / "file").write_text("")
+    (tmp_path / "tmp").mkdir()
+    (tmp_path / "tmp" / f"fuzzydob-{os.getuid()}").write_text("")  # the per-user fallback is taken by a file
+    env = {**os.environ, "FUZZYDOB_CACHE_DIR": str(tmp_path / "file" / "sub"), "TMPDIR": str(tmp_path / "tmp")}
+    r = subprocess.run([sys.executable, "-m", "fuzzydob.front.cli", "run", "--example", "2", "--t-final", "0.1",
+                        "--out", str(tmp_path / "out")], env=env, capture_output=True, text=True)
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert r.stderr.count("\n") == 1 and r.stderr.startswith("fuzzydob: error: no usable cache folder: ")
+    assert not (tmp_path / "out").exists()

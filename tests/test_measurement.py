@@ -82,3 +82,13 @@ def test_measurement_consistency_with_the_loop_and_the_step():
         _with(fuzzydob.paper_example(1), Measurement(noise_std=(0.1, 0.1)))
     with pytest.raises(ValueError, match="whole number of steps"):
         simulate(_with(fuzzydob.paper_example(1), Measurement(sample_time=0.0015)), 1.0)
+
+
+def test_a_noisy_sample_below_g_min_is_named_as_such():
+    """The controller divides by g at its (noisy) sample: that is what fell below g_min."""
+    import dataclasses
+
+    loop = dataclasses.replace(fuzzydob.paper_example(1), measurement=Measurement(sample_time=0.01, noise_std=0.5, seed=2))
+    r = simulate(loop, t_final=5.0, g_min=1.5)
+    assert r.status is fuzzydob.Status.SINGULAR_GAIN
+    assert r.message.startswith("|g(x)| fell below g_min = 1.5 at t = ")

@@ -3,7 +3,7 @@
 The closed-loop state is one vector ``s = [x (n) | eta (n_eta) | W_hat (N) | z (n_z)]``: plant
 states, the disturbance's internal states (its integrals), the fuzzy weights and the observer's
 states.  :meth:`ClosedLoop.evaluate` is the plain numpy evaluation of its right-hand side, built
-from each component's own methods; the compiled kernel (``fuzzydob._compile``) must agree with it.
+from each component's own methods; the compiled kernel (``fuzzydob.engine``) must agree with it.
 """
 
 from __future__ import annotations

@@ -8,12 +8,11 @@ The state of a closed loop is one vector made of named blocks, in the order of :
 ``W_hat``  the fuzzy weights adapted by (9)
 ``z``      the disturbance observer's states (``zeta_hat`` of (14) or (29), a differentiator's)
 
-A new block (a state estimate, say) is one more name here and one more component that owns it.
-The algebraic signals computed with the state derivative are :data:`SIGNALS`, in this order,
-followed by the errors ``e_1..e_n`` of (3).  The run-time numbers of a loop travel as one tuple
-as one flat float array ``P`` with the offsets ``off`` of each entry of :data:`PARAMS` (a matrix
-is stored row by row): two arguments instead of eight arrays, which measurably shortens every
-call of the right-hand side.  :func:`constants` renders all of it as the
+A new block (a state estimate, say) is one more name here, its size in ``ClosedLoop.sizes``,
+the component that owns it and the template lines that use it.  The algebraic signals computed
+with the state derivative are :data:`SIGNALS`, in this order, followed by the errors
+``e_1..e_n`` of (3).  The run-time numbers of a loop travel as one flat float array ``P`` with
+the offsets ``off`` of each entry of :data:`PARAMS` (a matrix is stored row by row).  :func:`constants` renders all of it as the
 constants of a generated module, so that no literal index stands for a name anywhere.
 """
 
@@ -38,8 +37,10 @@ PARAMS = (
     ("observer", "op"),
 )
 
-#: How a run ended, as the compiled code reports it.
-STATUS = {"ok": 0, "diverged": 1, "singular-gain": 2}
+#: How a run ended, as the compiled code reports it.  A gain that changed sign between two
+#: evaluations (it vanished in between) is reported as the status ``singular-gain`` with its
+#: own message.
+STATUS = {"ok": 0, "diverged": 1, "singular-gain": 2, "gain-sign-change": 3}
 
 #: What the controller sees during an evaluation: the true state at ``t``, a new sample (from
 #: which it computes ``u``), or the last sample with the ``u`` held since (sampled-data control).

@@ -6,8 +6,6 @@ import math
 from dataclasses import dataclass
 from typing import ClassVar
 
-import numpy as np
-
 from . import layout
 from .engine.solvers import fixed
 from .closed_loop import ClosedLoop
@@ -129,7 +127,8 @@ def run(loop: ClosedLoop, cfg: Settings) -> Result:
     check_consistency(loop, cfg)
     raw = fixed.integrate(loop, cfg)
     rec = raw.rec
-    status = Status(next(name for name, code in layout.STATUS.items() if code == raw.status))
+    reason = list(layout.STATUS)[raw.status]
+    status = Status.SINGULAR_GAIN if reason == "gain-sign-change" else Status(reason)
     names = ("t", *loop.state_names, *loop.signal_names)
     n = loop.n
     if status is Status.OK:
@@ -139,9 +138,9 @@ def run(loop: ClosedLoop, cfg: Settings) -> Result:
         x = "[" + ", ".join(f"{v:.6g}" for v in final[:n]) + "]"
         if status is Status.DIVERGED:
             message = f"diverged at t = {t_end:.6g} s: the state left |s_i| <= {cfg.state_bound:g} or became non-finite; x = {x}"
-        elif abs(loop.plant.g(final[:n])) < cfg.g_min:
+        elif reason == "singular-gain":
             message = f"|g(x)| fell below g_min = {cfg.g_min:g} at t = {t_end:.6g} s, x = {x}"
-        else:  # the solver saw g change sign from one evaluation to the next
+        else:
             message = f"the control gain g(x) changed sign within the step from t = {t_end:.6g} s (it vanished in between), x = {x}"
     return Result(
         t=rec[:, 0].copy(), data=rec, names=names, status=status, message=message, t_end=t_end,

@@ -7,7 +7,7 @@ blocks (:data:`fuzzydob.layout.BLOCKS`) and whether the controller is sampled-da
 structure this module renders two small modules into the kernel cache (:mod:`.cache`):
 
 * the right-hand side, from ``_rhs_template.py``: the imports of the kernels, the constants of
-  :mod:`fuzzydob.layout`, and ``evaluate``, ``phi_sample``, ``discrete_update``;
+  :mod:`fuzzydob.layout`, and ``evaluate``, ``branch_at``, ``phi_sample``, ``discrete_update``;
 * a solver, from a template in ``solvers/``, that imports that right-hand side.
 
 Both are named by a hash of their source and of every source file of the package
@@ -106,7 +106,7 @@ _LOADED: dict[tuple, ModuleType] = {}  # per process: (structure, what) -> modul
 
 
 def load(loop) -> ModuleType:
-    """The compiled right-hand side (``evaluate``, ``phi_sample``, ``discrete_update``) of ``loop``."""
+    """The compiled right-hand side (``evaluate``, ``branch_at``, ``phi_sample``, ``discrete_update``) of ``loop``."""
     key = (_structure_key(loop), "rhs")
     if key not in _LOADED:
         imports = "\n".join(_import_line(r, k) for r, k in structure(loop).items())

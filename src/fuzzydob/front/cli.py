@@ -12,6 +12,7 @@ import argparse
 import logging
 import sys
 from .._version import __version__
+from ..engine.cache import CacheError
 
 EXIT_USAGE = 2
 EXIT_FAILED_RUN = 3
@@ -172,7 +173,7 @@ def main(argv: list[str] | None = None) -> int:
             sys.stdout.write(experiment_file(args.number).read_text())
             return 0
         return _cmd_reproduce(args)
-    except UsageError as exc:
+    except (UsageError, CacheError) as exc:  # CacheError: no writable folder for the compiled code
         print(f"fuzzydob: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:

@@ -86,7 +86,7 @@ def _style(result: Result):
 
 
 def _fails_to_track(result: Result) -> bool:
-    """A run that completed but does not track (the verdict of :func:`fuzzydob.metrics.tracks`)."""
+    """A run that completed but does not track (the verdict of ``tracks`` in ``fuzzydob/metrics.py``)."""
     return result.ok and not metrics(result)["tracking"]
 
 

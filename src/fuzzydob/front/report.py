@@ -158,7 +158,11 @@ def staged(out: str | Path) -> Iterator[Path]:
         discard()
         raise
     if not existed:
-        partial.rename(out)
+        try:
+            partial.rename(out)
+        except OSError as exc:  # another process made `out` meanwhile
+            discard()
+            raise OutputError(f"{given}: cannot be moved into place ({exc.strerror or exc}); nothing was written") from None
         return
     for entry in sorted(partial.iterdir()):
         target = out / entry.name

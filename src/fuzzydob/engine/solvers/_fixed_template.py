@@ -26,11 +26,11 @@ def _copy(src, dst):
 
 @njit(cache=True, _nrt=False, inline="always")
 def _stage(t, s, P, off, wk, ds, sig, full, xm, tc, sees, u_held, g_min, g_ref):
-    """One evaluation of the right-hand side; SINGULAR_GAIN also when g's sign differs from
-    g_ref's (the gain vanished in between, though never below g_min at an evaluation)."""
+    """One evaluation of the right-hand side; GAIN_SIGN_CHANGE when g's sign differs from g_ref's
+    (the gain vanished in between, though never below g_min at an evaluation)."""
     status = evaluate(t, s, P, off, wk, ds, sig, full, xm, tc, sees, u_held, g_min)
     if status == OK and sig[SIG_g] * g_ref < 0.0:
-        return SINGULAR_GAIN
+        return GAIN_SIGN_CHANGE
     return status
 
 
@@ -45,8 +45,8 @@ def integrate(s0, t0, dt, n_steps, rec_every, method, bound, g_min, P, off, rec,
 
     Writes one row [t, s, signals] into rec every rec_every steps (the signals are computed on
     those steps only), counts changes of the disturbance's branch between consecutive steps, and stops at the first non-finite or
-    out-of-bound state (DIVERGED), or at a vanishing control gain (SINGULAR_GAIN): |g| below
-    g_min, or g changing sign from one evaluation to the next (it vanished in between), leaving
+    out-of-bound state (DIVERGED), or at a vanishing control gain: |g| below g_min
+    (SINGULAR_GAIN), or g changing sign from one evaluation to the next (GAIN_SIGN_CHANGE), leaving
     the offending state in s_fail.  Returns (status, rows written, switching events, time of the failure).
     """
     m = N_S

@@ -37,6 +37,8 @@ def check_record(loop, settings) -> None:
     rows = settings.n_steps // settings.record_every + 1
     columns = 1 + loop.initial_state().size + len(loop.signal_names)
     n_bytes = 8.0 * rows * columns
+    if loop.measurement is not None:  # the noise of every sample is drawn beforehand
+        n_bytes += 8.0 * (settings.n_steps // loop.measurement.steps_per_sample(settings.dt) + 1) * loop.n
     if n_bytes > RECORD_LIMIT:
         raise ValueError(
             f"simulation.record_dt: t_final = {settings.t_final:g} s at record_dt = {settings.record_dt:g} s would record "
