@@ -25,7 +25,7 @@ from numba import types as nbt
 
 from ..engine import cache
 from ..system.base import AbstractDisturbance, AbstractPlant
-from ..system.disturbances import STATELESS, ZERO_PHI_DOT
+from ..system.disturbances import STATELESS, _zero_phi_dot
 
 _X = nbt.float64[::1]
 
@@ -165,7 +165,7 @@ class FunctionDisturbance(AbstractDisturbance):
             "dist_phi_dot": (self.phi_dot_fn, "x, dp -> x"),
         })
         return {**STATELESS, "dist_d": module.dist_d, "dist_D": module.dist_D, "dist_phi": module.dist_phi,
-                "dist_phi_dot": module.dist_phi_dot if self.phi_dot_fn else ZERO_PHI_DOT}
+                "dist_phi_dot": module.dist_phi_dot if self.phi_dot_fn else _zero_phi_dot}
 
     def params(self) -> np.ndarray:
         return np.zeros(0)

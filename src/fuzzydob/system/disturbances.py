@@ -404,8 +404,5 @@ def _sinusoid_phi(x, dp):
     return abs(dp[0] * dp[1])
 
 
-
-
 #: Kernels for a disturbance without internal states and with one regime.
 STATELESS = {"dist_eta_dot": _no_eta_dot, "dist_branch": _one_branch}
-ZERO_PHI_DOT = _zero_phi_dot

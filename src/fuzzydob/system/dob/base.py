@@ -20,6 +20,8 @@ from typing import ClassVar
 import numpy as np
 from numba import njit
 
+from ..base import AbstractComponent
+
 
 def positive(name: str, value: float) -> None:
     if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
@@ -31,7 +33,7 @@ def finite(name: str, value: float) -> None:
         raise ValueError(f"observer.{name}: must be finite, got {value}")
 
 
-class AbstractDisturbanceObserver(abc.ABC):
+class AbstractDisturbanceObserver(AbstractComponent):
     """A disturbance observer: its states ``z``, its estimate ``D_hat`` and their dynamics.
 
     Concrete observers are frozen dataclasses; derive a variant with ``dataclasses.replace``.
@@ -39,8 +41,6 @@ class AbstractDisturbanceObserver(abc.ABC):
     ``phi_dot`` and there is no discrete update.
     """
 
-    #: Name in files and on the command line (``--observer``).
-    kind: ClassVar[str]
     #: Whether the observer uses the disturbance's ``phi`` (then ``k_dot`` must be available).
     uses_phi: ClassVar[bool] = False
     #: The sliding-mode differentiator giving ``k_dot``, if any (Remark 5).
@@ -71,14 +71,6 @@ class AbstractDisturbanceObserver(abc.ABC):
     @abc.abstractmethod
     def z_dot(self, z, x, e_f, phi, k_dot, W_phi, gu, Y_d) -> np.ndarray:
         """``z'``."""
-
-    @abc.abstractmethod
-    def kernels(self) -> dict:
-        """The compiled twins, by role (``obs_gain``, ``obs_d_hat``, ``obs_z_dot``, ...)."""
-
-    @abc.abstractmethod
-    def params(self) -> np.ndarray:
-        """The observer's numbers, ``op``, as its kernels read them."""
 
     @property
     def discrete(self) -> bool:
