@@ -199,14 +199,19 @@ def plot_errors(ax, result: Result, labels: Labels = Labels()) -> None:
     _mark_stop(ax, result)
 
 
-def plot_control(ax, result: Result, labels: Labels = Labels()) -> None:
-    """Control input ``u`` of (8) (Figs. 3(b) and 4(b))."""
-    ax.plot(result.t, result["u"], color="tab:purple", lw=1.1)
-    _robust_ylim(ax, [result["u"]], result.t)
+def _plot_signal(ax, result: Result, name: str, color: str, ylabel: str) -> None:
+    """One recorded signal against time, with the notes of a short or stopped run."""
+    ax.plot(result.t, result[name], color=color, lw=1.1)
+    _robust_ylim(ax, [result[name]], result.t)
     ax.set_xlabel("time [s]")
-    ax.set_ylabel(f"control {labels.input}")
+    ax.set_ylabel(ylabel)
     _note_short(ax, result)
     _mark_stop(ax, result)
+
+
+def plot_control(ax, result: Result, labels: Labels = Labels()) -> None:
+    """Control input ``u`` of (8) (Figs. 3(b) and 4(b))."""
+    _plot_signal(ax, result, "u", "tab:purple", f"control {labels.input}")
 
 
 def plot_observer(ax, result: Result) -> None:
@@ -360,13 +365,7 @@ def figure_fig4(results: dict[str, Result], main: str, title: str, labels: Label
         axes = fig.subplots(2, 2)
         plot_outputs(axes[0, 0], results, labels, headroom=0.2)  # the legend above the peaks, not over them
         plot_control(axes[0, 1], r, labels)
-        ax = axes[1, 0]
-        ax.plot(r.t, r["e1"], color="tab:blue", lw=1.1)
-        _robust_ylim(ax, [r["e1"]], r.t)
-        ax.set_xlabel("time [s]")
-        ax.set_ylabel(f"tracking error {labels.error(0)}")
-        _note_short(ax, r)
-        _mark_stop(ax, r)
+        _plot_signal(axes[1, 0], r, "e1", "tab:blue", f"tracking error {labels.error(0)}")
         plot_phase(axes[1, 1], r, labels)
         for tag, a in zip("abcd", axes.ravel()):
             a.set_title(f"({tag})", loc="left", fontsize=9)
