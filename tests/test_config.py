@@ -104,7 +104,7 @@ def test_plant_n_is_checked_against_x0_before_the_plant_is_built():
 
 
 def test_settings_out_of_range_are_one_line():
-    with pytest.raises(ValueError, match="^simulation: a value is out of range"):
+    with pytest.raises(ValueError, match=r"^simulation.t_final: 1e\+308 s is too many steps of dt = 0.001 s$"):
         config.from_dict(config.apply_overrides(_example1(), ["simulation.t_final=1e308"]))
 
 

@@ -45,6 +45,7 @@ def test_a_vanishing_control_gain_stops_the_run_before_dividing():
 @pytest.mark.parametrize("kwargs, match", [
     ({"dt": 0.0}, "dt"), ({"dt": -1e-3}, "dt"), ({"dt": 40.0}, "dt"), ({"record_dt": 0.0015}, "record_dt"),
     ({"method": "rk45"}, "method"), ({"t_final": float("nan")}, "t_final"), ({"t_final": 1.0005}, "t_final"),
+    ({"t_final": 1e308}, r"^simulation.t_final: 1e\+308 s is too many steps of dt = 0.001 s$"),
 ])
 def test_invalid_settings_are_rejected_with_the_field_name(kwargs, match):
     with pytest.raises(ValueError, match=match):

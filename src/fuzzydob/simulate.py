@@ -59,6 +59,8 @@ class Settings:
         self._whole("record_dt", self.record_dt)
 
     def _whole(self, name: str, value: float) -> int:
+        if not math.isfinite(value / self.dt):  # t_final = 1e308: more steps than a float counts
+            raise ValueError(f"simulation.{name}: {value:g} s is too many steps of dt = {self.dt:g} s")
         k = round(value / self.dt)
         if k < 1 or abs(k * self.dt - value) > 1e-9 * max(1.0, value):
             raise ValueError(f"simulation.{name}: must be a whole number of steps dt = {self.dt}, got {value}")
