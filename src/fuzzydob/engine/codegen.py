@@ -123,7 +123,7 @@ def load_solver(loop, family: str) -> ModuleType:
     key = (_structure_key(loop), family)
     if key not in _LOADED:
         template = f"_{family}_template.py"
-        line = f"from {load(loop).__name__} import branch_at, discrete_update, evaluate, phi_sample\n\n{_constants(loop)}"
+        line = f"from {load(loop).__name__} import branch_at, discrete_update, evaluate, phi_sample, wk_size\n\n{_constants(loop)}"
         source = _header(f"The {family} solver of a closed loop", f"solvers/{template}", loop) + _template(
             "solvers", template).replace("# @@RHS@@", line)
         _LOADED[key] = cache.write_and_import(_named(family, source), source)

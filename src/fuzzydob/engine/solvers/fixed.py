@@ -74,7 +74,7 @@ def integrate(loop, settings) -> RawRun:
     n_rec_rows = n_steps // every + 1
     rec = np.full((n_rec_rows, 1 + s0.size + len(loop.signal_names)), np.nan)
     s_fail = np.full_like(s0, np.nan)
-    work = np.zeros(module.work_shape(codegen.load(loop).wk_size(loop.basis.scratch_size())))
+    work = np.zeros(module.work_shape(module.wk_size(loop.basis.scratch_size())))
     if loop.measurement is None:
         sample_every, noise = 0, np.zeros((1, loop.n))
     else:
