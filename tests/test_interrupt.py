@@ -80,3 +80,27 @@ def test_ctrl_c_during_run_leaves_nothing(tmp_path):
     done = _interrupt(["run", "--example", "1", "--t-final", "2", "--out", str(out)],
                       lambda pgid: bool(list(tmp_path.glob(".R.partial-*"))))
     _assert_interrupted(done, tmp_path)
+
+
+def test_a_ctrl_c_while_workers_start_is_held_not_lost():
+    """A Ctrl-C that reaches the group while the pool's workers start is raised in the parent once
+    they have started (it was lost when the parent ignored SIGINT then), and no worker dies of it."""
+    code = (
+        "import multiprocessing, os, signal\n"
+        "from fuzzydob.front.report import _ignore_sigint, _sigint_blocked\n"
+        "pool = None\n"
+        "try:\n"
+        "    with _sigint_blocked():\n"
+        "        pool = multiprocessing.get_context('spawn').Pool(2, initializer=_ignore_sigint)\n"
+        "        started = {p.pid for p in multiprocessing.active_children()}\n"
+        "        os.killpg(0, signal.SIGINT)\n"
+        "    print('lost')\n"
+        "except KeyboardInterrupt:\n"
+        "    print('raised', pool.map(abs, [-1, -2]), started <= {p.pid for p in multiprocessing.active_children()})\n"
+        "finally:\n"
+        "    pool.terminate()\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, start_new_session=True)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split() == ["raised", "[1,", "2]", "True"]  # the same workers, none replaced
+    assert "Traceback" not in done.stderr and "KeyboardInterrupt" not in done.stderr, done.stderr

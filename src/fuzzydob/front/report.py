@@ -23,6 +23,7 @@ import sys
 import threading
 import time
 from contextlib import contextmanager
+from multiprocessing import resource_tracker
 from pathlib import Path
 from typing import Callable, Iterator
 
@@ -216,23 +217,29 @@ def _run_case(job: tuple) -> tuple:
 
 
 def _ignore_sigint() -> None:
-    """Pool initializer: a Ctrl-C reaches the whole process group; only the parent handles it."""
+    """Pool initializer: a Ctrl-C reaches the whole process group; only the parent handles it.
+
+    The worker starts with SIGINT blocked (inherited from :func:`_sigint_blocked`); ignoring it
+    before unblocking discards one that arrived meanwhile."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
 
 
 @contextmanager
-def _sigint_ignored() -> Iterator[None]:
-    """Ignore Ctrl-C while worker processes start: they inherit the ignored signal (it survives
-    ``exec``), so none is interrupted before its initializer runs (a Ctrl-C in these
-    milliseconds is lost)."""
+def _sigint_blocked() -> Iterator[None]:
+    """Hold back Ctrl-C while worker processes start.  They inherit the blocked signal (the mask
+    survives ``exec``), so none is interrupted before its initializer runs; in the parent a
+    Ctrl-C of these milliseconds stays pending and is raised on leaving the block (ignoring it
+    instead would lose it)."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
-    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    resource_tracker.ensure_running()  # starting it later would unblock SIGINT (it blocks and unblocks it around its own start)
+    signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
     try:
         yield
     finally:
-        signal.signal(signal.SIGINT, previous)
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
 
 
 def reproduce(out: str | Path, settings: Settings = Settings(), basis: str = "diagonal", jobs: int | None = None,
@@ -262,7 +269,7 @@ def _reproduce(folder: Path, settings: Settings, basis: str, jobs: int | None, s
     pool = None
     try:
         if jobs > 1:
-            with _sigint_ignored():  # the workers start here
+            with _sigint_blocked():  # the workers start here
                 pool = multiprocessing.get_context("spawn").Pool(jobs, initializer=_ignore_sigint)
         done = pool.imap_unordered(_run_case, todo) if pool else map(_run_case, todo)
         for i, ((ex, obs), r) in enumerate(done, 1):
