@@ -98,7 +98,8 @@ def _named(prefix: str, source: str) -> str:
     return f"fuzzydob_{prefix}_{h.hexdigest()[:16]}"
 
 
-def _structure_key(loop) -> tuple:
+def structure_key(loop) -> tuple:
+    """What decides the compiled code of ``loop`` (loops with equal keys share it): hashable, per process."""
     return (tuple(structure(loop).values()), tuple(loop.sizes.items()), loop.measurement is not None)
 
 
@@ -107,7 +108,7 @@ _LOADED: dict[tuple, ModuleType] = {}  # per process: (structure, what) -> modul
 
 def load(loop) -> ModuleType:
     """The compiled right-hand side (``evaluate``, ``branch_at``, ``phi_sample``, ``discrete_update``) of ``loop``."""
-    key = (_structure_key(loop), "rhs")
+    key = (structure_key(loop), "rhs")
     if key not in _LOADED:
         imports = "\n".join(_import_line(r, k) for r, k in structure(loop).items())
         body = _template("_rhs_template.py").replace("# @@UNPACK@@", layout.unpack_params())
@@ -120,7 +121,7 @@ def load(loop) -> ModuleType:
 def load_solver(loop, family: str) -> ModuleType:
     """The compiled solver of ``family`` (its template: ``solvers/_<family>_template.py``) for
     ``loop``'s structure; it imports the structure's right-hand side."""
-    key = (_structure_key(loop), family)
+    key = (structure_key(loop), family)
     if key not in _LOADED:
         template = f"_{family}_template.py"
         line = f"from {load(loop).__name__} import branch_at, discrete_update, evaluate, phi_sample, wk_size\n\n{_constants(loop)}"

@@ -48,7 +48,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = _Parser(prog="fuzzydob", description="Disturbance-observer-based adaptive fuzzy control (Lv, Baldi, Liu 2019).")
     p.add_argument("--version", action="version", version=f"fuzzydob {__version__}")
-    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser, metavar="{run,example,reproduce}")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser, metavar="{run,example,study,reproduce}")
 
     def sim_options(q):
         q.add_argument("--t-final", type=_positive_float("t_final"), default=None, metavar="S", help="horizon in seconds (default 30)")
@@ -71,6 +71,19 @@ def build_parser() -> argparse.ArgumentParser:
 
     ex = sub.add_parser("example", help="print the shipped experiment file of Example 1 or 2 (to copy and edit)")
     ex.add_argument("number", type=int, choices=(1, 2))
+
+    st = sub.add_parser("study", help="a sweep or Monte Carlo study: many runs on every core or a Dask cluster")
+    st.add_argument("file", nargs="?", metavar="FILE", help="a study file (see docs/studies.md)")
+    st.add_argument("--example", type=int, choices=(1, 2), help="without a file: a grid over Example 1 or 2 (with --vary)")
+    st.add_argument("--vary", action="append", default=[], metavar="KEY=V1,V2,...",
+                    help="without a file: a key and its values, e.g. --vary observer=state-gain,none (repeatable)")
+    st.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="a fixed override of every run (repeatable)")
+    st.add_argument("--out", required=True, metavar="DIR", help="output folder (a folder of the same study is resumed)")
+    st.add_argument("--workers", type=int, default=None, metavar="N", help="threads running runs side by side (default: every core)")
+    st.add_argument("--scheduler", default=None, metavar="ADDRESS", help="run on the Dask cluster at tcp://HOST:PORT")
+    st.add_argument("--chunk", type=int, default=None, metavar="N", help="runs per chunk (default: about 8 chunks per worker)")
+    st.add_argument("--restart", action="store_true", help="discard the results of a different study in --out")
+    st.add_argument("--quiet", action="store_true", help="a progress line every 10%% instead of a bar")
 
     rep = sub.add_parser("reproduce", help="both examples with every observer: figures, tables, index.html")
     rep.add_argument("--jobs", type=int, default=None, metavar="N", help="parallel processes (default: every core)")
@@ -147,6 +160,36 @@ def _cmd_reproduce(args) -> int:
     return 0
 
 
+def _cmd_study(args) -> int:
+    from ..study import StudyError, load, study
+    from ..study.spec import quick
+
+    if (args.file is None) == (args.example is None):
+        raise UsageError("study: give a study FILE, or --example N with --vary KEY=V1,V2,...")
+    if args.file is not None and args.vary:
+        raise UsageError("argument --vary: not allowed with a study file (vary keys in the file)")
+    if args.example is not None and not args.vary:
+        raise UsageError("argument --vary: --example needs at least one --vary KEY=V1,V2,...")
+    for flag in ("workers", "chunk"):
+        value = getattr(args, flag)
+        if value is not None and value < 1:
+            raise UsageError(f"argument --{flag}: must be >= 1, got {value}")
+    try:
+        source = quick(args.example, args.vary, args.set) if args.file is None else load(args.file, args.set)
+        table = study(source, args.out, workers=args.workers, scheduler=args.scheduler, chunk=args.chunk,
+                      restart=args.restart, quiet=args.quiet)
+    except StudyError as exc:
+        raise UsageError(str(exc)) from None
+    except KeyboardInterrupt:
+        print(f"fuzzydob: interrupted; the finished chunks are in {args.out}: run the same command to continue",
+              file=sys.stderr)
+        return 130
+    failed = int((table["status"] != "ok").sum())
+    if failed:
+        print(f"note: {failed} run(s) did not complete (their status is in the table)", file=sys.stderr)
+    return 0
+
+
 class _Stderr(logging.Handler):
     """The engine's notes (``compiling ...``) as ``fuzzydob: ...`` lines on the current stderr."""
 
@@ -172,6 +215,8 @@ def main(argv: list[str] | None = None) -> int:
 
             sys.stdout.write(experiment_file(args.number).read_text())
             return 0
+        if args.command == "study":
+            return _cmd_study(args)
         return _cmd_reproduce(args)
     except (UsageError, CacheError) as exc:  # CacheError: no writable folder for the compiled code
         print(f"fuzzydob: error: {exc}", file=sys.stderr)

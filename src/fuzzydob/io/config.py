@@ -231,8 +231,16 @@ def _located_call(path: str, build):
         raise _located(path, exc) from None
 
 
-def from_dict(data: dict[str, Any]) -> tuple[ClosedLoop, Settings]:
-    """Inverse of :func:`to_dict`, checking every key and value and :func:`check_consistency`."""
+def _memo_key(slot: str, table: Any, n: int) -> str:
+    return repr((slot, n, table))
+
+
+def from_dict(data: dict[str, Any], memo: dict | None = None) -> tuple[ClosedLoop, Settings]:
+    """Inverse of :func:`to_dict`, checking every key and value and :func:`check_consistency`.
+
+    ``memo``: a dict kept across calls, in which a component whose table repeats is built once
+    (components are frozen, so loops may share them; a study builds thousands of loops that
+    differ in one field)."""
     _check_keys("config", data, {"fuzzydob", "simulation", "initial", *SLOTS})
     missing = [slot for slot in REQUIRED if slot not in data]
     if missing:
@@ -267,7 +275,13 @@ def from_dict(data: dict[str, Any]) -> tuple[ClosedLoop, Settings]:
             q = _convert("filtered_error.q", table["q"], float)
             parts[slot] = _located_call("filtered_error", lambda: FilteredError.from_q(q, n))
             continue
-        parts[slot] = component_from_dict(slot, table, SLOTS[slot])
+        if memo is None:
+            parts[slot] = component_from_dict(slot, table, SLOTS[slot])
+        else:
+            key = _memo_key(slot, table, n)
+            if key not in memo:
+                memo[key] = component_from_dict(slot, table, SLOTS[slot])
+            parts[slot] = memo[key]
     try:
         loop = ClosedLoop(x0=x0, W_hat0=W0, **parts)
     except ValueError as exc:
@@ -284,6 +298,19 @@ def _parse_value(text: str) -> Any:
         return text  # a bare word: a string (e.g. observer.type=set-invariance)
 
 
+def set_value(data: dict[str, Any], key: str, value: Any, where: str | None = None) -> None:
+    """``data[key] = value`` for a dotted ``key``, creating missing tables; ``where`` names the
+    setting in a message (default ``key``)."""
+    parts = key.split(".")
+    node = data
+    for i, part in enumerate(parts[:-1]):
+        child = node.setdefault(part, {})
+        if not isinstance(child, dict):
+            raise ValueError(f"{where or key}: {'.'.join(parts[: i + 1])} is not a table")
+        node = child
+    node[parts[-1]] = value
+
+
 def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any]:
     """``--set key=value``: dotted keys into the file's tables, values in TOML syntax (a bare
     word is a string).  Missing tables are created; the result is checked like a file."""
@@ -292,14 +319,7 @@ def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any
         key = key.strip()
         if not sep or not key or any(not part for part in key.split(".")):
             raise ValueError(f"--set: expected key=value with a dotted key, got {item!r}")
-        parts = key.split(".")
-        node = data
-        for i, part in enumerate(parts[:-1]):
-            child = node.setdefault(part, {})
-            if not isinstance(child, dict):
-                raise ValueError(f"--set {item}: {'.'.join(parts[: i + 1])} is not a table")
-            node = child
-        node[parts[-1]] = _parse_value(text.strip())
+        set_value(data, key, _parse_value(text.strip()), f"--set {item}")
     return data
 
 

@@ -34,7 +34,7 @@ def _stage(t, s, P, off, wk, ds, sig, full, xm, tc, sees, u_held, g_min, g_ref):
     return status
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, _nrt=False, nogil=True)  # threads of one process run loops side by side (studies)
 def integrate(s0, t0, dt, n_steps, rec_every, method, bound, g_min, P, off, rec, s_fail, work, sample_every, noise):
     """Fixed-step integration (method RK4 or EULER).
 

@@ -1,0 +1,162 @@
+"""Studies: sweeps and Monte Carlo over any field of an experiment, on every core or a Dask cluster.
+
+:func:`study` is the entry point (``fuzzydob study`` calls it): it draws the design
+(:mod:`.spec`), checks and builds every run before anything is written (:mod:`.runs`), compiles
+each structure once, runs the missing runs chunk by chunk (:mod:`.execute`), saves each chunk as
+it finishes (:mod:`.store`) and returns the table, one row per run in design order.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+import time
+from pathlib import Path
+from typing import Any, Callable
+
+from . import execute, runs, spec, store
+from .spec import Study, StudyError
+
+__all__ = ["Study", "StudyError", "study", "load"]
+
+
+def load(source: str | Path | dict | Study, overrides: list[str] = ()) -> Study:
+    """A :class:`Study` from a study file's path, its tables as a dict, or a Study."""
+    if isinstance(source, Study):
+        if overrides:
+            raise StudyError("overrides: pass them in the Study itself")
+        return source
+    if isinstance(source, dict):
+        return spec.from_dict(source, None, list(overrides))
+    return spec.read(source, list(overrides))
+
+
+class _Progress:
+    """Runs done, failed so far, runs/s and time left: a bar on a terminal, else a line every 10%."""
+
+    def __init__(self, total: int, done: int, failed: int, quiet: bool, say: Callable[[str], None]):
+        self.total, self.done, self.failed, self.say = total, done, failed, say
+        self.t0, self.start_done = time.perf_counter(), done
+        self.bar = None
+        self.next_tenth = math.floor(10 * done / total) + 1 if total else 11
+        if not quiet and sys.stderr.isatty():
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=total, initial=done, unit="run", dynamic_ncols=True, file=sys.stderr)
+            self.bar.set_postfix(failed=failed)
+
+    def update(self, rows: list[dict]) -> None:
+        self.done += len(rows)
+        self.failed += sum(r["status"] != "ok" for r in rows)
+        if self.bar is not None:
+            self.bar.update(len(rows))
+            self.bar.set_postfix(failed=self.failed)
+            return
+        reached = math.floor(10 * self.done / self.total) if self.total else 0
+        if reached >= self.next_tenth:
+            self.next_tenth = reached + 1
+            elapsed = time.perf_counter() - self.t0
+            rate = (self.done - self.start_done) / elapsed if elapsed > 0 else float("nan")
+            left = (self.total - self.done) / rate if rate > 0 else float("nan")
+            self.say(f"{self.done}/{self.total} runs ({100 * self.done // self.total}%), {self.failed} failed, "
+                     f"{rate:.3g} runs/s, {left:.0f} s left")
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+def _chunk_size(n_runs: int, workers: int) -> int:
+    """About eight chunks per worker, from 1 to 64 runs each."""
+    return max(1, min(64, math.ceil(n_runs / (8 * max(1, workers)))))
+
+
+def table(study: Study, rows: list[dict]):
+    """The rows as a pandas DataFrame in design order, columns: ``run``, the varied keys,
+    ``seed`` (with noise), then the metrics of ``metrics.json``."""
+    import pandas as pd
+
+    rows = sorted(rows, key=lambda r: r["run"])
+    df = pd.DataFrame.from_records(rows)
+    return df
+
+
+def study(source: str | Path | dict | Study, out: str | Path | None = None, *, workers: int | None = None,
+          scheduler: str | None = None, overrides: list[str] = (), chunk: int | None = None, restart: bool = False,
+          quiet: bool = False, report: bool = True, progress: Callable[[str], None] | None = None):
+    """Run a study; returns its table (a pandas DataFrame, one row per run in design order).
+
+    Parameters
+    ----------
+    source
+        A study file, its tables as a dict, or a :class:`Study`.
+    out
+        The folder for ``study.toml``, the chunks, ``runs.parquet``, ``runs.csv`` and the report;
+        a folder holding the same study's chunks is resumed.  ``None``: nothing is written.
+    workers
+        Threads running chunks side by side (default: every core).  Ignored with ``scheduler``.
+    scheduler
+        The address of a running ``dask.distributed`` scheduler (``tcp://HOST:PORT``).
+    overrides
+        ``KEY=VALUE`` settings on top of the study's ``set``.
+    chunk
+        Runs per chunk (default: about eight chunks per worker); the table does not depend on it.
+    restart
+        Discard the results of a different study in ``out`` instead of refusing them.
+    """
+    say = progress or (lambda msg: print(msg, file=sys.stderr, flush=True))
+    st = load(source, overrides)
+    workers = workers or os.cpu_count() or 1
+    if workers < 1:
+        raise StudyError(f"--workers: must be >= 1, got {workers}")
+    if chunk is not None and chunk < 1:
+        raise StudyError(f"--chunk: must be >= 1, got {chunk}")
+    design = spec.runs(st, runs.uses_noise(st))
+    folder = store.Folder(out, st) if out is not None else None
+    if folder is not None:
+        problem = folder.problem(restart)
+        if problem:
+            raise StudyError(problem)
+    done = folder.done() if folder is not None and not restart else {}
+
+    memo: dict = {}
+    built = [(r, *runs.build(st, r, memo)) for r in design]  # every run checked before anything is written
+    todo = [b for b in built if b[0].index not in done]
+    if folder is not None:
+        folder.open(restart)
+    groups = execute.group_by_structure(todo)
+    size = chunk or _chunk_size(len(todo), workers)
+    where = f"the Dask cluster at {scheduler}" if scheduler else f"{workers} thread(s)"
+    say(f"study: {len(design)} runs, {len(done)} already done; {len(todo)} to run in {len(groups)} structure(s) "
+        f"on {where}, {size} per chunk")
+    for items in groups.values():  # every structure compiled (or loaded) before any worker starts
+        execute.warm(items[0][1], items[0][2])
+
+    chunks = [c for items in groups.values() for c in execute.chunked(items, size)]
+    bar = _Progress(len(design), len(done), sum(r["status"] != "ok" for r in done.values()), quiet, say)
+    rows = list(done.values())
+    t0 = time.perf_counter()
+    try:
+        if scheduler:
+            stream = execute.dask(st, [[r for r, _, _ in c] for c in chunks], scheduler)
+        else:
+            stream = execute.local(st, chunks, workers)
+        for chunk_rows in stream:
+            if folder is not None:
+                folder.write_chunk(chunk_rows)
+            rows.extend(chunk_rows)
+            bar.update(chunk_rows)
+    finally:
+        bar.close()
+    df = table(st, rows)
+    if folder is not None:
+        folder.write_tables(df)
+        if report:
+            from . import report as report_mod
+
+            report_mod.write(folder.out, st, df)
+    failed = int((df["status"] != "ok").sum())
+    say(f"study: {len(todo)} runs in {time.perf_counter() - t0:.1f} s; {failed} of {len(df)} did not complete"
+        + (f"; files in {out}" if out is not None else ""))
+    return df

@@ -1,0 +1,119 @@
+"""The runs of a study: each is the single run of ``fuzzydob run`` with the study's overrides.
+
+:func:`experiment` applies a run's values to the study's base (as ``--set`` does, plus ``observer``
+by name and list elements ``key[i]``); :func:`build` checks and builds it with the memo of
+:func:`fuzzydob.io.config.from_dict` (components whose table repeats are built once); and
+:func:`execute` simulates a list of built runs and reduces each to the metrics of
+``metrics.json`` (:func:`fuzzydob.metrics.metrics`), so that no trajectory outlives its run.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import re
+from typing import Any
+
+from .. import paper
+from ..io import config
+from ..metrics import metrics
+from ..simulate import run as simulate_run
+from ..system.dob import OBSERVERS
+from .spec import Run, Study, StudyError
+
+_INDEX = re.compile(r"^(.*)\[(\d+)\]$")
+
+
+def _set(data: dict, key: str, value: Any) -> None:
+    """``data[key] = value`` for a dotted key, ``key[i]`` setting one element of a list."""
+    m = _INDEX.match(key)
+    if m is None:
+        try:
+            config.set_value(data, key, list(value) if isinstance(value, tuple) else value)
+        except ValueError as exc:
+            raise StudyError(str(exc)) from None
+        return
+    path, i = m.group(1), int(m.group(2))
+    node = data
+    for part in path.split("."):
+        node = node.get(part) if isinstance(node, dict) else None
+    if not isinstance(node, list):
+        raise StudyError(f"{key}: {path} is not a list in the base experiment")
+    if i >= len(node):
+        raise StudyError(f"{key}: {path} has {len(node)} element(s), no element {i}")
+    node[i] = value
+
+
+def experiment(study: Study, run: Run) -> dict:
+    """The experiment tables of ``run``: base, then ``set``, then the run's values and noise seed."""
+    data = copy.deepcopy(study.base_data)
+    for key, value in [*study.set, *run.values]:
+        if key == "observer":
+            data["observer"] = _observer(study, value)
+        else:
+            _set(data, key, value)
+    if run.seed is not None and isinstance(data.get("measurement"), dict):
+        data["measurement"]["seed"] = run.seed
+    return data
+
+
+def _observer(study: Study, name: Any) -> dict:
+    """An observer by name: the paper's gains for an example; for an experiment file, the gain of
+    its own observer carried over (the paper gives ``k0``, ``c2`` and ``L`` one value)."""
+    if name not in OBSERVERS:
+        raise StudyError(f"observer: must be one of {', '.join(OBSERVERS)}, got {name!r}")
+    m = re.fullmatch(r"example-(\d+)", study.base)
+    if m:
+        return config.component_to_dict(paper.observer_for(int(m.group(1)), name))
+    own = study.base_data.get("observer", {})
+    gain = next((own[k] for k in ("k0", "c2", "L") if isinstance(own, dict) and k in own), None)
+    table: dict[str, Any] = {"type": name}
+    if gain is not None:
+        table.update({"state-gain": {"k0": gain}, "set-invariance": {"c2": gain}, "constant-gain": {"L": gain}}.get(name, {}))
+    return table
+
+
+def uses_noise(study: Study) -> bool:
+    """Whether runs draw measurement noise whose seed the study gives (a measurement table whose
+    seed neither ``set`` nor a vary fixes)."""
+    keys = {k for k, _ in study.set} | set(study.keys)
+    if "measurement.seed" in keys:
+        return False
+    data = copy.deepcopy(study.base_data)
+    for key, value in study.set:
+        if key != "observer":
+            _set(data, key, value)
+    return isinstance(data.get("measurement"), dict) or any(k.startswith("measurement.") for k in study.keys)
+
+
+def _describe(run: Run) -> str:
+    return ", ".join(f"{k} = {v!r}" if isinstance(v, str) else f"{k} = {v}" for k, v in run.values)
+
+
+def build(study: Study, run: Run, memo: dict | None = None):
+    """``(loop, settings)`` of ``run``, checked as an experiment file is; a :class:`StudyError`
+    names the run, its values and the field."""
+    try:
+        return config.from_dict(experiment(study, run), memo=memo)
+    except StudyError as exc:
+        raise StudyError(f"run {run.index} ({_describe(run)}): {exc}") from None
+    except ValueError as exc:
+        raise StudyError(f"run {run.index} ({_describe(run)}): {exc}") from None
+
+
+def row(study: Study, run: Run, result) -> dict:
+    """The table row of a finished run: ``run``, the varied keys, ``seed`` (with noise), its metrics."""
+    out: dict[str, Any] = {"run": run.index}
+    for key, value in run.values:
+        out[key] = list(value) if isinstance(value, tuple) else value
+    if run.seed is not None:
+        out["seed"] = run.seed
+    out.update(metrics(result))
+    return out
+
+
+def execute(study: Study, built: list[tuple[Run, Any, Any]]) -> list[dict]:
+    """Simulate each ``(run, loop, settings)`` (the compiled loop releases the GIL, so threads run
+    side by side) and return their rows; a run that fails is a row with its status."""
+    rows = [row(study, r, simulate_run(loop, settings)) for r, loop, settings in built]
+    return json.loads(json.dumps(rows))  # as a chunk file holds them: a resumed table equals a whole one
