@@ -226,9 +226,10 @@ def from_dict(data: Any, source: Path | None = None, overrides: list[str] = ()) 
     """Check a study file's tables (plus ``--set`` ``overrides``) and resolve its base."""
     if not isinstance(data, dict):
         raise StudyError(f"study file: must hold a [study] table, got {_fmt(data)}")
-    _check_keys("study file", data, ("study",))
     if "study" not in data:
-        raise StudyError("study file: missing the [study] table")
+        hint = " (this looks like an experiment file: run it with fuzzydob run --config)" if "plant" in data or "simulation" in data else ""
+        raise StudyError(f"study file: missing the [study] table{hint}")
+    _check_keys("study file", data, ("study",))
     s = data["study"]
     if not isinstance(s, dict):
         raise StudyError(f"study: must be a table, got {_fmt(s)}")

@@ -1,0 +1,237 @@
+"""Studies: the design, a row against the single run, workers and chunks, resume after SIGKILL."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from fuzzydob.front.cli import main
+from fuzzydob.study import StudyError, load, study
+from fuzzydob.study import spec
+from fuzzydob.study.runs import build, experiment
+
+EXE = Path(sys.executable).with_name("fuzzydob")
+SHORT = {"simulation.t_final": 2.0}
+
+
+def _study(vary, design="grid", **kw):
+    return {"study": {"base": "example-1", "design": design, "set": kw.pop("set", SHORT), "vary": vary, **kw}}
+
+
+# --- the design ---------------------------------------------------------------------------
+
+
+def test_a_grid_is_every_combination_in_file_order():
+    st = load(_study([{"key": "observer", "values": ["state-gain", "none"]},
+                      {"key": "controller.c1", "range": [1.0, 100.0], "num": 3, "scale": "log"}]))
+    runs = spec.runs(st, noise=False)
+    assert [dict(r.values) for r in runs] == [
+        {"observer": o, "controller.c1": c} for o in ("state-gain", "none") for c in (1.0, 10.0, 100.0)]
+    assert [r.index for r in runs] == list(range(6))
+    assert [r.sample for r in runs] == list(range(6))  # no key is marked each: every point its own sample
+
+
+@pytest.mark.parametrize("design", ["random", "sobol", "lhs"])
+def test_random_designs_are_drawn_once_from_the_seed_within_their_ranges(design):
+    table = _study([{"key": "controller.c1", "range": [2.0, 4.0]},
+                    {"key": "reference.parameters.A", "range": [0.1, 10.0], "scale": "log"},
+                    {"key": "measurement.sample_time", "values": [0.001, 0.002, 0.005]},
+                    {"key": "observer", "values": ["state-gain", "none"], "each": True}],
+                   design=design, samples=12, seed=7)
+    a, b = spec.runs(load(table), noise=True), spec.runs(load(table), noise=True)
+    assert a == b and len(a) == 24
+    c1 = np.array([dict(r.values)["controller.c1"] for r in a])
+    A = np.array([dict(r.values)["reference.parameters.A"] for r in a])
+    assert np.all((2.0 <= c1) & (c1 <= 4.0)) and np.all((0.1 <= A) & (A <= 10.0))
+    assert {dict(r.values)["measurement.sample_time"] for r in a} <= {0.001, 0.002, 0.005}
+    # each = true: both observers run every draw, with the same values and the same noise seed
+    for r0, r1 in zip(a[0::2], a[1::2]):
+        v0, v1 = dict(r0.values), dict(r1.values)
+        assert (v0.pop("observer"), v1.pop("observer")) == ("state-gain", "none")
+        assert v0 == v1 and r0.sample == r1.sample and r0.seed == r1.seed
+    assert len({r.seed for r in a}) == 12
+    other = spec.runs(load({"study": {**table["study"], "seed": 8}}), noise=True)
+    assert [r.values for r in other] != [r.values for r in a]
+
+
+def test_a_latin_hypercube_puts_one_draw_in_each_stratum():
+    st = load(_study([{"key": "controller.c1", "range": [0.0, 10.0]}], design="lhs", samples=10, seed=3))
+    c1 = sorted(dict(r.values)["controller.c1"] for r in spec.runs(st, noise=False))
+    assert [int(v) for v in c1] == list(range(10))
+
+
+def test_the_noise_seed_is_the_seed_sequence_of_the_study_seed_and_the_sample():
+    assert spec.noise_seed(1, 5) == int(np.random.SeedSequence(1, spawn_key=(5,)).generate_state(1)[0])
+    assert spec.noise_seed(1, 5) != spec.noise_seed(1, 6) != spec.noise_seed(2, 6)
+
+
+def test_a_list_is_varied_whole_or_by_element():
+    st = load(_study([{"key": "initial.x0", "values": [[0.5, 1.0, 0.5], [0.2, 0.0, 0.0]]},
+                      {"key": "controller.c1", "values": [3.5]}]))
+    loops = [build(st, r)[0] for r in spec.runs(st, noise=False)]
+    assert [lp.x0 for lp in loops] == [(0.5, 1.0, 0.5), (0.2, 0.0, 0.0)]
+    st = load(_study([{"key": "initial.x0[1]", "values": [-1.0, 2.0]}]))
+    assert [build(st, r)[0].x0 for r in spec.runs(st, noise=False)] == [(0.5, -1.0, 0.5), (0.5, 2.0, 0.5)]
+
+
+def test_observer_by_name_takes_the_papers_gains():
+    st = load({"study": {"base": "example-2", "vary": [{"key": "observer", "values": ["constant-gain", "set-invariance"]}]}})
+    obs = [build(st, r)[0].observer for r in spec.runs(st, noise=False)]
+    assert obs[0].L == 7.5 and obs[1].c2 == 7.5
+
+
+# --- a row is the single run --------------------------------------------------------------
+
+
+def test_a_row_equals_the_single_run_of_fuzzydob_run(tmp_path):
+    df = study(_study([{"key": "observer", "values": ["state-gain", "set-invariance"]},
+                       {"key": "reference.parameters.A", "values": [0.5, 1.25]}], set={"simulation.t_final": 3.0}),
+               workers=2, quiet=True, progress=lambda msg: None)
+    for _, row in df.iterrows():
+        out = tmp_path / f"run{row['run']}"
+        code = main(["run", "--example", "1", "--observer", row["observer"], "--t-final", "3",
+                     "--set", f"reference.parameters.A={row['reference.parameters.A']}", "--out", str(out)])
+        assert code in (0, 3)
+        single = json.loads((out / "metrics.json").read_text())
+        for key, value in single.items():
+            if key == "units":
+                continue
+            if isinstance(value, float):
+                assert row[key] == pytest.approx(value, rel=1e-12, abs=0), key
+            elif value is None:  # a non-finite value
+                assert not np.isfinite(row[key]), key
+            else:
+                assert row[key] == value, key
+    assert df["rms_e1_last10s"].nunique() == 4  # the amplitude and the observer both matter
+
+
+def test_the_table_does_not_depend_on_workers_or_chunks(tmp_path):
+    table = _study([{"key": "controller.c1", "range": [2.0, 5.0], "num": 3},
+                    {"key": "observer", "values": ["state-gain", "none"]}], set={"simulation.t_final": 3.0})
+    quiet = {"quiet": True, "progress": lambda msg: None}
+    one = study(table, tmp_path / "one", workers=1, chunk=6, **quiet)
+    two = study(table, tmp_path / "two", workers=2, chunk=1, **quiet)
+    pd.testing.assert_frame_equal(one, two, check_exact=True)
+    assert (tmp_path / "one" / "runs.csv").read_bytes() == (tmp_path / "two" / "runs.csv").read_bytes()
+    back = pd.read_parquet(tmp_path / "two" / "runs.parquet")
+    pd.testing.assert_frame_equal(back, two, check_exact=True)
+    assert list(two.columns[:3]) == ["run", "controller.c1", "observer"] and list(two["run"]) == list(range(6))
+    assert set(two["status"]) == {"ok", "diverged"}  # Example 1 without an observer diverges: a row, not an error
+
+
+def test_noise_seeds_are_columns_and_runs_with_them_are_the_single_run():
+    table = _study([{"key": "observer", "values": ["state-gain", "constant-gain"], "each": True}], design="random",
+                   samples=2, seed=5, set={"simulation.t_final": 2.0, "measurement.noise_std": 0.01,
+                                           "measurement.sample_time": 0.002})
+    df = study(table, workers=2, quiet=True, progress=lambda msg: None)
+    assert list(df["seed"]) == [spec.noise_seed(5, j) for j in (0, 0, 1, 1)]
+    st = load(table)
+    r = spec.runs(st, noise=True)[3]
+    assert experiment(st, r)["measurement"]["seed"] == df["seed"][3]
+    assert df["rms_e1_last10s"][2] != df["rms_e1_last10s"][0]  # another draw of the noise
+
+
+# --- the folder: refusals, resume ---------------------------------------------------------
+
+
+def test_a_different_study_on_a_folder_with_results_is_refused_unless_restarted(tmp_path):
+    quiet = {"quiet": True, "progress": lambda msg: None}
+    first = _study([{"key": "controller.c1", "values": [2.0, 3.0]}])
+    study(first, tmp_path / "S", workers=1, **quiet)
+    other = _study([{"key": "controller.c1", "values": [2.0, 4.0]}])
+    with pytest.raises(StudyError, match="holds the results of a different study.*--restart"):
+        study(other, tmp_path / "S", workers=1, **quiet)
+    df = study(other, tmp_path / "S", workers=1, restart=True, **quiet)
+    assert list(df["controller.c1"]) == [2.0, 4.0]
+    assert len(pd.read_csv(tmp_path / "S" / "runs.csv")) == 2
+    (tmp_path / "plain").mkdir()
+    (tmp_path / "plain" / "notes.txt").write_text("mine")
+    with pytest.raises(StudyError, match="holds no study"):
+        study(first, tmp_path / "plain", workers=1, **quiet)
+    assert [p.name for p in (tmp_path / "plain").iterdir()] == ["notes.txt"]
+
+
+def test_a_complete_folder_rerun_runs_nothing_and_gives_the_same_table(tmp_path):
+    table = _study([{"key": "controller.c1", "values": [2.0, 3.0, 4.0]}])
+    said = []
+    a = study(table, tmp_path / "S", workers=2, quiet=True, progress=said.append)
+    b = study(table, tmp_path / "S", workers=2, quiet=True, progress=said.append)
+    pd.testing.assert_frame_equal(a, b, check_exact=True)
+    assert any("3 already done; 0 to run" in line for line in said)
+
+
+def _chunks(out: Path) -> int:
+    return len(list((out / "chunks").glob("chunk-*.json"))) if (out / "chunks").is_dir() else 0
+
+
+def test_a_study_killed_with_sigkill_resumes_to_the_uninterrupted_table(tmp_path):
+    """SIGKILL when about half of the chunks are on disk; the same command again completes, no run twice."""
+    file = tmp_path / "s.toml"
+    file.write_text(
+        '[study]\nbase = "example-1"\nset = { "simulation.t_final" = 8.0 }\n'
+        '[[study.vary]]\nkey = "controller.c1"\nrange = [2.0, 5.0]\nnum = 16\n'
+    )
+    whole = tmp_path / "whole"
+    argv = ["study", str(file), "--workers", "2", "--chunk", "1", "--quiet"]
+    assert subprocess.run([EXE, *argv, "--out", str(whole)], capture_output=True, timeout=600).returncode == 0
+    out = tmp_path / "killed"
+    proc = subprocess.Popen([EXE, *argv, "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 300
+    while _chunks(out) < 8 and proc.poll() is None:
+        assert time.monotonic() < deadline
+        time.sleep(0.01)
+    assert proc.poll() is None, "the study ended before it could be killed"
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.communicate()
+    on_disk = _chunks(out)
+    assert 8 <= on_disk < 16 and not (out / "runs.csv").exists()
+    again = subprocess.run([EXE, *argv, "--out", str(out)], capture_output=True, text=True, timeout=600)
+    assert again.returncode == 0, again.stderr
+    assert f"{on_disk} already done; {16 - on_disk} to run" in again.stderr
+    assert (out / "runs.csv").read_bytes() == (whole / "runs.csv").read_bytes()
+    ran = [json.loads(p.read_text()) for p in (out / "chunks").glob("chunk-*.json")]
+    indices = [r["run"] for rows in ran for r in rows]
+    assert sorted(indices) == list(range(16))  # every run once
+    assert not list(out.glob("**/.*tmp-*"))  # no temporary file left behind
+
+
+# --- the command --------------------------------------------------------------------------
+
+
+def test_the_quick_form_varies_an_example_without_a_file(tmp_path, capsys):
+    code = main(["study", "--example", "2", "--vary", "observer=state-gain,none", "--vary", "controller.c1=2,3",
+                 "--set", "simulation.t_final=2", "--out", str(tmp_path / "Q"), "--quiet"])
+    assert code == 0
+    df = pd.read_csv(tmp_path / "Q" / "runs.csv")
+    assert list(df["observer"]) == ["state-gain", "state-gain", "none", "none"] and list(df["controller.c1"]) == [2, 3, 2, 3]
+    err = capsys.readouterr().err
+    assert "4 runs, 0 already done" in err and "100%" in err
+    study_toml = (tmp_path / "Q" / "study.toml").read_text()
+    assert 'base = "example-2"' in study_toml and "[base.plant]" in study_toml
+
+
+BAD = sorted((Path(__file__).parent / "bad_studies").glob("*.toml"))
+
+
+@pytest.mark.parametrize("path", BAD, ids=[p.stem for p in BAD])
+def test_a_bad_study_file_exits_2_with_one_line_and_writes_nothing(path, tmp_path, capsys):
+    expected = path.read_text().splitlines()[0].removeprefix("# expect: ").strip()
+    out = tmp_path / "out"
+    assert main(["study", str(path), "--out", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("fuzzydob: error: "), err
+    assert expected in err[0], (expected, err[0])
+    assert not out.exists()
+
+
+def test_the_corpus_of_bad_study_files_is_there():
+    assert len(BAD) >= 15
