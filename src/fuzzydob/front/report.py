@@ -27,6 +27,7 @@ from multiprocessing import resource_tracker
 from pathlib import Path
 from typing import Callable, Iterator
 
+from .. import study
 from ..io import config
 from . import plotting
 from ..closed_loop import ClosedLoop
@@ -309,9 +310,29 @@ def _reproduce(folder: Path, settings: Settings, basis: str, jobs: int | None, s
         figures.append((stem, caption))
         say(f"figure {stem}.png/.pdf")
 
+    t1 = time.perf_counter()
+    spec = amplitude_study(settings, basis)
+    amplitude = study.study(spec, folder / AMPLITUDE_FOLDER, workers=jobs, quiet=True, progress=lambda msg: None)
+    say(f"study: Example 1 at {len(AMPLITUDES)} reference amplitudes, every observer: {len(amplitude)} runs in "
+        f"{time.perf_counter() - t1:.1f} s, {AMPLITUDE_FOLDER}/")
+
     _write_tables(folder, rows)
-    _write_index(folder, rows, figures, settings, basis)
+    _write_index(folder, rows, figures, settings, basis, amplitude)
     return rows
+
+
+#: The short amplitude study of ``reproduce`` (the whole one is ``studies/amplitude.toml``).
+AMPLITUDE_FOLDER = "study_amplitude"
+AMPLITUDES = (0.25, 0.75, 1.25, 1.75)
+
+
+def amplitude_study(settings: Settings, basis: str) -> dict:
+    """Example 1 at the amplitudes :data:`AMPLITUDES` of the reference, every observer, with the
+    settings of the reproduction."""
+    fixed = {f"simulation.{k}": v for k, v in config.component_to_dict(settings).items() if k != "type"}
+    return {"study": {"base": "example-1", "set": {**fixed, "basis.rules": basis},
+                      "vary": [{"key": "reference.parameters.A", "values": list(AMPLITUDES)},
+                               {"key": "observer", "values": list(OBSERVERS)}]}}
 
 
 def _write_tables(out: Path, rows: list[dict]) -> None:
@@ -334,7 +355,24 @@ def _bad(column: str, value) -> bool:
     return (column == "status" and value != "ok") or (column == "tracking" and not value)
 
 
-def _write_index(out: Path, rows: list[dict], figures: list[tuple[str, str]], settings: Settings, basis: str) -> None:
+def _amplitude_table(table) -> str:
+    """rms e1 over the last 10 s of each observer (columns) at each amplitude (rows); a failed run
+    marked."""
+    head = "<th>A</th>" + "".join(f"<th>{html.escape(o)}</th>" for o in OBSERVERS)
+    body = ""
+    for A in AMPLITUDES:
+        cells = ""
+        for o in OBSERVERS:
+            r = table[(table["reference.parameters.A"] == A) & (table["observer"] == o)].iloc[0]
+            bad = r["status"] != "ok" or not r["tracking"]
+            text = _fmt(float(r["rms_e1_last10s"])) + ("" if r["status"] == "ok" else f" ({r['status']})")
+            cells += f"<td class='{'bad' if bad else ''}'>{html.escape(text)}</td>"
+        body += f"<tr><td>{A:g}</td>{cells}</tr>"
+    return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
+
+
+def _write_index(out: Path, rows: list[dict], figures: list[tuple[str, str]], settings: Settings, basis: str,
+                 amplitude) -> None:
     head = "".join(f"<th>{html.escape(c)}" + (f"<br>({html.escape(UNITS[c])})" if c in UNITS else "") + "</th>"
                    for c in TABLE_COLUMNS)
     body = "".join(
@@ -372,6 +410,12 @@ Each column is described in <code>docs/outputs.md</code>.</p>
 <table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>
 <p>Also as <a href="metrics.csv">metrics.csv</a> and <a href="metrics.md">metrics.md</a>.</p>
 <h2>Figures</h2>{figs}
+<h2>Study: the reference amplitude (Example 1)</h2>
+<p>rms e1 over the last 10 s at reference amplitudes A (the paper's A = 0.5), every observer;
+<span class="bad">marked</span>: a run that does not track or did not complete. The study's own page,
+with its figures and table: <a href="{AMPLITUDE_FOLDER}/index.html">{AMPLITUDE_FOLDER}/index.html</a>
+(the whole study, seven amplitudes: <code>fuzzydob study studies/amplitude.toml</code>).</p>
+{_amplitude_table(amplitude)}
 </body></html>
 """
     (out / "index.html").write_text(page)

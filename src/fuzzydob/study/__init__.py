@@ -157,6 +157,5 @@ def study(source: str | Path | dict | Study, out: str | Path | None = None, *, w
 
             report_mod.write(folder.out, st, df)
     failed = int((df["status"] != "ok").sum())
-    say(f"study: {len(todo)} runs in {time.perf_counter() - t0:.1f} s; {failed} of {len(df)} did not complete"
-        + (f"; files in {out}" if out is not None else ""))
+    say(f"study: {len(todo)} runs in {time.perf_counter() - t0:.1f} s; {failed} of {len(df)} did not complete")
     return df

@@ -59,7 +59,10 @@ def experiment(study: Study, run: Run) -> dict:
 
 def _observer(study: Study, name: Any) -> dict:
     """An observer by name: the paper's gains for an example; for an experiment file, the gain of
-    its own observer carried over (the paper gives ``k0``, ``c2`` and ``L`` one value)."""
+    its own observer carried over (the paper gives ``k0``, ``c2`` and ``L`` one value).  A table
+    is the observer's table itself."""
+    if isinstance(name, dict):
+        return copy.deepcopy(name)
     if name not in OBSERVERS:
         raise StudyError(f"observer: must be one of {', '.join(OBSERVERS)}, got {name!r}")
     m = re.fullmatch(r"example-(\d+)", study.base)
@@ -105,6 +108,8 @@ def row(study: Study, run: Run, result) -> dict:
     """The table row of a finished run: ``run``, the varied keys, ``seed`` (with noise), its metrics."""
     out: dict[str, Any] = {"run": run.index}
     for key, value in run.values:
+        if isinstance(value, dict):  # an observer given as a table
+            value = json.dumps(value, sort_keys=True)
         out[key] = list(value) if isinstance(value, tuple) else value
     if run.seed is not None:
         out["seed"] = run.seed
