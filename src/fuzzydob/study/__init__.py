@@ -82,6 +82,25 @@ def table(study: Study, rows: list[dict]):
     return df
 
 
+def plan(built: list[tuple], workers: int, chunk: int | None = None) -> tuple[list[list[tuple]], int, int]:
+    """``(chunks, runs per chunk, structures)``: built runs ``(run, loop, settings)`` grouped by
+    compiled structure and cut into chunks, each structure compiled (or loaded) here, before any
+    worker starts."""
+    groups = execute.group_by_structure(built)
+    size = chunk or _chunk_size(len(built), workers)
+    for items in groups.values():
+        execute.warm(items[0][1], items[0][2])
+    return [c for items in groups.values() for c in execute.chunked(items, size)], size, len(groups)
+
+
+def run_chunks(st: Study, chunks: list[list[tuple]], workers: int, scheduler: str | None = None):
+    """The rows of each chunk as it finishes: on ``workers`` threads, or on the Dask cluster at
+    ``scheduler`` (which rebuilds the runs from their values)."""
+    if scheduler:
+        return execute.dask(st, [[r for r, _, _ in c] for c in chunks], scheduler)
+    return execute.local(st, chunks, workers)
+
+
 def study(source: str | Path | dict | Study, out: str | Path | None = None, *, workers: int | None = None,
           scheduler: str | None = None, overrides: list[str] = (), chunk: int | None = None, restart: bool = False,
           quiet: bool = False, report: bool = True, progress: Callable[[str], None] | None = None):
@@ -125,24 +144,15 @@ def study(source: str | Path | dict | Study, out: str | Path | None = None, *, w
     todo = [b for b in built if b[0].index not in done]
     if folder is not None:
         folder.open(restart)
-    groups = execute.group_by_structure(todo)
-    size = chunk or _chunk_size(len(todo), workers)
+    chunks, size, n_structures = plan(todo, workers, chunk)
     where = f"the Dask cluster at {scheduler}" if scheduler else f"{workers} thread(s)"
-    say(f"study: {len(design)} runs, {len(done)} already done; {len(todo)} to run in {len(groups)} structure(s) "
+    say(f"study: {len(design)} runs, {len(done)} already done; {len(todo)} to run in {n_structures} structure(s) "
         f"on {where}, {size} per chunk")
-    for items in groups.values():  # every structure compiled (or loaded) before any worker starts
-        execute.warm(items[0][1], items[0][2])
-
-    chunks = [c for items in groups.values() for c in execute.chunked(items, size)]
     bar = _Progress(len(design), len(done), sum(r["status"] != "ok" for r in done.values()), quiet, say)
     rows = list(done.values())
     t0 = time.perf_counter()
     try:
-        if scheduler:
-            stream = execute.dask(st, [[r for r, _, _ in c] for c in chunks], scheduler)
-        else:
-            stream = execute.local(st, chunks, workers)
-        for chunk_rows in stream:
+        for chunk_rows in run_chunks(st, chunks, workers, scheduler):
             if folder is not None:
                 folder.write_chunk(chunk_rows)
             rows.extend(chunk_rows)
