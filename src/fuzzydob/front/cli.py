@@ -48,7 +48,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = _Parser(prog="fuzzydob", description="Disturbance-observer-based adaptive fuzzy control (Lv, Baldi, Liu 2019).")
     p.add_argument("--version", action="version", version=f"fuzzydob {__version__}")
-    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser, metavar="{run,example,study,reproduce}")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser, metavar="{run,example,study,tune,reproduce}")
 
     def sim_options(q):
         q.add_argument("--t-final", type=_positive_float("t_final"), default=None, metavar="S", help="horizon in seconds (default 30)")
@@ -84,6 +84,14 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument("--chunk", type=int, default=None, metavar="N", help="runs per chunk (default: about 8 chunks per worker)")
     st.add_argument("--restart", action="store_true", help="discard the results of a different study in --out")
     st.add_argument("--quiet", action="store_true", help="a progress line every 10%% instead of a bar")
+
+    tu = sub.add_parser("tune", help="tune gains: meet constraints on metrics with the least objective (docs/tuning.md)")
+    tu.add_argument("file", metavar="FILE", help="a tuning file ([tune] table)")
+    tu.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="a fixed override of every run (repeatable)")
+    tu.add_argument("--out", required=True, metavar="DIR", help="output folder (a folder of the same tuning is resumed)")
+    tu.add_argument("--workers", type=int, default=None, metavar="N", help="threads running runs side by side (default: every core)")
+    tu.add_argument("--scheduler", default=None, metavar="ADDRESS", help="run on the Dask cluster at tcp://HOST:PORT")
+    tu.add_argument("--restart", action="store_true", help="discard the results of a different tuning in --out")
 
     rep = sub.add_parser("reproduce", help="both examples with every observer: figures, tables, index.html")
     rep.add_argument("--jobs", type=int, default=None, metavar="N", help="parallel processes (default: every core)")
@@ -191,6 +199,28 @@ def _cmd_study(args) -> int:
     return 0
 
 
+def _cmd_tune(args) -> int:
+    from ..study import StudyError
+    from ..tuning import load, tune
+
+    if args.workers is not None and args.workers < 1:
+        raise UsageError(f"argument --workers: must be >= 1, got {args.workers}")
+    try:
+        res = tune(load(args.file, args.set), args.out, workers=args.workers, scheduler=args.scheduler, restart=args.restart)
+    except StudyError as exc:
+        raise UsageError(str(exc)) from None
+    except KeyboardInterrupt:
+        print(f"fuzzydob: interrupted; the finished runs are in {args.out}: run the same command to continue", file=sys.stderr)
+        return 130
+    gains = ", ".join(f"{k} = {v:.6g}" for k, v in res.gains.items())
+    if not res.feasible:
+        print(f"fuzzydob: no candidate met the constraints; the least violating ({gains}) is in {args.out}/best.toml",
+              file=sys.stderr)
+        return EXIT_FAILED_RUN
+    print(f"tuned: {gains}; files in {args.out}: best.toml (fuzzydob run --config), history.parquet, index.html")
+    return 0
+
+
 class _Stderr(logging.Handler):
     """The engine's notes (``compiling ...``) as ``fuzzydob: ...`` lines on the current stderr."""
 
@@ -218,6 +248,8 @@ def main(argv: list[str] | None = None) -> int:
             return 0
         if args.command == "study":
             return _cmd_study(args)
+        if args.command == "tune":
+            return _cmd_tune(args)
         return _cmd_reproduce(args)
     except (UsageError, CacheError) as exc:  # CacheError: no writable folder for the compiled code
         print(f"fuzzydob: error: {exc}", file=sys.stderr)

@@ -117,8 +117,12 @@ class Study:
 
     def fingerprint(self) -> str:
         """A hash of everything that decides the table: the study and its base experiment."""
-        doc = json.dumps({"study": self.to_dict(), "base": self.base_data}, sort_keys=True, default=repr)
-        return hashlib.sha256(doc.encode()).hexdigest()[:16]
+        return fingerprint({"study": self.to_dict(), "base": self.base_data})
+
+
+def fingerprint(document: dict) -> str:
+    """A short hash of plain data (a resolved study or tuning file)."""
+    return hashlib.sha256(json.dumps(document, sort_keys=True, default=repr).encode()).hexdigest()[:16]
 
 
 @dataclass(frozen=True)

@@ -26,7 +26,7 @@ from pathlib import Path
 import tomli_w
 
 from .._version import __version__
-from .spec import Study, StudyError
+from .spec import Study, StudyError, fingerprint
 
 CHUNKS = "chunks"
 
@@ -41,11 +41,14 @@ def _atomic_write(path: Path, data: bytes) -> None:
 
 
 class Folder:
-    """The output folder of a study; :meth:`open` checks it before any run."""
+    """The output folder of a study (or of a tuning: ``marker = "tune.toml"``, ``document`` its
+    resolved file); :meth:`open` checks it before any run."""
 
-    def __init__(self, out: str | Path, study: Study):
+    def __init__(self, out: str | Path, study: Study, marker: str = "study.toml", document: dict | None = None):
         self.out = Path(out)
-        self.study = study
+        self.document = {"study": study.to_dict(), "base": study.base_data} if document is None else document
+        self.fingerprint = fingerprint(self.document)
+        self.marker = marker
         self.chunks = self.out / CHUNKS
 
     def problem(self, restart: bool) -> str | None:
@@ -60,22 +63,23 @@ class Folder:
                 break
         if not out.exists() or not any(out.iterdir()):
             return None
-        marker = out / "study.toml"
+        marker = out / self.marker
+        what = self.marker.removesuffix(".toml")
         if not marker.exists():
-            return f"--out {out}: exists and holds no study (no study.toml); choose a new or empty folder"
+            return f"--out {out}: exists and holds no {what} (no {self.marker}); choose a new or empty folder"
         if restart:
             return None
         try:
             held = tomllib.loads(marker.read_text(encoding="utf-8")).get("fuzzydob", {}).get("fingerprint")
         except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
             held = None
-        if held != self.study.fingerprint():
-            return (f"--out {out}: holds the results of a different study (its study.toml differs from this one); "
+        if held != self.fingerprint:
+            return (f"--out {out}: holds the results of a different {what} (its {self.marker} differs from this one); "
                     "use --restart to discard them, or another folder")
         return None
 
     def open(self, restart: bool) -> None:
-        """Make the folder (emptied with ``restart``) and write ``study.toml``."""
+        """Make the folder (emptied with ``restart``) and write its marker (``study.toml``)."""
         problem = self.problem(restart)
         if problem:
             raise StudyError(problem)
@@ -84,9 +88,8 @@ class Folder:
                 for child in self.out.iterdir():
                     shutil.rmtree(child) if child.is_dir() and not child.is_symlink() else child.unlink()
             self.chunks.mkdir(parents=True, exist_ok=True)
-            doc = {"fuzzydob": {"version": __version__, "fingerprint": self.study.fingerprint()},
-                   "study": self.study.to_dict(), "base": self.study.base_data}
-            _atomic_write(self.out / "study.toml", tomli_w.dumps(doc).encode())
+            doc = {"fuzzydob": {"version": __version__, "fingerprint": self.fingerprint}, **self.document}
+            _atomic_write(self.out / self.marker, tomli_w.dumps(doc).encode())
         except OSError as exc:
             raise StudyError(f"--out {self.out}: cannot be written ({exc.strerror or exc})") from None
 
