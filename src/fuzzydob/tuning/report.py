@@ -69,7 +69,8 @@ def _evaluations(t, res, out: Path) -> str:
             if ok.any() and (df.loc[ok, t.objective] > 0).all():
                 ax.set_yscale("log")
             ax.grid(alpha=0.3)
-            ax.legend(fontsize=7)
+            if ax is axes[0]:
+                ax.legend(fontsize=7)
         plotting.save(fig, out / "evaluations")
     return "evaluations"
 
