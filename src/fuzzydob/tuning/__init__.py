@@ -71,6 +71,7 @@ class _Evaluator:
         self.index: dict[tuple, int] = {}
         self.components: dict = {}
         self.generation = 0
+        self.new_runs = 0
         self.convergence: list[dict] = []
         self.best: tuple | None = None
         if folder is not None:
@@ -97,6 +98,7 @@ class _Evaluator:
         if not todo:
             return
         built = [(r, *runs.build(self.t.base, r, self.components)) for r in todo]
+        self.new_runs += len(built)
         chunks, _, _ = plan(built, self.workers)
         scenario = {r.index: r.sample for r in todo}
         for rows in run_chunks(self.t.base, chunks, self.workers, self.scheduler):
@@ -231,7 +233,7 @@ def tune(source: str | Path | dict | Tuning, out: str | Path | None = None, *, w
         ev.evaluate([baseline])
     history = _history(t, ev)
     comparison = _comparison(t, ev, gains, baseline)
-    say(f"tune: {len(ev.rows)} runs in {time.perf_counter() - t0:.1f} s; "
+    say(f"tune: {len(ev.rows)} runs ({ev.new_runs} run now) in {time.perf_counter() - t0:.1f} s; "
         + (f"{t.objective} = {objective:.4g} at " if feasible else "no candidate met the constraints; the least violating: ")
         + ", ".join(f"{k} = {v:.4g}" for k, v in zip(t.keys, gains)))
     res = TuneResult(gains=dict(zip(t.keys, gains)), feasible=feasible, objective=objective, violation=violation,
