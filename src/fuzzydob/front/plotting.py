@@ -140,7 +140,7 @@ def _has_gain(result: Result) -> bool:
     return bool(result.loop.observer.uses_phi)
 
 
-def _short_title(title: str) -> str:
+def short_title(title: str) -> str:
     """A title that is a file's path (``fuzzydob run --config`` passes it): the file's name."""
     path = Path(title)
     looks_like_path = path.suffix.lower() == ".toml" or (len(path.parts) > 1 and not any(c.isspace() or c == "$" for c in title))
@@ -327,7 +327,7 @@ def figure_run(result: Result, title: str, labels: Labels = Labels()) -> Figure:
         plot_integral_state(axes[2, 1], result, labels)
         for ax in axes[:2].ravel():
             ax.set_xlabel("")
-        fig.suptitle(f"{_short_title(title)}: {result.message}")
+        fig.suptitle(f"{short_title(title)}: {result.message}")
         if _fails_to_track(result):  # under the title, as the title says where a stopped run stopped
             m = metrics(result)
             fig.text(0.5, 0.951, f"does not track: max $|e_1|$ = {m['max_abs_e1_last10s']:.3g} over the last {m['window']:g} s,"

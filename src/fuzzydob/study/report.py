@@ -190,7 +190,7 @@ def _metric_label(metric: str, table: pd.DataFrame, units: dict[str, str]) -> st
 
 def _title(study) -> str:
     m = re.fullmatch(r"example-(\d+)", study.base)
-    return f"Example {m.group(1)}" if m else plotting._short_title(study.base)
+    return f"Example {m.group(1)}" if m else plotting.short_title(study.base)
 
 
 def _count_note(failed: np.ndarray) -> str:
