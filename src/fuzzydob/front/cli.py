@@ -48,7 +48,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = _Parser(prog="fuzzydob", description="Disturbance-observer-based adaptive fuzzy control (Lv, Baldi, Liu 2019).")
     p.add_argument("--version", action="version", version=f"fuzzydob {__version__}")
-    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser, metavar="{run,example,study,tune,reproduce}")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser, metavar="{run,example,study,tune,theory,reproduce}")
 
     def sim_options(q):
         q.add_argument("--t-final", type=_positive_float("t_final"), default=None, metavar="S", help="horizon in seconds (default 30)")
@@ -92,6 +92,16 @@ def build_parser() -> argparse.ArgumentParser:
     tu.add_argument("--workers", type=int, default=None, metavar="N", help="threads running runs side by side (default: every core)")
     tu.add_argument("--scheduler", default=None, metavar="ADDRESS", help="run on the Dask cluster at tcp://HOST:PORT")
     tu.add_argument("--restart", action="store_true", help="discard the results of a different tuning in --out")
+
+    th = sub.add_parser("theory", help="the constants and conditions of Theorems 1 and 2 for a design, against one run")
+    tsrc = th.add_mutually_exclusive_group(required=True)
+    tsrc.add_argument("--example", type=int, choices=(1, 2), help="the paper's Example 1 or 2")
+    tsrc.add_argument("--config", metavar="FILE", help="an experiment file")
+    th.add_argument("--observer", choices=tuple(OBSERVERS), default=None, help="with --example: the observer (default state-gain)")
+    th.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a field (repeatable)")
+    th.add_argument("--p", type=_positive_float("p"), default=None, metavar="P",
+                    help="the level p of (36) (default: the smallest the theorem allows for the run)")
+    th.add_argument("--out", required=True, metavar="DIR", help="output folder (theory.json)")
 
     rep = sub.add_parser("reproduce", help="both examples with every observer: figures, tables, index.html")
     rep.add_argument("--jobs", type=int, default=None, metavar="N", help="parallel processes (default: every core)")
@@ -221,6 +231,38 @@ def _cmd_tune(args) -> int:
     return 0
 
 
+def _cmd_theory(args) -> int:
+    import json
+
+    from ..io import config
+    from .. import theory
+    from .report import OutputError, example_data, staged
+    from ..simulate import run
+
+    try:
+        if args.config:
+            if args.observer is not None:
+                raise UsageError("argument --observer: not allowed with --config (edit the file or use --set)")
+            data = config.read(args.config)
+        else:
+            data = example_data(args.example, args.observer)
+        loop, settings = config.from_dict(config.apply_overrides(data, args.set))
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    try:
+        with staged(args.out) as folder:
+            result = run(loop, settings)
+            doc = theory.check(loop, result, p=args.p)
+            (folder / "theory.json").write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n")
+            config.dump(folder / "config.toml", loop, settings)
+    except OutputError as exc:
+        raise UsageError(f"--out {exc}") from None
+    failed = [k for k, c in doc["conditions"].items() if not c["holds"]]
+    print(f"{doc['theorem'] or 'no theorem for this observer'}: rho = {doc['rho']}, kappa/rho = {doc['kappa_over_rho']}, "
+          f"p = {doc['p']:.6g}; conditions that fail: {', '.join(failed) or 'none'}; files in {args.out}")
+    return 0
+
+
 class _Stderr(logging.Handler):
     """The engine's notes (``compiling ...``) as ``fuzzydob: ...`` lines on the current stderr."""
 
@@ -250,6 +292,8 @@ def main(argv: list[str] | None = None) -> int:
             return _cmd_study(args)
         if args.command == "tune":
             return _cmd_tune(args)
+        if args.command == "theory":
+            return _cmd_theory(args)
         return _cmd_reproduce(args)
     except (UsageError, CacheError) as exc:  # CacheError: no writable folder for the compiled code
         print(f"fuzzydob: error: {exc}", file=sys.stderr)
