@@ -95,6 +95,8 @@ def test_the_check_of_a_design_that_meets_theorem_2(tmp_path):
     assert main(["theory", "--example", "1", "--observer", "set-invariance", "--set", "controller.c1=6",
                  "--set", "simulation.t_final=10", "--out", str(tmp_path / "T")]) == 0
     doc = json.loads((tmp_path / "T" / "theory.json").read_text())
+    page = (tmp_path / "T" / "index.html").read_text()
+    assert "c3_positive" in page and "sets.png" in page and (tmp_path / "T" / "sets.png").stat().st_size > 20_000
     assert doc["theorem"] == "theorem2" and doc["conditions"]["c3_positive"]["holds"]
     est = doc["estimated"]
     kappa = 0.75 * est["W_star_norm"] ** 2 + (2 * est["Delta"] / 5.5 + 3 * (est["eps_star"] + est["eps0_star"])) ** 2 / 6

@@ -274,3 +274,101 @@ def check(loop: ClosedLoop, result, p: float | None = None, region=None, transie
                              if available and observed[v] > 0},
                lemma2=lemma2, conditions=conditions)
     return _nan_to_none(out)
+
+
+# --- the page -----------------------------------------------------------------------------
+
+
+def write(out, loop: ClosedLoop, result, doc: dict) -> list[str]:
+    """``theory.json``, the figures of ``V1(t)`` against ``p`` and of the errors against their
+    sets, and ``index.html`` into the folder ``out``; returns the figure stems."""
+    import html
+    import json
+    from pathlib import Path
+
+    import matplotlib
+    from matplotlib.figure import Figure
+
+    from .front import plotting
+
+    out = Path(out)
+    (out / "theory.json").write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n")
+    t = result.t
+    b = doc["bounds"]
+    stems = []
+    with matplotlib.rc_context(plotting.STYLE):
+        fig = Figure(figsize=(11, 7.5), layout="constrained")
+        axes = fig.subplots(2, 2)
+        v1 = V1(loop, result, doc["estimated"]["W_star"])
+        ax = axes[0, 0]
+        ax.semilogy(t, v1, color="tab:blue", label="$V_1(t)$ (31)")
+        ax.axhline(doc["p"], color="k", ls="--", label=f"p = {doc['p']:.4g}")
+        if b["V1"] is not None:
+            ax.axhline(b["V1"], color="tab:red", ls=":", label="bound (40)")
+        ax.set(xlabel="t [s]", ylabel="$V_1$", title="$V_1$ against the level p of $\\Omega_1$ (36)")
+        ax.legend(fontsize=8)
+        ax = axes[0, 1]
+        ax.semilogy(t, np.abs(result["e_f"]) + 1e-16, color="tab:blue", label="$|e_f|$")
+        for key, style, label in (("e_f", ":", "bound (42) / (26)"), ("e_f_ultimate", "--", "ultimate C (27)")):
+            if b.get(key) is not None:
+                ax.axhline(b[key], color="tab:red", ls=style, label=label)
+        ax.set(xlabel="t [s]", ylabel="$|e_f|$", title="filtered error against its bounds")
+        ax.legend(fontsize=8)
+        ax = axes[1, 0]
+        ax.semilogy(t, np.abs(result["D"] - result["d_hat"]) + 1e-16, color="tab:green", label="$|\\tilde D|$")
+        if b.get("D_tilde_ultimate") is not None:
+            ax.axhline(b["D_tilde_ultimate"], color="tab:red", ls="--", label="after the transient: (34) / (20)")
+        ax.set(xlabel="t [s]", ylabel="$|\\tilde D|$", title="observer error against its bound")
+        ax.legend(fontsize=8)
+        ax = axes[1, 1]
+        lemma = doc.get("lemma2")
+        for i in range(loop.n):
+            line, = ax.semilogy(t, np.abs(result[f"e{i + 1}"]) + 1e-16, label=f"$|e_{i + 1}|$")
+            if lemma is not None:
+                ax.axhline(lemma["bounds"][i], color=line.get_color(), ls="--", lw=1)
+        title = ("Lemma 2: $|e_i| \\leq 2^{i-1} q^{i-n} C$ (dashed)" if lemma is not None
+                 else "tracking errors (Lemma 2 needs a binomial $e_f$)")
+        ax.set(xlabel="t [s]", ylabel="$|e_i|$", title=title)
+        ax.legend(fontsize=8)
+        for a in axes.flat:
+            a.grid(alpha=0.3, which="both")
+        theorem = {"theorem1": "Theorem 1", "theorem2": "Theorem 2"}.get(doc["theorem"], "no theorem")
+        fig.suptitle(f"{theorem}, {loop.observer.kind} observer: a run against the sets")
+        plotting.save(fig, out / "sets")
+        stems.append("sets")
+
+    def cell(v):
+        return "n/a" if v is None else (f"{v:.4g}" if isinstance(v, float) else html.escape(str(v)))
+
+    rows = "".join(f"<tr><td>{html.escape(k)}</td><td>{html.escape(c['expression'])}</td><td>{cell(c['value'])}</td>"
+                   f"<td class='{'' if c['holds'] else 'bad'}'>{'yes' if c['holds'] else 'no'}</td></tr>"
+                   for k, c in doc["conditions"].items())
+    est = doc["estimated"]
+    consts = [("rho", doc["rho"]), ("kappa (Th. 2) / alpha (Th. 1)", doc.get("kappa", doc.get("alpha"))),
+              ("kappa / rho", doc["kappa_over_rho"]), ("p", doc["p"]), ("||W*||", est["W_star_norm"]),
+              ("eps0* (minimax)", est["eps0_star"]), ("eps0 (least squares)", est["least_squares"]["eps0"]),
+              ("eps*", est["eps_star"]), ("Delta", est["Delta"])]
+    consts += [(f"bound on {k}", v) for k, v in b.items()] + [(f"observed {k}", v) for k, v in doc["observed"].items()]
+    ctable = "".join(f"<tr><td>{html.escape(k)}</td><td>{cell(v)}</td></tr>" for k, v in consts)
+    page = f"""<!doctype html>
+<html lang="en"><head><meta charset="utf-8"><title>fuzzydob: the theorems checked</title>
+<style>
+body {{ font-family: system-ui, sans-serif; max-width: 1100px; margin: 2em auto; padding: 0 1em; color: #222; }}
+table {{ border-collapse: collapse; font-size: 0.9em; margin: 1em 0; }} th, td {{ border: 1px solid #ccc; padding: 0.3em 0.6em; }}
+th {{ background: #f3f3f3; }} .bad {{ color: #b00; font-weight: bold; }} img {{ max-width: 100%; }}
+</style></head><body>
+<h1>The theorems checked: {html.escape(loop.observer.kind)} observer</h1>
+<p>{html.escape({"theorem1": "Theorem 1 (Section III)", "theorem2": "Theorem 2 (Section IV)"}.get(doc["theorem"], "Neither theorem covers this observer"))};
+the derivation and its departures from the print are in <code>docs/theory-checks.md</code>. The unknown constants are
+estimated over the region {html.escape(str([[round(v, 3) for v in r] for r in est["region"]]))} ({est["n_points"]} points).</p>
+<h2>Conditions</h2>
+<table><thead><tr><th>name</th><th>condition</th><th>value (margin)</th><th>holds</th></tr></thead><tbody>{rows}</tbody></table>
+<h2>Constants and bounds</h2>
+<table><tbody>{ctable}</tbody></table>
+<p>Everything, with the paper's names: <a href="theory.json">theory.json</a>; the run's experiment: <a href="config.toml">config.toml</a>.</p>
+<h2>The run against the sets</h2>
+<figure><img src="sets.png" alt="V1 against p, errors against their bounds"><figcaption>(<a href="sets.pdf">PDF</a>)</figcaption></figure>
+</body></html>
+"""
+    (out / "index.html").write_text(page)
+    return stems

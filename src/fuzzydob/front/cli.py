@@ -232,8 +232,6 @@ def _cmd_tune(args) -> int:
 
 
 def _cmd_theory(args) -> int:
-    import json
-
     from ..io import config
     from .. import theory
     from .report import OutputError, example_data, staged
@@ -253,8 +251,8 @@ def _cmd_theory(args) -> int:
         with staged(args.out) as folder:
             result = run(loop, settings)
             doc = theory.check(loop, result, p=args.p)
-            (folder / "theory.json").write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n")
             config.dump(folder / "config.toml", loop, settings)
+            theory.write(folder, loop, result, doc)
     except OutputError as exc:
         raise UsageError(f"--out {exc}") from None
     failed = [k for k, c in doc["conditions"].items() if not c["holds"]]
