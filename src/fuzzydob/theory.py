@@ -213,7 +213,7 @@ def check(loop: ClosedLoop, result, p: float | None = None, region=None, transie
     d = design(loop)
     est = estimate(loop, result, region, n_points, seed)
     c1, gamma = d["c1"], d["gamma"]
-    lam_max, lam_min = d["lambda_max_Gamma_inv"], d["lambda_min_Gamma_inv"]
+    lam_min = d["lambda_min_Gamma_inv"]
     W2, eps = est["W_star_norm"] ** 2, est["eps_star"] + est["eps0_star"]
     obs = loop.observer.kind
     out = {"observer": obs, "design": d, "estimated": est}
