@@ -126,3 +126,23 @@ def test_region_and_p_are_validated():
         theory.check(loop, r, region=[[0, 1], [1, 1]])
     assert main(["theory", "--example", "2", "--p", "0", "--out", "x"]) == 2
     assert math.isfinite(theory.check(loop, r, region=[[-1, 1], [-1, 1]])["estimated"]["Delta"])
+
+
+def test_the_invariance_of_omega_1_is_checked_over_initial_states_inside_the_level_set():
+    import dataclasses
+
+    loop = fuzzydob.paper_example(1, observer="set-invariance")
+    loop = dataclasses.replace(loop, controller=dataclasses.replace(loop.controller, c1=6.0))
+    settings = fuzzydob.Settings(t_final=3.0)
+    W_star = np.full(5, 2.0)
+    quad = W_star @ W_star / loop.controller.Gamma
+    p = quad / 2 + 0.5  # room for e_f(0)^2 < 1 only: the draws are rejected outside it
+    inv = theory.invariance(loop, settings, W_star, p, [[-2, 2], [-2, 2], [-2, 2]], n_runs=6, workers=2)
+    assert inv["runs"] == 6 and inv["tries"] > 6
+    for row in inv["rows"]:
+        assert theory.e_f0(loop, row["initial.x0"]) ** 2 < 1.0
+        assert row["V1_0"] == pytest.approx(0.5 * theory.e_f0(loop, row["initial.x0"]) ** 2 + quad / 2)
+        assert row["margin"] == pytest.approx(p - row["V1_max"]) and row["V1_max"] >= row["V1_0"] - 1e-12
+    assert inv["fraction_invariant"] == sum(r["V1_max"] <= p for r in inv["rows"]) / 6
+    none = theory.invariance(loop, settings, W_star, quad / 4, [[-2, 2]] * 3, n_runs=3)
+    assert none["runs"] == 0 and "no initial state" in none["note"]

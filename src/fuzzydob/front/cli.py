@@ -101,7 +101,10 @@ def build_parser() -> argparse.ArgumentParser:
     th.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a field (repeatable)")
     th.add_argument("--p", type=_positive_float("p"), default=None, metavar="P",
                     help="the level p of (36) (default: the smallest the theorem allows for the run)")
-    th.add_argument("--out", required=True, metavar="DIR", help="output folder (theory.json)")
+    th.add_argument("--invariance", type=int, default=0, metavar="N",
+                    help="also check the invariance of Omega_1 over N initial states drawn inside V1(0) < p (a study)")
+    th.add_argument("--workers", type=int, default=None, metavar="N", help="threads for --invariance (default: every core)")
+    th.add_argument("--out", required=True, metavar="DIR", help="output folder (theory.json, index.html)")
 
     rep = sub.add_parser("reproduce", help="both examples with every observer: figures, tables, index.html")
     rep.add_argument("--jobs", type=int, default=None, metavar="N", help="parallel processes (default: every core)")
@@ -251,11 +254,26 @@ def _cmd_theory(args) -> int:
         with staged(args.out) as folder:
             result = run(loop, settings)
             doc = theory.check(loop, result, p=args.p)
+            if args.invariance:
+                inv = theory.invariance(loop, settings, doc["estimated"]["W_star"], doc["p"], doc["estimated"]["region"],
+                                        n_runs=args.invariance, workers=args.workers)
+                rows = inv.pop("rows")
+                doc["invariance"] = theory._nan_to_none(inv)
+                if rows:
+                    import pandas as pd
+
+                    pd.DataFrame.from_records(rows).to_csv(folder / "invariance.csv", index=False)
             config.dump(folder / "config.toml", loop, settings)
             theory.write(folder, loop, result, doc)
     except OutputError as exc:
         raise UsageError(f"--out {exc}") from None
+    if args.invariance < 0:
+        raise UsageError(f"argument --invariance: must be >= 0, got {args.invariance}")
     failed = [k for k, c in doc["conditions"].items() if not c["holds"]]
+    if "invariance" in doc:
+        inv = doc["invariance"]
+        print(f"invariance of Omega_1: {inv['runs']} runs from V1(0) < p, fraction whose V1 stays <= p: "
+              f"{inv['fraction_invariant']}, worst margin {inv['worst_margin']}")
     print(f"{doc['theorem'] or 'no theorem for this observer'}: rho = {doc['rho']}, kappa/rho = {doc['kappa_over_rho']}, "
           f"p = {doc['p']:.6g}; conditions that fail: {', '.join(failed) or 'none'}; files in {args.out}")
     return 0

@@ -114,6 +114,8 @@ def row(study: Study, run: Run, result) -> dict:
     if run.seed is not None:
         out["seed"] = run.seed
     out.update(metrics(result))
+    if study.reduce is not None:
+        out.update(study.reduce(result))
     return out
 
 

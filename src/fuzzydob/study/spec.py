@@ -88,6 +88,8 @@ class Study:
     set: tuple[tuple[str, Any], ...] = ()
     vary: tuple[Vary, ...] = ()
     source: Path | None = field(default=None, compare=False)
+    #: ``result -> {column: value}``, more columns for each row (a picklable function, for Dask)
+    reduce: Any = field(default=None, compare=False)
 
     @property
     def keys(self) -> tuple[str, ...]:
