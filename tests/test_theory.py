@@ -146,3 +146,18 @@ def test_the_invariance_of_omega_1_is_checked_over_initial_states_inside_the_lev
     assert inv["fraction_invariant"] == sum(r["V1_max"] <= p for r in inv["rows"]) / 6
     none = theory.invariance(loop, settings, W_star, quad / 4, [[-2, 2]] * 3, n_runs=3)
     assert none["runs"] == 0 and "no initial state" in none["note"]
+
+
+def test_remark7_puts_the_bound_beside_the_achieved_error_on_a_grid(tmp_path):
+    assert main(["theory", "--example", "1", "--observer", "set-invariance", "--set", "controller.c1=6",
+                 "--set", "simulation.t_final=6", "--vary", "controller.Gamma=1.5,6", "--workers", "2",
+                 "--out", str(tmp_path / "R")]) == 0
+    import pandas as pd
+
+    t = pd.read_csv(tmp_path / "R" / "remark7.csv")
+    assert list(t["controller.Gamma"]) == [1.5, 6.0]
+    assert np.allclose(t["C"], np.sqrt(2 * t["kappa_over_rho"]))
+    assert (t["e_f_max_late"] < t["C"]).all()
+    # rho = min(2 c3, gamma Gamma / 4): Gamma = 6 lifts it from 0.5625 to 2 c3 = 3.667 ... capped by 2 c3
+    assert t["rho"].tolist() == pytest.approx([1.5 * 1.5 / 4, min(2 * (0.75 * 6 - 4 / 1.5), 1.5 * 6 / 4)])
+    assert "remark7.png" in (tmp_path / "R" / "index.html").read_text()

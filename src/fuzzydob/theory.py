@@ -85,7 +85,9 @@ def design(loop: ClosedLoop) -> dict:
 
 def minimax_fit(F: np.ndarray, Phi: np.ndarray) -> tuple[np.ndarray, float]:
     """``W`` minimising ``max_j |F_j - W^T Phi_j|`` and that maximum: the linear program
-    ``min t`` s.t. ``-t <= F_j - Phi_j W <= t``, solved by HiGHS."""
+    ``min t`` s.t. ``-t <= F_j - Phi_j W <= t``, solved by HiGHS; of the minimisers, the one of
+    least ``sum |W_j|`` (a second linear program), so that ``||W*||`` is not inflated by the
+    solver's choice."""
     from scipy.optimize import linprog
 
     F = np.asarray(F, dtype=float)
@@ -99,7 +101,17 @@ def minimax_fit(F: np.ndarray, Phi: np.ndarray) -> tuple[np.ndarray, float]:
     res = linprog(c, A_ub=A, b_ub=b, bounds=[(None, None)] * N + [(0, None)], method="highs")
     if res.status != 0:
         raise RuntimeError(f"minimax fit: the linear program did not solve ({res.message})")
-    W = res.x[:N]
+    eps = float(res.x[-1])
+    # the minimiser is not unique: of those within the optimal error, the least sum |W_j|
+    # (variables W, u with -u <= W <= u; min sum u s.t. |F - Phi W| <= eps)
+    tol = eps * (1 + 1e-7) + 1e-12
+    I = np.eye(N)
+    A2 = np.vstack([np.hstack([-Phi, np.zeros((m, N))]), np.hstack([Phi, np.zeros((m, N))]),
+                    np.hstack([I, -I]), np.hstack([-I, -I])])
+    b2 = np.concatenate([tol - F, tol + F, np.zeros(2 * N)])
+    res2 = linprog(np.concatenate([np.zeros(N), np.ones(N)]), A_ub=A2, b_ub=b2, bounds=[(None, None)] * (2 * N),
+                   method="highs")
+    W = res2.x[:N] if res2.status == 0 else res.x[:N]
     return W, float(np.max(np.abs(F - Phi @ W)))
 
 
@@ -377,6 +389,11 @@ estimated over the region {html.escape(str([[round(v, 3) for v in r] for r in es
                                    f"inside V1(0) &lt; p: a fraction {cell(inv['fraction_invariant'])} keeps V1 &le; p, worst margin "
                                    f"{cell(inv['worst_margin'])}, {inv['failed']} did not complete (<a href='invariance.csv'>invariance.csv</a>).")
         page = page.replace("<h2>The run against the sets</h2>", f"<h2>Invariance of Omega_1 at scale</h2><p>{text}</p>\n<h2>The run against the sets</h2>")
+    if (out / "remark7.png").exists():
+        page = page.replace("</body>", "<h2>Remark 7: the bound against the achieved error</h2>"
+                            "<figure><img src='remark7.png' alt='Remark 7'><figcaption>bound C = sqrt(2 kappa / rho) of (27) "
+                            "and the largest |e_f| over the last third of each run (<a href='remark7.csv'>remark7.csv</a>, "
+                            "<a href='remark7.pdf'>PDF</a>)</figcaption></figure>\n</body>")
     (out / "index.html").write_text(page)
     return stems
 
@@ -444,3 +461,57 @@ def invariance(loop: ClosedLoop, settings, W_star, p: float, region, n_runs: int
             "fraction_invariant": len(inside) / len(rows) if rows else None,
             "worst_margin": min((r["margin"] for r in rows if r["status"] == "ok"), default=None),
             "failed": sum(r["status"] != "ok" for r in rows), "rows": rows}
+
+
+def _bound_reduce(result) -> dict:
+    """A study row's columns for Remark 7: ``kappa / rho``, its ultimate ``C = sqrt(2 kappa / rho)``
+    (27) and the largest ``|e_f|`` over the last third of the run."""
+    doc = check(result.loop, result, n_points=1000)
+    t = result.t
+    late = np.abs(result["e_f"][t >= t[-1] * 2 / 3]) if len(t) else np.zeros(0)
+    return {"rho": doc["rho"], "kappa_over_rho": doc["kappa_over_rho"], "C": doc["bounds"]["e_f_ultimate"],
+            "e_f_max_late": float(late.max()) if late.size else None}
+
+
+def remark7(data: dict, vary: list[str], workers: int | None = None, scheduler: str | None = None):
+    """Remark 7 on a grid: the bound ``C = sqrt(2 kappa / rho)`` of (27) against the achieved
+    ``|e_f|`` as the gains vary.  ``data``: an experiment's tables; ``vary``: ``KEY=V1,V2,...``
+    items as for ``fuzzydob study --vary``.  Returns the study's table with the columns of
+    :func:`_bound_reduce`."""
+    import dataclasses
+
+    from .io import config
+    from .study import spec, study
+
+    tables = []
+    for item in vary:
+        key, sep, text = item.partition("=")
+        if not sep or not key.strip() or not text.strip():
+            raise ValueError(f"--vary: expected KEY=V1,V2,..., got {item!r}")
+        tables.append({"key": key.strip(), "values": [config._parse_value(v.strip()) for v in spec._split(text)]})
+    checked = spec.from_dict({"study": {"base": "example-1", "vary": tables}})  # the vary tables checked as a study's
+    st = dataclasses.replace(checked, base="design", base_data=data, reduce=_bound_reduce)
+    return study(st, workers=workers, scheduler=scheduler, quiet=True, progress=lambda msg: None)
+
+
+def figure_remark7(table, keys: list[str], out) -> None:
+    """The bound ``C`` and the achieved late ``|e_f|`` against the first key (log-log), a line per
+    value of the second."""
+    import matplotlib
+    from matplotlib.figure import Figure
+
+    from .front import plotting
+
+    with matplotlib.rc_context(plotting.STYLE):
+        fig = Figure(figsize=(7.5, 5), layout="constrained")
+        ax = fig.subplots()
+        groups = [((), table)] if len(keys) < 2 else list(table.groupby(keys[1], sort=True))
+        for i, (value, df) in enumerate(groups):
+            df = df.sort_values(keys[0])
+            label = "" if len(keys) < 2 else f"{keys[1]} = {value[0] if isinstance(value, tuple) else value:g}"
+            ax.loglog(df[keys[0]], df["C"], "--", color=f"C{i}", label=f"bound C (27) {label}")
+            ax.loglog(df[keys[0]], df["e_f_max_late"], "o-", color=f"C{i}", label=f"achieved max |e_f| {label}")
+        ax.set(xlabel=keys[0], ylabel="|e_f|", title="Remark 7: the bound against the achieved error")
+        ax.grid(alpha=0.3, which="both")
+        ax.legend(fontsize=7)
+        plotting.save(fig, out)

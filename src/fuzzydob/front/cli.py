@@ -103,7 +103,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="the level p of (36) (default: the smallest the theorem allows for the run)")
     th.add_argument("--invariance", type=int, default=0, metavar="N",
                     help="also check the invariance of Omega_1 over N initial states drawn inside V1(0) < p (a study)")
-    th.add_argument("--workers", type=int, default=None, metavar="N", help="threads for --invariance (default: every core)")
+    th.add_argument("--vary", action="append", default=[], metavar="KEY=V1,V2,...",
+                    help="also Remark 7 on a grid of gains: the bound C of (27) against the achieved |e_f| (repeatable)")
+    th.add_argument("--workers", type=int, default=None, metavar="N", help="threads for --invariance and --vary (default: every core)")
     th.add_argument("--out", required=True, metavar="DIR", help="output folder (theory.json, index.html)")
 
     rep = sub.add_parser("reproduce", help="both examples with every observer: figures, tables, index.html")
@@ -235,6 +237,7 @@ def _cmd_tune(args) -> int:
 
 
 def _cmd_theory(args) -> int:
+    from ..study import StudyError
     from ..io import config
     from .. import theory
     from .report import OutputError, example_data, staged
@@ -250,6 +253,8 @@ def _cmd_theory(args) -> int:
         loop, settings = config.from_dict(config.apply_overrides(data, args.set))
     except ValueError as exc:
         raise UsageError(str(exc)) from None
+    if args.invariance < 0:
+        raise UsageError(f"argument --invariance: must be >= 0, got {args.invariance}")
     try:
         with staged(args.out) as folder:
             result = run(loop, settings)
@@ -263,12 +268,16 @@ def _cmd_theory(args) -> int:
                     import pandas as pd
 
                     pd.DataFrame.from_records(rows).to_csv(folder / "invariance.csv", index=False)
+            if args.vary:
+                table = theory.remark7(config.to_dict(loop, settings), args.vary, workers=args.workers)
+                table.to_csv(folder / "remark7.csv", index=False)
+                theory.figure_remark7(table, [v.partition("=")[0].strip() for v in args.vary], folder / "remark7")
             config.dump(folder / "config.toml", loop, settings)
             theory.write(folder, loop, result, doc)
     except OutputError as exc:
         raise UsageError(f"--out {exc}") from None
-    if args.invariance < 0:
-        raise UsageError(f"argument --invariance: must be >= 0, got {args.invariance}")
+    except StudyError as exc:
+        raise UsageError(str(exc)) from None
     failed = [k for k, c in doc["conditions"].items() if not c["holds"]]
     if "invariance" in doc:
         inv = doc["invariance"]
