@@ -161,3 +161,12 @@ def test_remark7_puts_the_bound_beside_the_achieved_error_on_a_grid(tmp_path):
     # rho = min(2 c3, gamma Gamma / 4): Gamma = 6 lifts it from 0.5625 to 2 c3 = 3.667 ... capped by 2 c3
     assert t["rho"].tolist() == pytest.approx([1.5 * 1.5 / 4, min(2 * (0.75 * 6 - 4 / 1.5), 1.5 * 6 / 4)])
     assert "remark7.png" in (tmp_path / "R" / "index.html").read_text()
+
+
+def test_a_region_given_on_the_command_line(tmp_path, capsys):
+    out = tmp_path / "G"
+    assert main(["theory", "--example", "2", "--set", "simulation.t_final=3", "--region=-1:1,-2:2", "--out", str(out)]) == 0
+    assert json.loads((out / "theory.json").read_text())["estimated"]["region"] == [[-1, 1], [-2, 2]]
+    assert main(["theory", "--example", "2", "--region=-1:1", "--out", str(tmp_path / "bad")]) == 2
+    assert "argument --region: need one [low, high] pair per state" in capsys.readouterr().err
+    assert not (tmp_path / "bad").exists()

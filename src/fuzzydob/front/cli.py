@@ -101,6 +101,8 @@ def build_parser() -> argparse.ArgumentParser:
     th.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a field (repeatable)")
     th.add_argument("--p", type=_positive_float("p"), default=None, metavar="P",
                     help="the level p of (36) (default: the smallest the theorem allows for the run)")
+    th.add_argument("--region", default=None, metavar="LO:HI,LO:HI,...",
+                    help="the box of plant states the unknown constants are estimated over (default: the run's, widened by 10%%)")
     th.add_argument("--invariance", type=int, default=0, metavar="N",
                     help="also check the invariance of Omega_1 over N initial states drawn inside V1(0) < p (a study)")
     th.add_argument("--vary", action="append", default=[], metavar="KEY=V1,V2,...",
@@ -255,10 +257,16 @@ def _cmd_theory(args) -> int:
         raise UsageError(str(exc)) from None
     if args.invariance < 0:
         raise UsageError(f"argument --invariance: must be >= 0, got {args.invariance}")
+    region = None
+    if args.region is not None:
+        try:
+            region = theory.check_region([[float(v) for v in pair.split(":")] for pair in args.region.split(",")], loop.n)
+        except ValueError as exc:
+            raise UsageError(f"argument --region: {str(exc).removeprefix('region: ')} (give LO:HI for each of the {loop.n} states)") from None
     try:
         with staged(args.out) as folder:
             result = run(loop, settings)
-            doc = theory.check(loop, result, p=args.p)
+            doc = theory.check(loop, result, p=args.p, region=region)
             if args.invariance:
                 inv = theory.invariance(loop, settings, doc["estimated"]["W_star"], doc["p"], doc["estimated"]["region"],
                                         n_runs=args.invariance, workers=args.workers)
