@@ -22,6 +22,7 @@ from __future__ import annotations
 import functools
 import hashlib
 import sys
+import threading
 from importlib import resources
 from types import ModuleType
 
@@ -104,17 +105,22 @@ def structure_key(loop) -> tuple:
 
 
 _LOADED: dict[tuple, ModuleType] = {}  # per process: (structure, what) -> module
+_LOCK = threading.RLock()  # threads of one process (a study's) never import one module twice at once
 
 
 def load(loop) -> ModuleType:
     """The compiled right-hand side (``evaluate``, ``branch_at``, ``phi_sample``, ``discrete_update``) of ``loop``."""
     key = (structure_key(loop), "rhs")
-    if key not in _LOADED:
-        imports = "\n".join(_import_line(r, k) for r, k in structure(loop).items())
-        body = _template("_rhs_template.py").replace("# @@UNPACK@@", layout.unpack_params())
-        source = _header("The right-hand side of a closed loop", "_rhs_template.py", loop) + body.replace(
-            "# @@STRUCTURE@@", f"{imports}\n\n{_constants(loop)}")
-        _LOADED[key] = cache.write_and_import(_named("rhs", source), source)
+    with _LOCK:
+        return _LOADED[key] if key in _LOADED else _load_rhs(key, loop)
+
+
+def _load_rhs(key, loop) -> ModuleType:
+    imports = "\n".join(_import_line(r, k) for r, k in structure(loop).items())
+    body = _template("_rhs_template.py").replace("# @@UNPACK@@", layout.unpack_params())
+    source = _header("The right-hand side of a closed loop", "_rhs_template.py", loop) + body.replace(
+        "# @@STRUCTURE@@", f"{imports}\n\n{_constants(loop)}")
+    _LOADED[key] = cache.write_and_import(_named("rhs", source), source)
     return _LOADED[key]
 
 
@@ -122,12 +128,16 @@ def load_solver(loop, family: str) -> ModuleType:
     """The compiled solver of ``family`` (its template: ``solvers/_<family>_template.py``) for
     ``loop``'s structure; it imports the structure's right-hand side."""
     key = (structure_key(loop), family)
-    if key not in _LOADED:
-        template = f"_{family}_template.py"
-        line = f"from {load(loop).__name__} import branch_at, discrete_update, evaluate, phi_sample, wk_size\n\n{_constants(loop)}"
-        source = _header(f"The {family} solver of a closed loop", f"solvers/{template}", loop) + _template(
-            "solvers", template).replace("# @@RHS@@", line)
-        _LOADED[key] = cache.write_and_import(_named(family, source), source)
+    with _LOCK:
+        return _LOADED[key] if key in _LOADED else _load_solver(key, loop, family)
+
+
+def _load_solver(key, loop, family: str) -> ModuleType:
+    template = f"_{family}_template.py"
+    line = f"from {load(loop).__name__} import branch_at, discrete_update, evaluate, phi_sample, wk_size\n\n{_constants(loop)}"
+    source = _header(f"The {family} solver of a closed loop", f"solvers/{template}", loop) + _template(
+        "solvers", template).replace("# @@RHS@@", line)
+    _LOADED[key] = cache.write_and_import(_named(family, source), source)
     return _LOADED[key]
 
 

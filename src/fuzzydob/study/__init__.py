@@ -13,7 +13,7 @@ import os
 import sys
 import time
 from pathlib import Path
-from typing import Any, Callable
+from typing import Callable
 
 from . import execute, runs, spec, store
 from .spec import Study, StudyError
@@ -131,6 +131,8 @@ def study(source: str | Path | dict | Study, out: str | Path | None = None, *, w
         raise StudyError(f"--workers: must be >= 1, got {workers}")
     if chunk is not None and chunk < 1:
         raise StudyError(f"--chunk: must be >= 1, got {chunk}")
+    if scheduler:  # chunks cut for the cluster; an unreachable scheduler reported before any compile
+        workers = execute.cluster_threads(scheduler)
     design = spec.runs(st, runs.uses_noise(st))
     folder = store.Folder(out, st) if out is not None else None
     if folder is not None:

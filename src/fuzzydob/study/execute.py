@@ -11,14 +11,22 @@ and compiles or loads each structure once, from its own kernel cache.
 from __future__ import annotations
 
 import dataclasses
+import functools
+import hashlib
 import logging
+import platform
 import threading
+import uuid
 from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
+from pathlib import Path
 from typing import Iterable, Iterator
 
+from .._version import __version__
+from ..engine.cache import KERNEL_SOURCES
+from ..engine.codegen import structure_key
 from ..simulate import run as simulate_run
 from . import runs as runs_mod
-from .spec import Run, Study
+from .spec import Run, Study, StudyError
 
 log = logging.getLogger("fuzzydob")
 
@@ -57,33 +65,107 @@ def local(study: Study, chunks: list[Chunk], workers: int) -> Iterator[list[dict
 # --- Dask ---------------------------------------------------------------------------------
 
 _MEMO: dict = {}  # per worker process: built components, shared by every chunk it runs
-_MEMO_LOCK = threading.Lock()
+_WARM: set = set()  # per worker process: the structures compiled or loaded, each once
+_MEMO_LOCK = threading.Lock()  # a worker's threads build and warm one at a time, then simulate side by side
 
 
-def run_chunk(study: Study, chunk: list[Run]) -> list[dict]:
-    """A chunk on a Dask worker: build its runs, simulate them, return their rows."""
+@functools.cache
+def _identity() -> tuple[tuple[str, str], ...]:
+    """What besides the study decides a chunk's rows: fuzzydob's version and the source of its
+    kernels (:data:`fuzzydob.engine.cache.KERNEL_SOURCES`), and the versions of the packages it
+    compiles and evaluates them with."""
+    from importlib.metadata import version
+
+    import fuzzydob
+
+    root = Path(fuzzydob.__file__).parent
+    h = hashlib.sha256()
+    for path in sorted(root.rglob("*.py")):
+        rel = path.relative_to(root).as_posix()
+        if "__pycache__" not in path.parts and rel.split("/")[0] in KERNEL_SOURCES:
+            data = path.read_bytes()
+            h.update(b"%s\0%d\0" % (rel.encode(), len(data)))
+            h.update(data)
+    return (("fuzzydob", __version__), ("fuzzydob's kernels", h.hexdigest()[:16]),
+            *((name, version(name)) for name in ("numba", "llvmlite", "numpy", "sympy")),
+            ("Python", platform.python_version()))
+
+
+def _differs(expected: tuple, own: tuple) -> str:
+    mine = dict(own)
+    return ", ".join(f"{name} {mine.get(name)} (the command: {value})" for name, value in expected
+                     if mine.get(name) != value)
+
+
+def run_chunk(study: Study, chunk: list[Run], expected: tuple | None = None) -> list[dict]:
+    """A chunk on a Dask worker: build its runs, simulate them, return their rows.
+
+    The first chunk of a structure in this process compiles it (or loads it from this machine's
+    kernel cache); later chunks, in any thread, find it loaded.  ``expected``: the command's
+    :func:`_identity`, which this process must share for the rows to be the command's own."""
+    if expected is not None and _identity() != tuple(expected):
+        try:
+            from distributed import get_worker
+
+            where = f"the Dask worker at {get_worker().address}"
+        except (ImportError, ValueError):
+            where = "a Dask worker"
+        raise StudyError(f"{where} runs {_differs(expected, _identity())}: install the same fuzzydob, "
+                         "numba, numpy, sympy and Python on every worker as on the machine that starts the study")
     with _MEMO_LOCK:
         if len(_MEMO) > 10_000:
             _MEMO.clear()
         built = [(r, *runs_mod.build(study, r, _MEMO)) for r in chunk]
+        for _, loop, settings in built:
+            key = structure_key(loop)
+            if key not in _WARM:  # under the lock: two threads never load one generated module at once
+                warm(loop, settings)
+                _WARM.add(key)
     return runs_mod.execute(study, built)
 
 
 def dask(study: Study, chunks: list[list[Run]], scheduler: str) -> Iterator[list[dict]]:
     """Run ``chunks`` on the Dask cluster at ``scheduler``; yields each chunk's rows as it finishes.
 
-    A worker lost in the middle costs only its chunks: the scheduler runs them again elsewhere."""
+    The rows come back to this process (through the scheduler: the workers need no shared disk
+    and this process no route to them).  A worker lost in the middle costs only the chunks it was
+    running: the scheduler runs them again elsewhere, and a chunk already handed back is
+    released at once, so none is run twice for a worker lost later."""
     from distributed import Client, as_completed
 
-    with Client(scheduler, timeout="30s") as client:
-        key = study.fingerprint()
-        futures = [client.submit(run_chunk, study, c, key=f"fuzzydob-study-{key}-{c[0].index}-{len(c)}", pure=False)
-                   for c in chunks]
+    try:
+        client = Client(scheduler, timeout="30s", set_as_default=False)
+    except (OSError, ValueError, TypeError) as exc:  # no scheduler there, a bad address
+        raise StudyError(f"--scheduler {scheduler}: cannot connect ({exc})") from None
+    with client:
+        if not client.nthreads():
+            log.info("the Dask cluster at %s has no workers yet: the chunks wait for some", scheduler)
+        # a key of its own per call: a chunk never picks up a result the cluster still holds
+        # from another command, whose chunk may start at the same run and hold others
+        prefix = f"fuzzydob-study-{study.fingerprint()}-{uuid.uuid4().hex[:8]}"
+        expected = _identity()
+        pending = {client.submit(run_chunk, study, c, expected, key=f"{prefix}-{c[0].index}") for c in chunks}
         try:
-            for fut in as_completed(futures):
-                yield fut.result()
+            for fut in as_completed(list(pending), loop=client.loop):
+                rows = fut.result()
+                pending.discard(fut)
+                fut.release()
+                yield rows
         finally:
-            client.cancel(futures)
+            if pending:
+                client.cancel(list(pending))
+
+
+def cluster_threads(scheduler: str) -> int:
+    """The threads of the Dask cluster at ``scheduler`` (at least 1), asked before anything
+    compiles: an unreachable scheduler is reported at once, and chunks are cut for the cluster."""
+    from distributed import Client
+
+    try:
+        with Client(scheduler, timeout="30s", set_as_default=False) as client:
+            return max(1, sum(client.nthreads().values()))
+    except (OSError, ValueError, TypeError) as exc:
+        raise StudyError(f"--scheduler {scheduler}: cannot connect ({exc})") from None
 
 
 def chunked(items: list, size: int) -> list[list]:

@@ -88,6 +88,8 @@ class Folder:
                 for child in self.out.iterdir():
                     shutil.rmtree(child) if child.is_dir() and not child.is_symlink() else child.unlink()
             self.chunks.mkdir(parents=True, exist_ok=True)
+            for stale in self.chunks.glob(".*.tmp-*"):  # a chunk being written when the process was killed
+                stale.unlink()
             doc = {"fuzzydob": {"version": __version__, "fingerprint": self.fingerprint}, **self.document}
             _atomic_write(self.out / self.marker, tomli_w.dumps(doc).encode())
         except OSError as exc:
