@@ -15,8 +15,8 @@ import json
 import os
 import time
 
-from fuzzydob.study import plan, run_chunks, runs
-from fuzzydob.study.spec import Run
+from fuzzydob.studies import plan, run_chunks, runs
+from fuzzydob.studies.spec import Run
 from fuzzydob.tuning import load, tune
 
 

@@ -15,9 +15,9 @@ import pandas as pd
 import pytest
 
 from fuzzydob.front.cli import main
-from fuzzydob.study import StudyError, load, study
-from fuzzydob.study import spec
-from fuzzydob.study.runs import build, experiment
+from fuzzydob.studies import StudyError, load, study
+from fuzzydob.studies import spec
+from fuzzydob.studies.runs import build, experiment
 
 EXE = Path(sys.executable).with_name("fuzzydob")
 SHORT = {"simulation.t_final": 2.0}

@@ -24,7 +24,7 @@ import numba
 import pytest
 from pandas.testing import assert_frame_equal
 
-from fuzzydob.study import StudyError, execute, load, runs, spec, study, table
+from fuzzydob.studies import StudyError, execute, load, runs, spec, study, table
 
 # the functions this module runs on the scheduler or the workers travel by value: no worker imports tests
 cloudpickle.register_pickle_by_value(sys.modules[__name__])
@@ -36,7 +36,7 @@ PROBE = """
 from collections import Counter
 
 from fuzzydob.engine import cache
-from fuzzydob.study import runs
+from fuzzydob.studies import runs
 
 if not hasattr(cache, "probe"):
     cache.probe = loads, chunks = Counter(), Counter()
@@ -86,7 +86,7 @@ def _free_port() -> int:
 class Cluster:
     """A scheduler and ``n`` single-process workers of ``threads`` threads, all on 127.0.0.1.
 
-    ``preload``: what each worker imports when it starts (the scheduler: ``fuzzydob.study``
+    ``preload``: what each worker imports when it starts (the scheduler: ``fuzzydob.studies``
     whenever it is given), as docs/studies.md recommends; without, a process imports fuzzydob when
     the first chunk reaches it.  The scheduler also preloads :data:`ORPHAN_GUARD`.  :meth:`start`
     starts the processes, which connect while the test goes on; :meth:`wait` (or :attr:`client`)
@@ -116,7 +116,7 @@ class Cluster:
         self.address = f"tcp://127.0.0.1:{port}"
         guard = self.folder / "orphan_guard.py"
         guard.write_text(ORPHAN_GUARD)
-        preload = ["--preload", str(guard), *(["--preload", "fuzzydob.study"] if self.preload else [])]
+        preload = ["--preload", str(guard), *(["--preload", "fuzzydob.studies"] if self.preload else [])]
         self.scheduler = self._spawn("scheduler", "scheduler", "--host", "127.0.0.1", "--port", str(port), *common,
                                      *preload)
         scratch = self.folder / "scratch"
@@ -191,7 +191,7 @@ def cluster(tmp_path_factory):
     folder = tmp_path_factory.mktemp("cluster")
     probe = folder / "fuzzydob_probe.py"
     probe.write_text(PROBE)
-    running = Cluster(folder, threads=2, preload=("fuzzydob.study", str(probe)))
+    running = Cluster(folder, threads=2, preload=("fuzzydob.studies", str(probe)))
     try:
         yield running.start()
     finally:

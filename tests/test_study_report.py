@@ -14,7 +14,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from fuzzydob.study import load, report, spec, study
+from fuzzydob.studies import load, report, spec, study
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",

@@ -13,7 +13,7 @@ import pandas as pd
 import pytest
 
 from fuzzydob.front.cli import main
-from fuzzydob.study import study
+from fuzzydob.studies import study
 from fuzzydob.tuning import tune
 
 EXE = Path(sys.executable).with_name("fuzzydob")

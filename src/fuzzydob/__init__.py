@@ -25,6 +25,26 @@ from .system.references import SinusoidReference
 from .result import Result, Status
 from .simulate import Settings, simulate
 
+
+def study(source, out=None, **options):
+    """Run a sweep or Monte Carlo study and return its table (a pandas DataFrame).
+
+    ``source``: a study file, its tables as a dict, or a :class:`fuzzydob.studies.Study`; the
+    options are those of :func:`fuzzydob.studies.study` (``workers``, ``scheduler``, ``chunk``,
+    ``restart``...).  See ``docs/studies.md``."""
+    from .studies import study as run_study
+
+    return run_study(source, out, **options)
+
+
+def tune(source, out=None, **options):
+    """Tune gains (least objective under constraints on metrics) and return a
+    :class:`fuzzydob.tuning.TuneResult`; options as :func:`fuzzydob.tuning.tune`.  See
+    ``docs/tuning.md``."""
+    from .tuning import tune as run_tune
+
+    return run_tune(source, out, **options)
+
 __all__ = [
     "SIGNALS",
     "OBSERVERS",
@@ -62,5 +82,7 @@ __all__ = [
     "remark2_case1",
     "remark2_case2",
     "simulate",
+    "study",
     "to_nlsys",
+    "tune",
 ]

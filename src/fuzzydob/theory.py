@@ -426,9 +426,9 @@ def invariance(loop: ClosedLoop, settings, W_star, p: float, region, n_runs: int
     import os
 
     from .io import config
-    from .study import plan, run_chunks
-    from .study.runs import build
-    from .study.spec import Run, Study
+    from .studies import plan, run_chunks
+    from .studies.runs import build
+    from .studies.spec import Run, Study
 
     if not (math.isfinite(p) and p > 0):
         raise ValueError(f"p: must be a finite number > 0, got {p}")
@@ -481,7 +481,7 @@ def remark7(data: dict, vary: list[str], workers: int | None = None, scheduler: 
     import dataclasses
 
     from .io import config
-    from .study import spec, study
+    from .studies import spec, study
 
     tables = []
     for item in vary:

@@ -186,8 +186,8 @@ def _cmd_reproduce(args) -> int:
 
 
 def _cmd_study(args) -> int:
-    from ..study import StudyError, load, study
-    from ..study.spec import quick
+    from ..studies import StudyError, load, study
+    from ..studies.spec import quick
 
     if (args.file is None) == (args.example is None):
         raise UsageError("study: give a study FILE, or --example N with --vary KEY=V1,V2,...")
@@ -217,7 +217,7 @@ def _cmd_study(args) -> int:
 
 
 def _cmd_tune(args) -> int:
-    from ..study import StudyError
+    from ..studies import StudyError
     from ..tuning import load, tune
 
     if args.workers is not None and args.workers < 1:
@@ -239,7 +239,7 @@ def _cmd_tune(args) -> int:
 
 
 def _cmd_theory(args) -> int:
-    from ..study import StudyError
+    from ..studies import StudyError
     from ..io import config
     from .. import theory
     from .report import OutputError, example_data, staged

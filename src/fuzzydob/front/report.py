@@ -27,7 +27,7 @@ from multiprocessing import resource_tracker
 from pathlib import Path
 from typing import Callable, Iterator
 
-from .. import study
+from .. import studies
 from ..io import config
 from . import plotting
 from ..closed_loop import ClosedLoop
@@ -312,7 +312,7 @@ def _reproduce(folder: Path, settings: Settings, basis: str, jobs: int | None, s
 
     t1 = time.perf_counter()
     spec = amplitude_study(settings, basis)
-    amplitude = study.study(spec, folder / AMPLITUDE_FOLDER, workers=jobs, quiet=True, progress=lambda msg: None)
+    amplitude = studies.study(spec, folder / AMPLITUDE_FOLDER, workers=jobs, quiet=True, progress=lambda msg: None)
     say(f"study: Example 1 at {len(AMPLITUDES)} reference amplitudes, every observer: {len(amplitude)} runs in "
         f"{time.perf_counter() - t1:.1f} s, {AMPLITUDE_FOLDER}/")
 

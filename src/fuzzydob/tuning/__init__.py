@@ -3,7 +3,7 @@
 :func:`tune` (``fuzzydob tune`` calls it) minimises an objective metric, aggregated over the
 scenarios (worst case or mean), subject to constraints on metrics in every scenario, with
 scipy's differential evolution.  Each generation is one batch of runs (every candidate in every
-scenario) through the study engine (:func:`fuzzydob.study.plan`, :func:`fuzzydob.study.run_chunks`):
+scenario) through the study engine (:func:`fuzzydob.studies.plan`, :func:`fuzzydob.studies.run_chunks`):
 on every core, or on a Dask cluster.  The objective and the constraints are answered from the
 same runs.
 
@@ -27,8 +27,8 @@ from typing import Any, Callable
 import numpy as np
 
 from ..io import config
-from ..study import plan, run_chunks, runs, store
-from ..study.spec import Run, StudyError, noise_seed
+from ..studies import plan, run_chunks, runs, store
+from ..studies.spec import Run, StudyError, noise_seed
 from . import spec
 from .spec import Tuning
 

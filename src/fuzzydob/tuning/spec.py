@@ -36,8 +36,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from ..study import spec as study_spec
-from ..study.spec import Study, StudyError, Vary
+from ..studies import spec as study_spec
+from ..studies.spec import Study, StudyError, Vary
 
 #: Metrics a tuning may minimise or bound (numbers of ``metrics.json``).
 METRICS = ("rms_e1_last10s", "max_abs_e1_last10s", "iae_e1", "max_abs_u", "control_energy", "switch_events",
@@ -217,7 +217,7 @@ def read(path: str | Path, overrides: list[str] = ()) -> Tuning:
 def base_gains(tuning: Tuning) -> tuple[float, ...] | None:
     """The gains of the base experiment (after ``set``): the design being improved upon
     (``None`` when one of them is not a number there)."""
-    from ..study.runs import experiment
+    from ..studies.runs import experiment
 
     data = experiment(tuning.base, study_spec.Run(index=0, sample=0, values=(), seed=None))
     values = []

@@ -726,7 +726,7 @@ def write(out: Path, study, table: pd.DataFrame, *, pdf: bool = True) -> list[Pa
     """Write ``out/index.html`` and its figures (PNG, and PDF unless ``pdf`` is false); returns
     the files written.
 
-    ``table`` is the study's table (one row per run, the columns of :func:`fuzzydob.study.table`);
+    ``table`` is the study's table (one row per run, the columns of :func:`fuzzydob.studies.table`);
     ``runs.csv``, ``runs.parquet`` and ``study.toml`` are expected beside the page, which links them.
     """
     out = Path(out)
