@@ -321,3 +321,17 @@ def test_a_worker_of_another_fuzzydob_is_refused():
     other = tuple((k, "0.0.0" if k == "numba" else v) for k, v in own)
     with pytest.raises(StudyError, match=re.escape(f"numba {numba.__version__} (the command: 0.0.0)")):
         execute.run_chunk(st, spec.runs(st, False), other)
+
+
+def test_a_tuning_on_the_cluster_is_the_local_tuning(cluster):
+    """Each generation of a tuning is one batch through the same engine: on the cluster, the same
+    candidates, the same history, the same gains."""
+    from fuzzydob.tuning import tune
+
+    spec = {"tune": {"base": "example-2", "set": {"simulation.t_final": 3.0}, "objective": "control_energy",
+                     "constraints": ["max_abs_u <= 6"], "seed": 4, "budget": 32, "popsize": 4,
+                     "gain": [{"key": "controller.c1", "range": [1.0, 10.0], "scale": "log"}]}}
+    local = tune(spec, workers=1, progress=_quiet)
+    remote = tune(spec, scheduler=cluster.address, progress=_quiet)
+    assert remote.gains == local.gains and remote.generations == local.generations
+    assert_frame_equal(remote.history, local.history, check_exact=True)
