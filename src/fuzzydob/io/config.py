@@ -323,22 +323,28 @@ def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any
     return data
 
 
-def read(path: str | Path) -> dict[str, Any]:
-    """The raw tables of an experiment file."""
+def read_toml(path: str | Path, what: str) -> dict[str, Any]:
+    """The tables of a TOML file; ``ValueError`` in one line starting with ``what`` (the option
+    or the kind of file) when it cannot be read."""
     try:
         return tomllib.loads(Path(path).read_text(encoding="utf-8"))
     except FileNotFoundError:
-        raise ValueError(f"--config: no such file {str(path)!r}") from None
+        raise ValueError(f"{what}: no such file {str(path)!r}") from None
     except IsADirectoryError:
-        raise ValueError(f"--config: {str(path)!r} is a folder, not a file") from None
+        raise ValueError(f"{what}: {str(path)!r} is a folder, not a file") from None
     except OSError as exc:
-        raise ValueError(f"--config: cannot read {str(path)!r} ({exc.strerror or exc})") from None
+        raise ValueError(f"{what}: cannot read {str(path)!r} ({exc.strerror or exc})") from None
     except UnicodeDecodeError as exc:
         raise ValueError(
-            f"--config: {path} is not a UTF-8 text file (byte 0x{exc.object[exc.start]:02x} at position {exc.start})"
+            f"{what}: {path} is not a UTF-8 text file (byte 0x{exc.object[exc.start]:02x} at position {exc.start})"
         ) from None
     except tomllib.TOMLDecodeError as exc:
-        raise ValueError(f"--config: {path} is not valid TOML ({exc})") from None
+        raise ValueError(f"{what}: {path} is not valid TOML ({exc})") from None
+
+
+def read(path: str | Path) -> dict[str, Any]:
+    """The raw tables of an experiment file."""
+    return read_toml(path, "--config")
 
 
 def load(path: str | Path, overrides: list[str] = ()) -> tuple[ClosedLoop, Settings]:

@@ -27,7 +27,6 @@ import itertools
 import json
 import math
 import re
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -287,19 +286,9 @@ def read(path: str | Path, overrides: list[str] = ()) -> Study:
     """Read and check a study file."""
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise StudyError(f"study file: no such file {str(path)!r}") from None
-    except IsADirectoryError:
-        raise StudyError(f"study file: {str(path)!r} is a folder, not a file") from None
-    except OSError as exc:
-        raise StudyError(f"study file: cannot read {str(path)!r} ({exc.strerror or exc})") from None
-    except UnicodeDecodeError as exc:
-        raise StudyError(f"study file: {path} is not a UTF-8 text file (byte 0x{exc.object[exc.start]:02x} at position {exc.start})") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise StudyError(f"study file: {path} is not valid TOML ({exc})") from None
+        data = config.read_toml(path, "study file")
+    except ValueError as exc:
+        raise StudyError(str(exc)) from None
     return from_dict(data, path.resolve(), overrides)
 
 

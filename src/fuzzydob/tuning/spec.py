@@ -31,11 +31,11 @@ from __future__ import annotations
 import itertools
 import math
 import re
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from ..io import config
 from ..studies import spec as study_spec
 from ..studies.spec import Study, StudyError, Vary
 
@@ -204,13 +204,9 @@ def read(path: str | Path, overrides: list[str] = ()) -> Tuning:
     """Read and check a tuning file."""
     path = Path(path)
     try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise StudyError(f"tune file: no such file {str(path)!r}") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise StudyError(f"tune file: cannot read {str(path)!r} ({exc})") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise StudyError(f"tune file: {path} is not valid TOML ({exc})") from None
+        data = config.read_toml(path, "tune file")
+    except ValueError as exc:
+        raise StudyError(str(exc)) from None
     return from_dict(data, path.resolve(), overrides)
 
 
