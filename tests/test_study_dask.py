@@ -302,7 +302,7 @@ def test_a_worker_killed_mid_study_costs_only_its_chunks(own_cluster):
             done_at_kill = len(rows)
     assert victim is not None and done_at_kill < len(chunks)
     assert sorted(r["run"] for r in rows) == list(range(len(chunks)))  # each run once
-    assert_frame_equal(table(st, rows), local, check_exact=True)
+    assert_frame_equal(table(rows), local, check_exact=True)
     assert victim not in client.nthreads(), f"{victim} still there: {client.nthreads()}"  # the scheduler saw it go
     # the chunks it had finished and handed back were not run again
     finished = sorted(t["key"] for t in stream.data)

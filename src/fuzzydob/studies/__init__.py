@@ -72,14 +72,12 @@ def _chunk_size(n_runs: int, workers: int) -> int:
     return max(1, min(64, math.ceil(n_runs / (8 * max(1, workers)))))
 
 
-def table(study: Study, rows: list[dict]):
+def table(rows: list[dict]):
     """The rows as a pandas DataFrame in design order, columns: ``run``, the varied keys,
     ``seed`` (with noise), then the metrics of ``metrics.json``."""
     import pandas as pd
 
-    rows = sorted(rows, key=lambda r: r["run"])
-    df = pd.DataFrame.from_records(rows)
-    return df
+    return pd.DataFrame.from_records(sorted(rows, key=lambda r: r["run"]))
 
 
 def plan(built: list[tuple], workers: int, chunk: int | None = None) -> tuple[list[list[tuple]], int, int]:
@@ -161,7 +159,7 @@ def study(source: str | Path | dict | Study, out: str | Path | None = None, *, w
             bar.update(chunk_rows)
     finally:
         bar.close()
-    df = table(st, rows)
+    df = table(rows)
     if folder is not None:
         folder.write_tables(df)
         if report:
