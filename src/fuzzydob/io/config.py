@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import functools
 import math
 import re
 import tomllib
@@ -190,6 +191,12 @@ def _located(path: str, exc: Exception) -> ValueError:
     return ValueError(_PREFIX.sub(path, msg, count=1) if _PREFIX.match(msg) else f"{path}: {msg}")
 
 
+@functools.cache
+def _type_hints(cls: type) -> dict[str, Any]:
+    """The evaluated annotations of a component class (evaluating them costs more than building it)."""
+    return typing.get_type_hints(cls)
+
+
 def component_from_dict(path: str, table: Any, classes: dict[str, type]):
     """Build the component that ``table`` describes; ``path`` names it in error messages.
 
@@ -205,7 +212,7 @@ def component_from_dict(path: str, table: Any, classes: dict[str, type]):
         raise ValueError(f"{path}: type 'python' names Python functions; a file cannot load them: build it in Python")
     fields = {_key(f): f for f in dataclasses.fields(cls)}
     _check_keys(path, [k for k in table if k != "type"], fields)
-    hints = typing.get_type_hints(cls)
+    hints = _type_hints(cls)
     kwargs = {}
     for key, value in table.items():
         if key == "type":
