@@ -282,14 +282,18 @@ def from_dict(data: Any, source: Path | None = None, overrides: list[str] = ()) 
                  samples=samples, seed=seed, set=tuple(sets), vary=vary, source=source)
 
 
+def read_tables(path: Path, what: str) -> dict:
+    """The tables of a study or tuning file; :class:`StudyError` in one line when unreadable."""
+    try:
+        return config.read_toml(path, what)
+    except ValueError as exc:
+        raise StudyError(str(exc)) from None
+
+
 def read(path: str | Path, overrides: list[str] = ()) -> Study:
     """Read and check a study file."""
     path = Path(path)
-    try:
-        data = config.read_toml(path, "study file")
-    except ValueError as exc:
-        raise StudyError(str(exc)) from None
-    return from_dict(data, path.resolve(), overrides)
+    return from_dict(read_tables(path, "study file"), path.resolve(), overrides)
 
 
 def quick(example: int, vary: list[str], overrides: list[str] = (), design: str = "grid", samples: int | None = None,

@@ -35,7 +35,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from ..io import config
 from ..studies import spec as study_spec
 from ..studies.spec import Study, StudyError, Vary
 
@@ -203,11 +202,7 @@ def _scenarios(t: dict, base: Study) -> tuple[tuple[tuple[str, Any], ...], ...]:
 def read(path: str | Path, overrides: list[str] = ()) -> Tuning:
     """Read and check a tuning file."""
     path = Path(path)
-    try:
-        data = config.read_toml(path, "tune file")
-    except ValueError as exc:
-        raise StudyError(str(exc)) from None
-    return from_dict(data, path.resolve(), overrides)
+    return from_dict(study_spec.read_tables(path, "tune file"), path.resolve(), overrides)
 
 
 def base_gains(tuning: Tuning) -> tuple[float, ...] | None:
