@@ -104,3 +104,32 @@ def test_a_ctrl_c_while_workers_start_is_held_not_lost():
     assert done.returncode == 0, done.stderr
     assert done.stdout.split() == ["raised", "[1,", "2]", "True"]  # the same workers, none replaced
     assert "Traceback" not in done.stderr and "KeyboardInterrupt" not in done.stderr, done.stderr
+
+
+def test_a_ctrl_c_taken_by_another_thread_while_workers_start_is_held_too():
+    """The block holds only the main thread: with another thread running (numba and BLAS start
+    some), the kernel hands a group's SIGINT to that one, and Python raised it inside ``Pool()``,
+    leaving half-started workers that died on the pool's removed semaphores."""
+    code = (
+        "import multiprocessing, os, signal, threading, time\n"
+        "from fuzzydob.front.report import _ignore_sigint, _sigint_blocked\n"
+        "threading.Thread(target=time.sleep, args=(30,), daemon=True).start()\n"
+        "pool = None\n"
+        "reached = False\n"
+        "try:\n"
+        "    with _sigint_blocked():\n"
+        "        os.killpg(0, signal.SIGINT)\n"
+        "        time.sleep(0.5)\n"
+        "        pool = multiprocessing.get_context('spawn').Pool(2, initializer=_ignore_sigint)\n"
+        "        reached = True\n"
+        "    print('lost')\n"
+        "except KeyboardInterrupt:\n"
+        "    print('raised', reached, pool.map(abs, [-1, -2]))\n"
+        "finally:\n"
+        "    if pool is not None:\n"
+        "        pool.terminate()\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, start_new_session=True)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split() == ["raised", "True", "[1,", "2]"]
+    assert "Traceback" not in done.stderr and "KeyboardInterrupt" not in done.stderr, done.stderr

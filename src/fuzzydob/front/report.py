@@ -228,19 +228,27 @@ def _ignore_sigint() -> None:
 
 @contextmanager
 def _sigint_blocked() -> Iterator[None]:
-    """Hold back Ctrl-C while worker processes start.  They inherit the blocked signal (the mask
-    survives ``exec``), so none is interrupted before its initializer runs; in the parent a
-    Ctrl-C of these milliseconds stays pending and is raised on leaving the block (ignoring it
-    instead would lose it)."""
+    """Hold back Ctrl-C while worker processes start, and raise it once they have started.
+
+    The workers inherit the blocked signal (the mask survives ``exec``), so none is interrupted
+    before its initializer runs.  The mask holds only this thread: a process-directed SIGINT is
+    then delivered to another thread (numba's or BLAS's), and Python would raise it here, in the
+    middle of ``Pool()``, leaving half-started workers behind.  So the Python-level handler only
+    records it meanwhile; it is raised on leaving the block (ignoring it would lose it)."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
     resource_tracker.ensure_running()  # starting it later would unblock SIGINT (it blocks and unblocks it around its own start)
+    held: list[int] = []
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: held.append(signum))
     signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
     try:
         yield
     finally:
-        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})  # one pending here runs the recorder
+        signal.signal(signal.SIGINT, previous)
+    if held:
+        raise KeyboardInterrupt
 
 
 def reproduce(out: str | Path, settings: Settings = Settings(), basis: str = "diagonal", jobs: int | None = None,
