@@ -94,6 +94,17 @@ CATALOGUE["ex2-sampled-noisy"] = ClosedLoop(**{
     "measurement": fuzzydob.Measurement(sample_time=0.005, noise_std=(0.001, 0.002), seed=5),
 })
 
+# output feedback: a high-gain state observer, continuous and on noisy samples of y
+CATALOGUE["ex2-high-gain-saturated-full-model"] = ClosedLoop(**{
+    **fuzzydob.paper_example(2, "state-gain").__dict__,
+    "state_observer": fuzzydob.HighGainObserver(epsilon=0.05, saturation=(1.1, 0.9), model="full", x_hat0=(0.1, -0.2)),
+})
+CATALOGUE["ex1-high-gain-sampled"] = ClosedLoop(**{
+    **fuzzydob.paper_example(1, "set-invariance").__dict__,
+    "state_observer": fuzzydob.HighGainObserver(epsilon=0.1, alphas=(3.0, 3.5, 1.2)),
+    "measurement": fuzzydob.Measurement(sample_time=0.005, noise_std=0.001, seed=3),
+})
+
 
 @pytest.fixture(params=sorted(CATALOGUE), ids=sorted(CATALOGUE))
 def any_loop(request) -> ClosedLoop:

@@ -16,6 +16,7 @@ from .authoring.functions import FunctionDisturbance, FunctionPlant
 from .system.fuzzy import FuzzyBasis, gaussmf
 from .front.interop import to_nlsys
 from .io import config
+from .system.sensing.high_gain import HighGainObserver, saturation_levels
 from .system.sensing.sampled import Measurement
 from .metrics import metrics
 from .system.dob import OBSERVERS, ConstantGainObserver, NoObserver, SetInvarianceObserver, StateGainObserver
@@ -61,6 +62,7 @@ __all__ = [
     "FunctionDisturbance",
     "FunctionPlant",
     "FuzzyBasis",
+    "HighGainObserver",
     "JumpDisturbance",
     "LevantDifferentiator",
     "LinearPlant",
@@ -81,6 +83,7 @@ __all__ = [
     "paper_example",
     "remark2_case1",
     "remark2_case2",
+    "saturation_levels",
     "simulate",
     "study",
     "to_nlsys",

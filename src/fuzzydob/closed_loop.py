@@ -1,8 +1,8 @@
 """The closed loop as data: components, initial conditions, state layout, and a plain evaluation.
 
-The closed-loop state is one vector ``s = [x (n) | eta (n_eta) | W_hat (N) | z (n_z)]``: plant
-states, the disturbance's internal states (its integrals), the fuzzy weights and the observer's
-states.  :meth:`ClosedLoop.evaluate` is the plain numpy evaluation of its right-hand side, built
+The closed-loop state is one vector ``s = [x (n) | eta (n_eta) | W_hat (N) | z (n_z) | x_hat]``:
+plant states, the disturbance's internal states (its integrals), the fuzzy weights, the
+observer's states and, for output feedback, a state observer's estimate (``n`` states, else none).  :meth:`ClosedLoop.evaluate` is the plain numpy evaluation of its right-hand side, built
 from each component's own methods; the compiled kernel (``fuzzydob.engine``) must agree with it.
 """
 
@@ -20,7 +20,7 @@ from .layout import BLOCKS, SIGNALS, block_slices
 from .system.base import AbstractDisturbance, AbstractPlant, AbstractReference
 from .system.dob.base import AbstractDisturbanceObserver
 from .system.references import SinusoidReference
-from .system.sensing.base import AbstractSensor
+from .system.sensing.base import AbstractSensor, AbstractStateObserver
 
 #: The interface each slot's component must implement.
 INTERFACES = {
@@ -32,6 +32,8 @@ INTERFACES = {
     "reference": AbstractReference,
     "basis": FuzzyBasis,
 }
+#: The slots that may hold ``None``.
+OPTIONAL = {"measurement": AbstractSensor, "state_observer": AbstractStateObserver}
 
 
 class SingularGain(ArithmeticError):
@@ -45,7 +47,8 @@ class ClosedLoop:
 
     The disturbance's and the observer's initial states are their own fields (``eta0``,
     ``zeta_hat0``...).  ``W_hat0`` defaults to zero.  ``measurement`` makes the controller a
-    sampled-data one with sensor noise (default: exact continuous measurement).  Derive a
+    sampled-data one with sensor noise (default: exact continuous measurement);
+    ``state_observer`` makes it output feedback (default: the whole state is measured).  Derive a
     variant with ``dataclasses.replace(loop, observer=..., x0=...)``, as for every component.
     """
 
@@ -59,11 +62,12 @@ class ClosedLoop:
     basis: FuzzyBasis = field(default_factory=FuzzyBasis)
     W_hat0: tuple[float, ...] | None = None
     measurement: AbstractSensor | None = None
+    state_observer: AbstractStateObserver | None = None
 
     def __post_init__(self):
-        for slot, interface in {**INTERFACES, "measurement": AbstractSensor}.items():
+        for slot, interface in {**INTERFACES, **OPTIONAL}.items():
             value = getattr(self, slot)
-            if not isinstance(value, interface) and not (slot == "measurement" and value is None):
+            if not isinstance(value, interface) and not (slot in OPTIONAL and value is None):
                 raise TypeError(f"{slot}: must be a {interface.__name__}, got {type(value).__name__}")
         x0 = tuple(float(v) for v in np.atleast_1d(self.x0))
         object.__setattr__(self, "x0", x0)
@@ -91,6 +95,12 @@ class ClosedLoop:
         self.reference.check(n)
         if self.measurement is not None:
             self.measurement.check(n)
+        if self.state_observer is not None:
+            self.state_observer.check(n)
+            if self.observer.kdot is not None:
+                raise ValueError(
+                    "state_observer: the sliding-mode differentiator (observer.kdot) differentiates samples "
+                    "of the true state; with a state observer use the exact k_dot (no kdot table)")
         if self.observer.uses_phi and self.observer.kdot is None and self.disturbance.phi_depends_on_last_state(n):
             raise ValueError(
                 "observer.kdot: the state-gain observer needs k_dot, and phi(x) depends on x_n "
@@ -106,11 +116,12 @@ class ClosedLoop:
     @property
     def sizes(self) -> dict[str, int]:
         """The size of each block of the state vector (:data:`fuzzydob.layout.BLOCKS`)."""
-        return {"x": self.n, "eta": self.disturbance.n_eta, "W_hat": self.basis.n_rules(self.n), "z": self.observer.n_z}
+        return {"x": self.n, "eta": self.disturbance.n_eta, "W_hat": self.basis.n_rules(self.n), "z": self.observer.n_z,
+                "x_hat": 0 if self.state_observer is None else self.n}
 
     @property
     def dims(self) -> tuple[int, ...]:
-        """The sizes of the blocks, in their order: ``(n, n_eta, N, n_z)``."""
+        """The sizes of the blocks, in their order: ``(n, n_eta, N, n_z, n_x_hat)``."""
         return tuple(self.sizes[b] for b in BLOCKS)
 
     @property
@@ -121,6 +132,7 @@ class ClosedLoop:
             *self.disturbance.state_names,
             *(f"W{j + 1}" for j in range(N)),
             *self.observer.state_names,
+            *(f"x{i + 1}_hat" for i in range(self.sizes["x_hat"])),
         )
 
     @property
@@ -128,13 +140,14 @@ class ClosedLoop:
         return (*SIGNALS, *(f"e{i + 1}" for i in range(self.n)))
 
     def split(self, s):
-        """``(x, eta, W_hat, z)``: views of a state vector, one per block."""
+        """``(x, eta, W_hat, z, x_hat)``: views of a state vector, one per block."""
         return tuple(s[lo:hi] for lo, hi in block_slices(self.sizes).values())
 
     def initial_state(self) -> np.ndarray:
         W0 = np.zeros(self.sizes["W_hat"]) if self.W_hat0 is None else np.asarray(self.W_hat0)
         phi0 = self.disturbance.phi(np.asarray(self.x0)) if self.observer.kdot is not None else 0.0
-        return np.concatenate([self.x0, self.disturbance.initial_state(), W0, self.observer.initial_state(phi0)])
+        x_hat0 = np.zeros(0) if self.state_observer is None else self.state_observer.initial_state(self.n)
+        return np.concatenate([self.x0, self.disturbance.initial_state(), W0, self.observer.initial_state(phi0), x_hat0])
 
     # --- plain evaluation -----------------------------------------------------------------
     def evaluate(self, t: float, s, measured: tuple | None = None, g_min: float = 0.0) -> tuple[np.ndarray, dict[str, float]]:
@@ -144,13 +157,18 @@ class ClosedLoop:
         observer's equations and the plant (1) with the disturbance (2).  ``measured`` is
         ``(x_m, t_m, u_held)`` for a sampled-data controller: it then sees the measurement
         ``x_m`` taken at ``t_m`` and applies ``u_held`` (or computes ``u`` when it is ``None``).
+        With a state observer the controller's side uses its estimate instead, the observer reads
+        ``y = x_1`` (or the sample ``x_m[0]``) and ``u`` is never held.
         Raises :class:`SingularGain` when ``|g(x)| < g_min``, as the compiled loop stops there.
         """
         s = np.asarray(s, dtype=float)
         n = self.n
-        x, eta, W_hat, z = self.split(s)
-        dist, obs, ctrl = self.disturbance, self.observer, self.controller
+        x, eta, W_hat, z, x_hat = self.split(s)
+        dist, obs, ctrl, so = self.disturbance, self.observer, self.controller, self.state_observer
         xc, tc, u_held = (x, t, None) if measured is None else (np.asarray(measured[0], dtype=float), measured[1], measured[2])
+        if so is not None:
+            y = xc[0]
+            xc, tc, u_held = so.seen(x_hat), t, None
         yd = self.reference.derivatives(tc, n)
         e = xc - yd[:n]
         e_f = self.filtered_error.e_f(e)
@@ -167,12 +185,14 @@ class ClosedLoop:
         d = dist.d(x, t, eta)
         g_plant = self.plant.g(x)
         x_dot = np.append(x[1:], self.plant.f(x) + g_plant * u + d)
+        x_hat_dot = np.zeros(0) if so is None else so.x_hat_dot(x_hat, y, g * u, W_phi + D_hat)
         ds = np.concatenate(
             [
                 x_dot,
                 dist.eta_dot(x, t, eta),
                 ctrl.W_hat_dot(e_f, phi_x, W_hat),
                 obs.z_dot(z, xc, e_f, phi, k_dot, W_phi, g * u, Y_d),
+                x_hat_dot,
             ]
         )
         yd_true = yd if measured is None else self.reference.derivatives(t, n)
@@ -199,7 +219,7 @@ class ClosedLoop:
     def post_step(self, s_old, s_new, h: float) -> np.ndarray:
         """``s_new`` with the observer's discrete update after a step of length ``h`` applied
         (the sliding-mode differentiator; the identity for every other observer)."""
-        x_old, (x_new, _, _, z_new) = self.split(s_old)[0], self.split(s_new)
+        x_old, (x_new, _, _, z_new, _) = self.split(s_old)[0], self.split(s_new)
         out = np.array(s_new, dtype=float)
         lo, hi = block_slices(self.sizes)["z"]
         out[lo:hi] = self.observer.update(z_new, self.disturbance.phi(x_old), self.disturbance.phi(x_new), h)

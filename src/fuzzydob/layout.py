@@ -7,8 +7,9 @@ The state of a closed loop is one vector made of named blocks, in the order of :
 ``eta``    the disturbance's internal states (the integrals of (44), (46), Remark 2)
 ``W_hat``  the fuzzy weights adapted by (9)
 ``z``      the disturbance observer's states (``zeta_hat`` of (14) or (29), a differentiator's)
+``x_hat``  a state observer's estimate of ``x`` (output feedback; empty with the full state)
 
-A new block (a state estimate, say) is one more name here, its size in ``ClosedLoop.sizes``,
+A new block is one more name here, its size in ``ClosedLoop.sizes``,
 the component that owns it and the template lines that use it.  The algebraic signals computed
 with the state derivative are :data:`SIGNALS`, in this order, followed by the errors
 ``e_1..e_n`` of (3).  The run-time numbers of a loop travel as one flat float array ``P`` with
@@ -19,7 +20,7 @@ constants of a generated module, so that no literal index stands for a name anyw
 from __future__ import annotations
 
 #: State blocks, in their order in the state vector.
-BLOCKS = ("x", "eta", "W_hat", "z")
+BLOCKS = ("x", "eta", "W_hat", "z", "x_hat")
 
 #: Algebraic signals, in their order in the signal vector (then ``e1..en``).
 SIGNALS = ("y_d", "e_f", "u", "d", "D", "d_hat", "w_norm", "k", "branch", "g", "k_dot")
@@ -35,6 +36,7 @@ PARAMS = (
     ("Gamma", "Gm"),
     ("filtered_error", "fp"),
     ("observer", "op"),
+    ("state_observer", "sp"),
 )
 
 #: How a run ended, as the compiled code reports it.  A gain that changed sign between two

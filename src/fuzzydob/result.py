@@ -71,7 +71,8 @@ class Result:
         n = self.n
         lead = ["t", *(f"x{i + 1}" for i in range(n))]
         errors = [f"e{i + 1}" for i in range(n)]
-        extra = [*self.loop.disturbance.state_names, *self.loop.observer.state_names]
+        estimate = [f"x{i + 1}_hat" for i in range(self.loop.sizes["x_hat"])]  # output feedback only
+        extra = [*self.loop.disturbance.state_names, *self.loop.observer.state_names, *estimate]
         return [*lead, *CSV_SIGNALS[:2], *errors, *CSV_SIGNALS[2:], *extra]
 
     def to_csv(self, path: str | Path) -> None:

@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 from typing import ClassVar
+
+import numpy as np
 
 from . import layout
 from .engine.solvers import fixed
@@ -84,6 +87,8 @@ def check_consistency(loop: ClosedLoop, settings: Settings) -> None:
     - the sample time of a sampled-data controller is a whole number of steps ``dt``;
     - the initial state lies within ``state_bound`` (a run would otherwise stop as diverged after
       its first step).
+    - a state observer's eigenvalues (near ``-1/eps``) lie inside the stability region of the
+      fixed step ``dt`` (:func:`observer_step_check`).
 
     Parameters
     ----------
@@ -94,6 +99,8 @@ def check_consistency(loop: ClosedLoop, settings: Settings) -> None:
     """
     if loop.measurement is not None:
         loop.measurement.steps_per_sample(settings.dt)
+    if loop.state_observer is not None:
+        observer_step_check(loop.state_observer.eigenvalues(loop.n), settings.dt, settings.method)
     try:
         s0 = loop.initial_state()  # evaluates phi(x0) for a differentiator that starts on it
     except (ArithmeticError, ValueError) as exc:
@@ -104,6 +111,50 @@ def check_consistency(loop: ClosedLoop, settings: Settings) -> None:
                 f"simulation.state_bound: the initial state must lie within |s_i| <= {settings.state_bound:g}, "
                 f"got {name}(0) = {value:g}"
             )
+
+
+class StepWarning(UserWarning):
+    """A fixed step that is stable but coarse for a fast component (a state observer)."""
+
+
+#: The stability function of each fixed-step method, ``R(z)`` with ``z = dt lambda``.
+_STABILITY = {"rk4": lambda z: 1 + z + z**2 / 2 + z**3 / 6 + z**4 / 24, "euler": lambda z: 1 + z}
+
+#: Above this ``dt |lambda|`` a stable step still shows its own error in a fast observer (RK4's
+#: relative error per unit time on ``exp(lambda t)`` is about ``(dt |lambda|)^4 / 120`` there).
+OBSERVER_STEP_ACCURACY = 0.2
+
+
+def stable_step(eigenvalues, method: str) -> float:
+    """The largest ``dt`` for which every ``dt * lambda`` lies in the method's stability region
+    (``|R| <= 1``), found by bisection along each eigenvalue's ray."""
+    R = _STABILITY[method]
+    best = math.inf
+    for lam in np.atleast_1d(eigenvalues):
+        lo, hi = 0.0, 10.0 / abs(lam)
+        for _ in range(60):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if abs(R(mid * lam)) <= 1.0 else (lo, mid)
+        best = min(best, lo)
+    return best
+
+
+def observer_step_check(eigenvalues, dt: float, method: str) -> None:
+    """Refuse a step ``dt`` outside the fixed-step method's stability region for a state
+    observer's eigenvalues (the run would show the integrator, not the observer), and warn when it
+    is stable but ``dt |lambda|`` exceeds :data:`OBSERVER_STEP_ACCURACY`."""
+    fastest = float(np.max(np.abs(eigenvalues)))
+    limit = stable_step(eigenvalues, method)
+    if dt > limit:
+        raise ValueError(
+            f"simulation.dt: dt = {dt:g} s is beyond the stable {method} step {limit:.3g} s for the state observer "
+            f"(its fastest eigenvalue has |lambda| = {fastest:.3g} 1/s, about 1/epsilon); "
+            f"use dt <= {OBSERVER_STEP_ACCURACY / fastest:.3g} s or a larger state_observer.epsilon")
+    if dt * fastest > OBSERVER_STEP_ACCURACY:
+        warnings.warn(
+            f"simulation.dt: dt |lambda| = {dt * fastest:.3g} for the state observer's fastest eigenvalue; "
+            f"dt <= {OBSERVER_STEP_ACCURACY / fastest:.3g} s keeps the integrator's error out of its estimate",
+            StepWarning, stacklevel=2)
 
 
 def simulate(loop: ClosedLoop, t_final: float = 30.0, dt: float = 1e-3, **settings) -> Result:

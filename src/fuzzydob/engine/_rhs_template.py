@@ -20,8 +20,9 @@ from numba import njit
 
 
 def wk_size(n_basis_scratch):
-    """Length of the workspace `evaluate` needs: y_d (true and seen), varphi, the basis' scratch."""
-    return 2 * N_x + 2 + N_W_hat + n_basis_scratch
+    """Length of the workspace `evaluate` needs: y_d (true and seen), varphi, the estimate the
+    controller sees (output feedback only), the basis' scratch."""
+    return 2 * N_x + 2 + N_W_hat + N_x_hat + n_basis_scratch
 
 
 @njit(cache=True, _nrt=False)
@@ -29,8 +30,10 @@ def evaluate(t, s, P, off, wk, ds, sig, full, xm, tc, sees, u_held, g_min):
     """State derivative into ds (and, when full, the signals into sig; u always) at (t, s).
 
     sees (fuzzydob.layout.SEES): the controller sees the true state at t, or the sample xm
-    taken at tc, from which it computes u (new sample) or applies the held u_held.  Returns a
-    status code: SINGULAR_GAIN when |g| < g_min, before dividing by it in (8).
+    taken at tc, from which it computes u (new sample) or applies the held u_held.  With a state
+    observer (ESTIMATED) it sees the observer's estimate at t instead and computes u from it, while
+    the observer reads y = x_1 (or the held sample xm[0]).  Returns a status code: SINGULAR_GAIN
+    when |g| < g_min, before dividing by it in (8).
     """
     # @@UNPACK@@
     n = N_x
@@ -38,14 +41,22 @@ def evaluate(t, s, P, off, wk, ds, sig, full, xm, tc, sees, u_held, g_min):
     eta = s[B_eta[0] : B_eta[1]]
     W = s[B_W_hat[0] : B_W_hat[1]]
     z = s[B_z[0] : B_z[1]]
+    x_hat = s[B_x_hat[0] : B_x_hat[1]]
     yd_true = wk[0 : n + 1]
     yd = wk[n + 1 : 2 * n + 2]
     ph = wk[2 * n + 2 : 2 * n + 2 + N_W_hat]
-    scratch = wk[2 * n + 2 + N_W_hat :]
+    xs = wk[2 * n + 2 + N_W_hat : 2 * n + 2 + N_W_hat + N_x_hat]
+    scratch = wk[2 * n + 2 + N_W_hat + N_x_hat :]
     if not MEASURED:  # a compile-time constant: the continuous loop carries no sampling branches
         sees = SEES_TRUE_STATE
     xc = x if sees == SEES_TRUE_STATE else xm  # what the controller sees
     tcc = t if sees == SEES_TRUE_STATE else tc
+    y = 0.0
+    if ESTIMATED:  # output feedback: the observer reads y, the controller sees its estimate
+        y = xc[0]
+        so_seen(x_hat, sp, xs)
+        xc = xs
+        tcc = t
 
     reference(tcc, rp, yd)
     e_f, Y_d = filtered_error(xc, yd, fp)
@@ -58,9 +69,9 @@ def evaluate(t, s, P, off, wk, ds, sig, full, xm, tc, sees, u_held, g_min):
     g = plant_g(xc, pp)
     if not abs(g) >= g_min:
         return SINGULAR_GAIN
-    u = u_held if sees == SEES_HELD_SAMPLE else control(e_f, W_phi, D_hat, Y_d, g, cp)
+    u = u_held if sees == SEES_HELD_SAMPLE and not ESTIMATED else control(e_f, W_phi, D_hat, Y_d, g, cp)
     sig[SIG_u] = u  # always: a sampled-data controller holds it
-    g_plant = g if sees == SEES_TRUE_STATE else plant_g(x, pp)
+    g_plant = g if sees == SEES_TRUE_STATE and not ESTIMATED else plant_g(x, pp)
     sig[SIG_g] = g_plant  # always: the solver stops where it changes sign
     d = dist_d(x, t, eta, dp)
     # plant (1), with the true state
@@ -71,10 +82,12 @@ def evaluate(t, s, P, off, wk, ds, sig, full, xm, tc, sees, u_held, g_min):
     adaptation(e_f, ph, W, cp, Gm, ds[B_W_hat[0] : B_W_hat[1]])
     k_dot = obs_k_dot(z, dist_phi_dot(xc, dp), op)
     obs_z_dot(z, xc, e_f, phi, k_dot, W_phi, g * u, Y_d, op, ds[B_z[0] : B_z[1]])
+    if ESTIMATED:
+        so_dot(x_hat, y, g * u, W_phi + D_hat, sp, ds[B_x_hat[0] : B_x_hat[1]])
 
     if not full:  # the intermediate Runge-Kutta stages need no signals
         return OK
-    if sees == SEES_TRUE_STATE:
+    if sees == SEES_TRUE_STATE or ESTIMATED:
         for i in range(n + 1):
             yd_true[i] = yd[i]
     else:

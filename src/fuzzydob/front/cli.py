@@ -11,8 +11,10 @@ from __future__ import annotations
 import argparse
 import logging
 import sys
+import warnings
 from .._version import __version__
 from ..engine.cache import CacheError
+from ..simulate import StepWarning
 
 EXIT_USAGE = 2
 EXIT_FAILED_RUN = 3
@@ -310,8 +312,19 @@ def _log_to_stderr() -> None:
         log.setLevel(logging.INFO)
 
 
+def _warning_line(message, category, filename, lineno, file=None, line=None) -> None:
+    print(f"fuzzydob: warning: {message}", file=sys.stderr, flush=True)
+
+
 def main(argv: list[str] | None = None) -> int:
     _log_to_stderr()
+    with warnings.catch_warnings():  # the engine's warnings as one line each, once
+        warnings.simplefilter("once", StepWarning)
+        warnings.showwarning = _warning_line
+        return _main(argv)
+
+
+def _main(argv: list[str] | None) -> int:
     try:
         args = build_parser().parse_args(argv)
         if args.command == "run":

@@ -2,7 +2,7 @@
 
 An experiment file describes a whole run: one table per slot of the closed loop (``plant``,
 ``disturbance``, ``observer``, ``controller``, ``filtered_error``, ``reference``, ``basis``,
-optionally ``measurement``), ``[initial]`` and ``[simulation]``.  Each component table has a
+optionally ``measurement`` and ``state_observer``), ``[initial]`` and ``[simulation]``.  Each component table has a
 ``type`` key naming its class (``type = "jump"``, ``type = "expression"``) and one key per field
 (see ``docs/experiments.md``).  ``dump(loop, settings)`` writes what :func:`load` reads back into
 an identical loop, so ``fuzzydob run --config DIR/config.toml`` reproduces a run exactly.
@@ -35,6 +35,7 @@ from ..authoring.expressions import ExpressionDisturbance, ExpressionPlant, Expr
 from ..authoring.functions import FunctionDisturbance, FunctionPlant
 from ..system.filtered_error import FilteredError
 from ..system.fuzzy import FuzzyBasis
+from ..system.sensing.high_gain import HighGainObserver
 from ..system.sensing.sampled import Measurement
 from ..system.dob import OBSERVERS
 from ..system.plants import PLANTS
@@ -51,6 +52,7 @@ SLOTS: dict[str, dict[str, type]] = {
     "reference": {SinusoidReference.kind: SinusoidReference, ExpressionReference.kind: ExpressionReference},
     "basis": {FuzzyBasis.kind: FuzzyBasis},
     "measurement": {Measurement.kind: Measurement},
+    "state_observer": {HighGainObserver.kind: HighGainObserver},
 }
 REQUIRED = ("plant", "disturbance", "observer", "controller", "filtered_error")
 _NESTED = {TrigTerm.kind: TrigTerm, LevantDifferentiator.kind: LevantDifferentiator}
