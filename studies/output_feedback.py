@@ -1,4 +1,5 @@
-"""Output feedback with a high-gain state observer: the numbers and figures of docs/output-feedback.md.
+"""Output feedback (a high-gain state observer) and the extended state observer: the numbers and
+figures of docs/output-feedback.md.
 
     python studies/output_feedback.py OUT
 
@@ -107,6 +108,31 @@ def orders(pool) -> dict:
             "expected": [3, 2, 1]}
 
 
+def eso_comparison(pool) -> dict:
+    """The extended state observer (omega_o = 4 c1, from y alone or for F alone) against the
+    paper's observers, on both examples and on Example 1 with its jump crossed (g(x1, 0) = 0.3,
+    below the threshold 0.5), at the paper's step."""
+    cases = {
+        "Example 1": fuzzydob.paper_example(1),
+        "Example 2": fuzzydob.paper_example(2),
+        "Example 1, jump crossed": dataclasses.replace(
+            fuzzydob.paper_example(1), disturbance=dataclasses.replace(fuzzydob.example1_disturbance(), eta0=0.3)),
+    }
+    observers = {name: (lambda ex, name=name: fuzzydob.paper.observer_for(ex, name))
+                 for name in ("state-gain", "set-invariance", "constant-gain", "none", "eso")}
+    observers["eso, measured state"] = lambda ex: dataclasses.replace(fuzzydob.paper.observer_for(ex, "eso"), states="measured")
+
+    def one(job):
+        case, name = job
+        loop = cases[case]
+        r = simulate(dataclasses.replace(loop, observer=observers[name](2 if case == "Example 2" else 1)), t_final=T_FINAL)
+        m = metrics(r)
+        return {"case": case, "observer": name, "status": r.status.value, "rms_e1_last10s": m["rms_e1_last10s"],
+                "max_abs_u": m["max_abs_u"], "switch_events": m["switch_events"]}
+
+    return {"rows": list(pool.map(one, [(c, o) for c in cases for o in observers]))}
+
+
 def _figures(out: Path, sep: dict, peak: dict, noisy: dict) -> list[Path]:
     paths = []
     fig = Figure(figsize=(9, 3.6), layout="constrained")
@@ -160,9 +186,9 @@ def main(argv: list[str]) -> int:
     out = Path(argv[0])
     out.mkdir(parents=True, exist_ok=True)
     with ThreadPoolExecutor() as pool:
-        sep, peak, noisy, order = separation(pool), peaking(), noise(pool), orders(pool)
+        sep, peak, noisy, order, eso = separation(pool), peaking(), noise(pool), orders(pool), eso_comparison(pool)
     figures = _figures(out, sep, peak, noisy)
-    numbers = {"separation": sep, "peaking": {"levels": peak["levels"], **peak["numbers"]}, "noise": noisy, "orders": order}
+    numbers = {"separation": sep, "peaking": {"levels": peak["levels"], **peak["numbers"]}, "noise": noisy, "orders": order, "eso": eso}
     (out / "output_feedback.json").write_text(json.dumps(numbers, indent=2))
 
     for ex, s in sep.items():
@@ -175,6 +201,10 @@ def main(argv: list[str]) -> int:
               + ", ".join(f"{e:.2g}: {r:.4f}" for e, r in zip(noisy["epsilon"], v["rms"])))
     print("orders of x_i - x_hat_i as eps halves (expected 3, 2, 1):",
           "; ".join(", ".join(f"{o:.2f}" for o in row) for row in order["orders"]))
+    print("ESO against the paper's observers (rms e1 last 10 s, max |u|, switch events; * did not complete):")
+    for row in eso["rows"]:
+        flag = "" if row["status"] == "ok" else "*"
+        print(f"  {row['case']:24s} {row['observer']:20s} {row['rms_e1_last10s']:.4g}{flag}  {row['max_abs_u']:.4g}  {row['switch_events']}")
     print("figures:", ", ".join(p.name for p in figures))
     return 0
 

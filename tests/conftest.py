@@ -105,6 +105,13 @@ CATALOGUE["ex1-high-gain-sampled"] = ClosedLoop(**{
     "measurement": fuzzydob.Measurement(sample_time=0.005, noise_std=0.001, seed=3),
 })
 
+CATALOGUE["ex1-eso"] = fuzzydob.paper_example(1, "eso")
+CATALOGUE["ex2-eso-measured-states-sampled"] = ClosedLoop(**{
+    **fuzzydob.paper_example(2, "eso").__dict__,
+    "observer": fuzzydob.ExtendedStateObserver(omega_o=12.0, n=2, states="measured", z0=(0.4, 0.1, -0.3)),
+    "measurement": fuzzydob.Measurement(sample_time=0.005, noise_std=0.001, seed=4),
+})
+
 
 @pytest.fixture(params=sorted(CATALOGUE), ids=sorted(CATALOGUE))
 def any_loop(request) -> ClosedLoop:

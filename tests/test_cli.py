@@ -73,7 +73,7 @@ def test_a_diverging_run_writes_its_files_says_why_and_exits_3(tmp_path, capsys)
 
 @pytest.mark.parametrize("argv, expected", [
     (["run", "--example", "3", "--out", "x"], "argument --example: invalid choice: 3 (choose from 1, 2)"),
-    (["run", "--example", "1", "--observer", "kalman", "--out", "x"], "invalid choice: 'kalman' (choose from 'state-gain', 'set-invariance', 'constant-gain', 'none')"),
+    (["run", "--example", "1", "--observer", "kalman", "--out", "x"], "invalid choice: 'kalman' (choose from 'state-gain', 'set-invariance', 'constant-gain', 'none', 'eso')"),
     (["run", "--example", "1", "--basis", "full", "--out", "x"], "argument --basis: invalid choice: 'full' (choose from 'diagonal', 'grid')"),
     (["run", "--example", "1", "--dt", "-1", "--out", "x"], "argument --dt: must be a finite number > 0, got '-1'"),
     (["run", "--example", "1", "--dt", "abc", "--out", "x"], "argument --dt: must be a number > 0, got 'abc'"),

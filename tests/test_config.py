@@ -20,7 +20,7 @@ def test_every_catalogued_loop_round_trips_through_toml(any_loop):
 @pytest.mark.parametrize("edit, message", [
     (lambda d: d["controller"].update(c_1=3.0), "controller: unknown key 'c_1' (did you mean 'c1'?)"),
     (lambda d: d["controller"].update(c1=-1.0), "controller.c1: must be > 0, got -1.0"),
-    (lambda d: d["observer"].update(type="kalman"), "observer.type: must be one of state-gain, set-invariance, constant-gain, none, got 'kalman'"),
+    (lambda d: d["observer"].update(type="kalman"), "observer.type: must be one of state-gain, set-invariance, constant-gain, none, eso, got 'kalman'"),
     (lambda d: d["simulation"].update(dt=0.0), "simulation.dt: must be a finite number > 0, got 0.0"),
     (lambda d: d.pop("plant"), "config: missing table(s) plant"),
     (lambda d: d["initial"].update(x0=[0.1, 0.2]), "x0: the plant has n = 3 states, got 2 initial values"),

@@ -18,6 +18,7 @@ from fuzzydob import studies
 from fuzzydob.engine import codegen
 from fuzzydob.front.cli import main
 from fuzzydob.io import config
+from fuzzydob.layout import block_slices
 from fuzzydob.metrics import metrics
 
 from conftest import CATALOGUE
@@ -231,3 +232,96 @@ def test_the_shipped_study_builds_every_run_with_a_state_observer():
     eps = sorted({loop.state_observer.epsilon for loop, _ in built})
     assert eps == [0.00125, 0.0025, 0.005, 0.01, 0.02]
     assert all(loop.state_observer.saturation == (1.0956, 0.8973) and settings.dt == 1e-4 for loop, settings in built)
+
+
+# --- the extended state observer ------------------------------------------------------------
+
+
+def test_the_eso_converges_on_a_constant_disturbance_at_the_rate_omega_o_sets():
+    """x'' = u + 0.7: with b0 = g exact the total disturbance is the constant 0.7, and the error
+    (x - z_1..n, F - z_(n+1)) obeys e' = (A - beta C) e with every eigenvalue at -omega_o."""
+    n, w = 2, 8.0
+    eso = fuzzydob.ExtendedStateObserver(omega_o=w, n=n, states="measured")
+    loop = fuzzydob.ClosedLoop(
+        plant=fuzzydob.LinearPlant(a=(0.0, 0.0), b=1.0),
+        disturbance=fuzzydob.SinusoidalDisturbance(amplitude=0.7, omega=0.0, phase=math.pi / 2),
+        observer=eso, x0=(0.4, -0.2),
+        controller=fuzzydob.AdaptiveFuzzyController(c1=2.0, gamma=1.0, Gamma=1.0),
+        filtered_error=fuzzydob.FilteredError.from_q(2.0, n),
+    )
+    r = simulate(loop, t_final=3.0, dt=1e-3, record_dt=0.01)
+    assert r.ok
+    err = np.stack([r["x1"] - r["z1"], r["x2"] - r["z2"], r["d"] - r["F_hat"]], axis=1)
+    M = np.diag(np.ones(n), 1)
+    M[:, 0] -= eso.betas()
+    np.testing.assert_allclose(np.linalg.eigvals(M), -w, rtol=1e-4)
+    expected = np.array([scipy.linalg.expm(M * t) @ err[0] for t in r.t])
+    assert np.all(np.abs(err - expected) <= 1e-8 * np.abs(expected).max(axis=0))
+    assert abs(r["d_hat"][-1] - 0.7) < 1e-6  # D_hat is the estimate of the total disturbance
+
+
+def test_the_eso_turns_the_fuzzy_system_off_and_the_controller_sees_its_estimate():
+    loop = fuzzydob.paper_example(2, "eso")
+    assert loop.observer == fuzzydob.ExtendedStateObserver(omega_o=10.0, n=2)
+    r = simulate(loop, t_final=5.0, record_dt=0.01)
+    assert r.ok and np.all(r["w_norm"] == 0.0)
+    assert loop.state_names[-3:] == ("z1", "z2", "F_hat")
+    s = loop.initial_state() + 0.1
+    ds, sig = loop.evaluate(0.3, s)
+    x, _, W, z, _ = loop.split(s)
+    ctrl, fe = loop.controller, loop.filtered_error
+    yd = loop.reference.derivatives(0.3, 2)
+    e = z[:2] - yd[:2]  # the estimate, not x
+    u = ctrl.u(fe.e_f(e), 0.0, z[2], fe.Y_d(e, yd[2]), loop.plant.g(z[:2]))
+    assert sig["u"] == pytest.approx(u, rel=1e-14)
+    lo, hi = block_slices(loop.sizes)["W_hat"]
+    np.testing.assert_array_equal(ds[lo:hi], 0.0)  # no adaptation of W_hat
+
+
+def test_the_eso_in_files_and_on_the_command_line(tmp_path):
+    out = tmp_path / "eso"
+    assert main(["run", "--example", "1", "--observer", "eso", "--t-final", "3", "--out", str(out)]) == 0
+    written = (out / "config.toml").read_text()
+    assert 'type = "eso"' in written and "n = 3" in written
+    again, _ = config.load(out / "config.toml")
+    assert again.observer == fuzzydob.ExtendedStateObserver(omega_o=14.0, n=3)
+    data = config.read(out / "config.toml")
+    del data["observer"]["n"]  # filled in from the plant when left out
+    assert config.from_dict(data)[0].observer.n == 3
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    ({"omega_o": 0.0, "n": 2}, "observer.omega_o: must be > 0, got 0.0"),
+    ({"omega_o": 5.0, "n": 0}, "observer.n: must be an integer >= 1, got 0"),
+    ({"omega_o": 5.0, "n": 2, "states": "true"}, "observer.states: must be one of 'estimated', 'measured', got 'true'"),
+    ({"omega_o": 5.0, "n": 2, "z0": (0.0, 1.0)}, "observer.z0: need n + 1 = 3 finite values, got [0.0, 1.0]"),
+])
+def test_bad_eso_parameters_are_refused_naming_the_field(kwargs, message):
+    with pytest.raises(ValueError, match=re.escape(message)):
+        fuzzydob.ExtendedStateObserver(**kwargs)
+
+
+def test_a_loop_refuses_an_eso_that_does_not_fit():
+    loop = fuzzydob.paper_example(2, "eso")
+    with pytest.raises(ValueError, match=re.escape("observer.n: the plant has n = 2 states, got 3")):
+        dataclasses.replace(loop, observer=fuzzydob.ExtendedStateObserver(omega_o=5.0, n=3))
+    with pytest.raises(ValueError, match="state_observer: the eso observer estimates the state itself"):
+        _with(loop, epsilon=0.01)
+    measured = dataclasses.replace(loop, observer=fuzzydob.ExtendedStateObserver(omega_o=5.0, n=2, states="measured"))
+    assert _with(measured, epsilon=0.01).state_observer is not None  # the ESO for F, the high-gain one for x
+    with pytest.raises(ValueError, match=r"beyond the stable rk4 step .* 1/epsilon, or omega_o"):
+        simulate(dataclasses.replace(loop, observer=fuzzydob.ExtendedStateObserver(omega_o=3000.0, n=2)), t_final=0.01)
+
+
+@pytest.mark.parametrize("method", ["rk4", "euler"])
+def test_the_eso_compiled_trajectory_equals_a_plain_python_solver(method):
+    loop = CATALOGUE["ex1-eso"]
+    r = simulate(loop, t_final=0.3, dt=1e-3, record_dt=0.3, method=method)
+    np.testing.assert_allclose(r.final_state, _numpy_solve(loop, 0.3, 1e-3, method), rtol=1e-11, atol=1e-12)
+
+
+def test_the_theory_command_refuses_output_feedback(tmp_path, capsys):
+    argv = ["theory", "--example", "2", "--set", "simulation.dt=1e-4", "--set", "state_observer.epsilon=0.005", "--out", str(tmp_path / "t")]
+    assert main(argv) == 2
+    assert "state_observer: Theorems 1 and 2 are stated for state feedback" in capsys.readouterr().err
+    assert not (tmp_path / "t").exists()

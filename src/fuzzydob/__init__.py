@@ -19,7 +19,7 @@ from .io import config
 from .system.sensing.high_gain import HighGainObserver, saturation_levels
 from .system.sensing.sampled import Measurement
 from .metrics import metrics
-from .system.dob import OBSERVERS, ConstantGainObserver, NoObserver, SetInvarianceObserver, StateGainObserver
+from .system.dob import OBSERVERS, ConstantGainObserver, ExtendedStateObserver, NoObserver, SetInvarianceObserver, StateGainObserver
 from .paper import Airframe, example1_disturbance, example2_disturbance, paper_example, remark2_case1, remark2_case2
 from .system.plants import Example1Plant, LinearPlant
 from .system.references import SinusoidReference
@@ -55,6 +55,7 @@ __all__ = [
     "ConstantGainObserver",
     "DeadZoneDisturbance",
     "Example1Plant",
+    "ExtendedStateObserver",
     "ExpressionDisturbance",
     "ExpressionPlant",
     "ExpressionReference",

@@ -95,6 +95,12 @@ class ClosedLoop:
         self.reference.check(n)
         if self.measurement is not None:
             self.measurement.check(n)
+        if getattr(self.observer, "n", n) != n:
+            raise ValueError(f"observer.n: the plant has n = {n} states, got {self.observer.n}")
+        if self.state_observer is not None and self.observer.estimates_state:
+            raise ValueError(
+                f"state_observer: the {self.observer.kind} observer estimates the state itself "
+                "(observer.states = \"estimated\"); give one or the other")
         if self.state_observer is not None:
             self.state_observer.check(n)
             if self.observer.kdot is not None:
@@ -147,7 +153,8 @@ class ClosedLoop:
         W0 = np.zeros(self.sizes["W_hat"]) if self.W_hat0 is None else np.asarray(self.W_hat0)
         phi0 = self.disturbance.phi(np.asarray(self.x0)) if self.observer.kdot is not None else 0.0
         x_hat0 = np.zeros(0) if self.state_observer is None else self.state_observer.initial_state(self.n)
-        return np.concatenate([self.x0, self.disturbance.initial_state(), W0, self.observer.initial_state(phi0), x_hat0])
+        z0 = self.observer.initial_state(phi0, y0=self.x0[0]) if self.observer.reads_output else self.observer.initial_state(phi0)
+        return np.concatenate([self.x0, self.disturbance.initial_state(), W0, z0, x_hat0])
 
     # --- plain evaluation -----------------------------------------------------------------
     def evaluate(self, t: float, s, measured: tuple | None = None, g_min: float = 0.0) -> tuple[np.ndarray, dict[str, float]]:
@@ -157,8 +164,10 @@ class ClosedLoop:
         observer's equations and the plant (1) with the disturbance (2).  ``measured`` is
         ``(x_m, t_m, u_held)`` for a sampled-data controller: it then sees the measurement
         ``x_m`` taken at ``t_m`` and applies ``u_held`` (or computes ``u`` when it is ``None``).
-        With a state observer the controller's side uses its estimate instead, the observer reads
-        ``y = x_1`` (or the sample ``x_m[0]``) and ``u`` is never held.
+        With a state observer, or a disturbance observer that estimates the state (the ESO), the
+        controller's side uses that estimate instead, the observer reads ``y = x_1`` (or the sample
+        ``x_m[0]``) and ``u`` is never held; an observer that replaces the fuzzy system turns
+        (6) and (9) off.
         Raises :class:`SingularGain` when ``|g(x)| < g_min``, as the compiled loop stops there.
         """
         s = np.asarray(s, dtype=float)
@@ -166,15 +175,18 @@ class ClosedLoop:
         x, eta, W_hat, z, x_hat = self.split(s)
         dist, obs, ctrl, so = self.disturbance, self.observer, self.controller, self.state_observer
         xc, tc, u_held = (x, t, None) if measured is None else (np.asarray(measured[0], dtype=float), measured[1], measured[2])
+        xo, y = xc, xc[0]  # the measurement, which an observer of the output reads
         if so is not None:
-            y = xc[0]
             xc, tc, u_held = so.seen(x_hat), t, None
+        if obs.estimates_state:  # a disturbance observer that estimates the state too (the ESO)
+            xc, tc, u_held = obs.seen(z), t, None
         yd = self.reference.derivatives(tc, n)
         e = xc - yd[:n]
         e_f = self.filtered_error.e_f(e)
         Y_d = self.filtered_error.Y_d(e, yd[n])
-        phi_x = self.basis.evaluate(xc)
-        W_phi = float(W_hat @ phi_x)
+        fuzzy = not obs.replaces_fuzzy  # off where D_hat is a total-disturbance estimate
+        phi_x = self.basis.evaluate(xc) if fuzzy else None
+        W_phi = float(W_hat @ phi_x) if fuzzy else 0.0
         phi = dist.phi(xc)
         k_dot = obs.k_dot(z, dist.phi_dot(xc))
         D_hat = obs.d_hat(z, xc, e_f, phi)
@@ -190,8 +202,8 @@ class ClosedLoop:
             [
                 x_dot,
                 dist.eta_dot(x, t, eta),
-                ctrl.W_hat_dot(e_f, phi_x, W_hat),
-                obs.z_dot(z, xc, e_f, phi, k_dot, W_phi, g * u, Y_d),
+                ctrl.W_hat_dot(e_f, phi_x, W_hat) if fuzzy else np.zeros_like(W_hat),
+                obs.z_dot(z, xo if obs.reads_output else xc, e_f, phi, k_dot, W_phi, g * u, Y_d),
                 x_hat_dot,
             ]
         )

@@ -21,7 +21,7 @@ from .system.differentiators import LevantDifferentiator
 from .system.disturbances import DeadZoneDisturbance, JumpDisturbance, TrigTerm
 from .system.filtered_error import FilteredError
 from .system.fuzzy import FuzzyBasis
-from .system.dob import OBSERVERS, ConstantGainObserver, NoObserver, SetInvarianceObserver, StateGainObserver
+from .system.dob import OBSERVERS, ConstantGainObserver, ExtendedStateObserver, NoObserver, SetInvarianceObserver, StateGainObserver
 from .system.plants import Example1Plant, LinearPlant
 from .system.references import SinusoidReference
 
@@ -144,8 +144,21 @@ def experiment_file(number: int) -> Path:
     return Path(str(resources.files("fuzzydob").joinpath("experiments", f"example{number}.toml")))
 
 
+#: The extended state observer's bandwidth on each example (not in the paper, which does not
+#: compare it): ``omega_o = 4 c1``, within Gao's rule of thumb of 3 to 5 times the controller's
+#: bandwidth, here ``c1``, the rate of the filtered error (docs/output-feedback.md).
+ESO_BANDWIDTH = {1: 14.0, 2: 10.0}
+#: The plant's order in each example.
+ORDER = {1: 3, 2: 2}
+
+
 def observer_for(number: int, name: str, kdot: str = "exact", kdot_L: float = KDOT_L):
-    """Example ``number``'s observer ``name`` with the paper's gains."""
+    """Example ``number``'s observer ``name`` with the paper's gains (the ESO with
+    :data:`ESO_BANDWIDTH`)."""
+    if name == ExtendedStateObserver.kind:
+        if kdot != "exact":
+            raise ValueError(f"kdot: only the state-gain observer uses k_dot, not {name!r}")
+        return ExtendedStateObserver(omega_o=ESO_BANDWIDTH[number], n=ORDER[number])
     k0, c2 = OBSERVER_GAINS[number]
     return _observer(name, k0=k0, c2=c2, kdot=kdot, kdot_L=kdot_L)
 

@@ -87,8 +87,9 @@ def check_consistency(loop: ClosedLoop, settings: Settings) -> None:
     - the sample time of a sampled-data controller is a whole number of steps ``dt``;
     - the initial state lies within ``state_bound`` (a run would otherwise stop as diverged after
       its first step).
-    - a state observer's eigenvalues (near ``-1/eps``) lie inside the stability region of the
-      fixed step ``dt`` (:func:`observer_step_check`).
+    - the eigenvalues of a state observer (near ``-1/eps``) or of an extended state observer
+      (``-omega_o``) lie inside the stability region of the fixed step ``dt``
+      (:func:`observer_step_check`).
 
     Parameters
     ----------
@@ -99,8 +100,9 @@ def check_consistency(loop: ClosedLoop, settings: Settings) -> None:
     """
     if loop.measurement is not None:
         loop.measurement.steps_per_sample(settings.dt)
-    if loop.state_observer is not None:
-        observer_step_check(loop.state_observer.eigenvalues(loop.n), settings.dt, settings.method)
+    fast = [*(() if loop.state_observer is None else loop.state_observer.eigenvalues(loop.n)), *loop.observer.eigenvalues()]
+    if fast:
+        observer_step_check(fast, settings.dt, settings.method)
     try:
         s0 = loop.initial_state()  # evaluates phi(x0) for a differentiator that starts on it
     except (ArithmeticError, ValueError) as exc:
@@ -148,8 +150,8 @@ def observer_step_check(eigenvalues, dt: float, method: str) -> None:
     if dt > limit:
         raise ValueError(
             f"simulation.dt: dt = {dt:g} s is beyond the stable {method} step {limit:.3g} s for the state observer "
-            f"(its fastest eigenvalue has |lambda| = {fastest:.3g} 1/s, about 1/epsilon); "
-            f"use dt <= {OBSERVER_STEP_ACCURACY / fastest:.3g} s or a larger state_observer.epsilon")
+            f"(its fastest eigenvalue has |lambda| = {fastest:.3g} 1/s: 1/epsilon, or omega_o); "
+            f"use dt <= {OBSERVER_STEP_ACCURACY / fastest:.3g} s or a slower observer")
     if dt * fastest > OBSERVER_STEP_ACCURACY:
         warnings.warn(
             f"simulation.dt: dt |lambda| = {dt * fastest:.3g} for the state observer's fastest eigenvalue; "

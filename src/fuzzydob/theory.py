@@ -213,6 +213,13 @@ def _nan_to_none(v):
     return v
 
 
+def check_feedback(loop: ClosedLoop) -> None:
+    """``ValueError`` for an output-feedback loop: the theorems assume every state measured."""
+    if loop.state_observer is not None:
+        raise ValueError("state_observer: Theorems 1 and 2 are stated for state feedback (every state measured); "
+                         "check the design without the [state_observer] table")
+
+
 def check(loop: ClosedLoop, result, p: float | None = None, region=None, transient: float | None = None,
           n_points: int = 4000, seed: int = 0) -> dict:
     """Everything :mod:`fuzzydob.theory` computes for a design and one of its runs, with the
@@ -223,6 +230,7 @@ def check(loop: ClosedLoop, result, p: float | None = None, region=None, transie
     is taken (default: the start of the last third of the run)."""
     if p is not None and not (math.isfinite(p) and p > 0):
         raise ValueError(f"p: must be a finite number > 0, got {p}")
+    check_feedback(loop)
     d = design(loop)
     est = estimate(loop, result, region, n_points, seed)
     c1, gamma = d["c1"], d["gamma"]

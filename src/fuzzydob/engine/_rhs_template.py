@@ -21,8 +21,8 @@ from numba import njit
 
 def wk_size(n_basis_scratch):
     """Length of the workspace `evaluate` needs: y_d (true and seen), varphi, the estimate the
-    controller sees (output feedback only), the basis' scratch."""
-    return 2 * N_x + 2 + N_W_hat + N_x_hat + n_basis_scratch
+    controller sees (output feedback), the basis' scratch."""
+    return 3 * N_x + 2 + N_W_hat + n_basis_scratch
 
 
 @njit(cache=True, _nrt=False)
@@ -31,8 +31,9 @@ def evaluate(t, s, P, off, wk, ds, sig, full, xm, tc, sees, u_held, g_min):
 
     sees (fuzzydob.layout.SEES): the controller sees the true state at t, or the sample xm
     taken at tc, from which it computes u (new sample) or applies the held u_held.  With a state
-    observer (ESTIMATED) it sees the observer's estimate at t instead and computes u from it, while
-    the observer reads y = x_1 (or the held sample xm[0]).  Returns a status code: SINGULAR_GAIN
+    observer, or a disturbance observer that estimates the state (ESTIMATED), it sees that estimate
+    at t instead and computes u from it, while the observer reads y = x_1 (or the held sample
+    xm[0]).  Returns a status code: SINGULAR_GAIN
     when |g| < g_min, before dividing by it in (8).
     """
     # @@UNPACK@@
@@ -45,25 +46,30 @@ def evaluate(t, s, P, off, wk, ds, sig, full, xm, tc, sees, u_held, g_min):
     yd_true = wk[0 : n + 1]
     yd = wk[n + 1 : 2 * n + 2]
     ph = wk[2 * n + 2 : 2 * n + 2 + N_W_hat]
-    xs = wk[2 * n + 2 + N_W_hat : 2 * n + 2 + N_W_hat + N_x_hat]
-    scratch = wk[2 * n + 2 + N_W_hat + N_x_hat :]
+    xs = wk[2 * n + 2 + N_W_hat : 3 * n + 2 + N_W_hat]
+    scratch = wk[3 * n + 2 + N_W_hat :]
     if not MEASURED:  # a compile-time constant: the continuous loop carries no sampling branches
         sees = SEES_TRUE_STATE
     xc = x if sees == SEES_TRUE_STATE else xm  # what the controller sees
     tcc = t if sees == SEES_TRUE_STATE else tc
-    y = 0.0
-    if ESTIMATED:  # output feedback: the observer reads y, the controller sees its estimate
-        y = xc[0]
+    xo = xc  # the measurement, which an observer of the output reads
+    y = xc[0]
+    if STATE_OBSERVER:  # output feedback: the state observer reads y, the controller sees its estimate
         so_seen(x_hat, sp, xs)
+        xc = xs
+        tcc = t
+    if OBS_ESTIMATE:  # a disturbance observer that estimates the state too (the ESO)
+        obs_seen(z, op, xs)
         xc = xs
         tcc = t
 
     reference(tcc, rp, yd)
     e_f, Y_d = filtered_error(xc, yd, fp)
-    basis(xc, bp, ph, scratch)
     W_phi = 0.0
-    for j in range(N_W_hat):
-        W_phi += W[j] * ph[j]
+    if FUZZY:  # off where the observer's D_hat is a total-disturbance estimate
+        basis(xc, bp, ph, scratch)
+        for j in range(N_W_hat):
+            W_phi += W[j] * ph[j]
     phi = dist_phi(xc, dp)
     D_hat = obs_d_hat(z, xc, e_f, phi, op)
     g = plant_g(xc, pp)
@@ -79,10 +85,14 @@ def evaluate(t, s, P, off, wk, ds, sig, full, xm, tc, sees, u_held, g_min):
         ds[B_x[0] + i] = x[i + 1]
     ds[B_x[0] + n - 1] = plant_f(x, pp) + g_plant * u + d
     dist_eta_dot(x, t, eta, dp, ds[B_eta[0] : B_eta[1]])
-    adaptation(e_f, ph, W, cp, Gm, ds[B_W_hat[0] : B_W_hat[1]])
+    if FUZZY:
+        adaptation(e_f, ph, W, cp, Gm, ds[B_W_hat[0] : B_W_hat[1]])
+    else:
+        for j in range(N_W_hat):
+            ds[B_W_hat[0] + j] = 0.0
     k_dot = obs_k_dot(z, dist_phi_dot(xc, dp), op)
-    obs_z_dot(z, xc, e_f, phi, k_dot, W_phi, g * u, Y_d, op, ds[B_z[0] : B_z[1]])
-    if ESTIMATED:
+    obs_z_dot(z, xo if READS_OUTPUT else xc, e_f, phi, k_dot, W_phi, g * u, Y_d, op, ds[B_z[0] : B_z[1]])
+    if STATE_OBSERVER:
         so_dot(x_hat, y, g * u, W_phi + D_hat, sp, ds[B_x_hat[0] : B_x_hat[1]])
 
     if not full:  # the intermediate Runge-Kutta stages need no signals

@@ -53,6 +53,7 @@ ROLES = {
     "obs_z_dot": "observer",
     "obs_k_dot": "observer",
     "obs_update": "observer",
+    "obs_seen": "observer",
     "so_seen": "state_observer",
     "so_dot": "state_observer",
 }
@@ -64,6 +65,8 @@ def structure(loop) -> dict:
     kernels: dict = {}
     for slot in _SLOTS:
         component = getattr(loop, slot)
+        if slot == "observer":
+            kernels.update(component.default_kernels())
         kernels.update(no_state_observer_kernels() if component is None else component.kernels())
     missing = [r for r in ROLES if r not in kernels]
     if missing:
@@ -95,7 +98,10 @@ def _header(what: str, template: str, loop) -> str:
 def _constants(loop) -> str:
     return "\n".join([layout.constants(loop.sizes), f"MEASURED = {loop.measurement is not None}",
                       f"DISCRETE = {loop.observer.discrete}", f"STATE_GAIN = {loop.observer.uses_phi}",
-                      f"ESTIMATED = {loop.state_observer is not None}"])
+                      f"STATE_OBSERVER = {loop.state_observer is not None}",
+                      f"OBS_ESTIMATE = {loop.observer.estimates_state}", f"READS_OUTPUT = {loop.observer.reads_output}",
+                      f"FUZZY = {not loop.observer.replaces_fuzzy}",
+                      f"ESTIMATED = {loop.state_observer is not None or loop.observer.estimates_state}"])
 
 
 def _named(prefix: str, source: str) -> str:
@@ -106,7 +112,7 @@ def _named(prefix: str, source: str) -> str:
 
 def structure_key(loop) -> tuple:
     """What decides the compiled code of ``loop`` (loops with equal keys share it): hashable, per process."""
-    return (tuple(structure(loop).values()), tuple(loop.sizes.items()), loop.measurement is not None)
+    return (tuple(structure(loop).values()), _constants(loop))  # the constants hold the sizes and every compile-time flag
 
 
 _LOADED: dict[tuple, ModuleType] = {}  # per process: (structure, what) -> module

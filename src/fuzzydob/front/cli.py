@@ -45,7 +45,7 @@ def _positive_float(name: str):
 
 def build_parser() -> argparse.ArgumentParser:
     from ..system.fuzzy import RULE_BASES
-    from ..system.dob import OBSERVERS
+    from ..system.dob import ALL_OBSERVERS as OBSERVERS
     from ..paper import KDOT
 
     p = _Parser(prog="fuzzydob", description="Disturbance-observer-based adaptive fuzzy control (Lv, Baldi, Liu 2019).")
@@ -255,6 +255,7 @@ def _cmd_theory(args) -> int:
         else:
             data = example_data(args.example, args.observer)
         loop, settings = config.from_dict(config.apply_overrides(data, args.set))
+        theory.check_feedback(loop)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
     if args.invariance < 0:

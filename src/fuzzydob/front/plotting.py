@@ -27,6 +27,7 @@ OBSERVER_STYLE = {
     "set-invariance": ("tab:orange", "--", "set-invariance observer (Sec. IV)"),
     "constant-gain": ("tab:green", "-.", "constant-gain observer (baseline)"),
     "none": ("tab:red", ":", "no observer"),
+    "eso": ("tab:purple", (0, (5, 1, 1, 1)), "extended state observer (ADRC baseline)"),
 }
 
 #: The house style: ``rcParams`` in force while a figure function builds and :func:`save` writes.
@@ -216,10 +217,13 @@ def plot_control(ax, result: Result, labels: Labels = Labels()) -> None:
 
 def plot_observer(ax, result: Result) -> None:
     """Observer state, estimate ``D_hat`` and the true smooth part ``D`` (Figs. 3(c), 5(b))."""
-    obs_states = result.loop.observer.state_names
+    obs = result.loop.observer
+    obs_states = obs.state_names
     ax.plot(result.t, result["D"], color="k", lw=2.2, alpha=0.35, label="true $D$")
-    ax.plot(result.t, result["d_hat"], color="tab:blue", lw=1.2, label=r"$\hat D$")
-    if obs_states:
+    total = getattr(obs, "replaces_fuzzy", False)  # the ESO's D_hat estimates f + d as well
+    ax.plot(result.t, result["d_hat"], color="tab:blue", lw=1.2,
+            label=r"$\hat F$ (total: $f + d$)" if total else r"$\hat D$")
+    if obs_states and not total:
         name = obs_states[0]
         tex = r"$\hat\zeta$" if name == "zeta_hat" else f"${name}$"
         ax.plot(result.t, result[name], color="tab:orange", lw=1.0, ls="--", label=tex)
@@ -237,6 +241,9 @@ def plot_weight_norm(ax, result: Result) -> None:
     ax.plot(result.t, result["w_norm"], color="tab:brown", lw=1.2)
     ax.set_xlabel("time [s]")
     ax.set_ylabel(r"$\|\hat W\|$")
+    if getattr(result.loop.observer, "replaces_fuzzy", False):
+        ax.text(0.5, 0.6, f"fuzzy system off: the {result.loop.observer.kind} observer's estimate replaces it",
+                transform=ax.transAxes, ha="center", fontsize=8, color="0.4")
     _note_short(ax, result)
     _mark_stop(ax, result)
 
@@ -327,7 +334,13 @@ def figure_run(result: Result, title: str, labels: Labels = Labels()) -> Figure:
         plot_integral_state(axes[2, 1], result, labels)
         for ax in axes[:2].ravel():
             ax.set_xlabel("")
-        fig.suptitle(f"{short_title(title)}: {result.message}")
+        so = getattr(result.loop, "state_observer", None)
+        eps = getattr(so, "epsilon", None)
+        feedback = "" if so is None else f" (output feedback, {so.kind} observer" + ("" if eps is None else f", eps = {eps:g}") + ")"
+        fig.suptitle(f"{short_title(title)}{feedback}: {result.message}")
+        if so is not None:  # the estimate beside the output it is built from
+            axes[0, 0].plot(result.t, result["x1_hat"], color="tab:orange", lw=0.9, ls="--", label=r"estimate $\hat x_1$")
+            axes[0, 0].legend(loc="upper right")
         if _fails_to_track(result):  # under the title, as the title says where a stopped run stopped
             m = metrics(result)
             fig.text(0.5, 0.951, f"does not track: max $|e_1|$ = {m['max_abs_e1_last10s']:.3g} over the last {m['window']:g} s,"

@@ -37,7 +37,7 @@ from ..system.filtered_error import FilteredError
 from ..system.fuzzy import FuzzyBasis
 from ..system.sensing.high_gain import HighGainObserver
 from ..system.sensing.sampled import Measurement
-from ..system.dob import OBSERVERS
+from ..system.dob import ALL_OBSERVERS
 from ..system.plants import PLANTS
 from ..system.references import SinusoidReference
 from ..simulate import Settings, check_consistency
@@ -46,7 +46,7 @@ from ..simulate import Settings, check_consistency
 SLOTS: dict[str, dict[str, type]] = {
     "plant": {**PLANTS, ExpressionPlant.kind: ExpressionPlant, FunctionPlant.kind: FunctionPlant},
     "disturbance": {**DISTURBANCES, ExpressionDisturbance.kind: ExpressionDisturbance, FunctionDisturbance.kind: FunctionDisturbance},
-    "observer": OBSERVERS,
+    "observer": ALL_OBSERVERS,
     "controller": {AdaptiveFuzzyController.kind: AdaptiveFuzzyController},
     "filtered_error": {FilteredError.kind: FilteredError},
     "reference": {SinusoidReference.kind: SinusoidReference, ExpressionReference.kind: ExpressionReference},
@@ -276,6 +276,8 @@ def from_dict(data: dict[str, Any], memo: dict | None = None) -> tuple[ClosedLoo
         n = getattr(parts.get("plant"), "n", len(x0))
         if slot == "disturbance" and isinstance(table, dict) and table.get("type") == "expression" and "n" not in table:
             table = {**table, "n": n}
+        if slot == "observer" and isinstance(table, dict) and table.get("type") == "eso" and "n" not in table:
+            table = {**table, "n": n}  # the extended state observer's order follows the plant's
         if slot == "filtered_error" and isinstance(table, dict) and "q" in table:
             # the binomial form of (4), (d/dt + q)^(n-1) e_1: written back resolved, as lambdas
             if "lambdas" in table:

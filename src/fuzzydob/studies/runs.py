@@ -18,7 +18,7 @@ from .. import paper
 from ..io import config
 from ..metrics import metrics
 from ..simulate import run as simulate_run
-from ..system.dob import OBSERVERS
+from ..system.dob import ALL_OBSERVERS as OBSERVERS
 from .spec import Run, Study, StudyError
 
 _INDEX = re.compile(r"^(.*)\[(\d+)\]$")

@@ -7,7 +7,8 @@ term of (7); ``phi`` is the disturbance's bound ``phi(x)`` on ``|D'|`` (Assumpti
 
 Each method has a compiled twin, a numba kernel in the same file citing the same equation, that
 :meth:`AbstractDisturbanceObserver.kernels` returns by role: ``obs_gain``, ``obs_d_hat``,
-``obs_z_dot``, ``obs_k_dot``, ``obs_update``.  Their numbers travel in ``op =``
+``obs_z_dot``, ``obs_k_dot``, ``obs_update`` and, for one that estimates the state too,
+``obs_seen``.  Their numbers travel in ``op =``
 :meth:`~AbstractDisturbanceObserver.params`.
 """
 
@@ -45,6 +46,27 @@ class AbstractDisturbanceObserver(AbstractComponent):
     uses_phi: ClassVar[bool] = False
     #: The sliding-mode differentiator giving ``k_dot``, if any (Remark 5).
     kdot: ClassVar[None] = None
+    #: Whether its ``D_hat`` replaces the fuzzy system's estimate too (the fuzzy system is then
+    #: off: ``W_hat^T varphi = 0``, no adaptation), as a total-disturbance estimate does.
+    replaces_fuzzy: ClassVar[bool] = False
+    #: Whether ``z_dot`` reads the measured output (its ``x`` argument is then the measurement,
+    #: not the controller's view of the state).
+    reads_output: ClassVar[bool] = False
+
+    @property
+    def estimates_state(self) -> bool:
+        """Whether the controller uses the observer's own state estimate (:meth:`seen`, kernel
+        ``obs_seen(z, op, out)``) in place of the measured state."""
+        return False
+
+    def eigenvalues(self) -> np.ndarray:
+        """The eigenvalues of the observer's fast linear part, if it has one (for the step-size
+        check of :func:`fuzzydob.simulate.check_consistency`); none here."""
+        return np.zeros(0)
+
+    def seen(self, z) -> np.ndarray:
+        """The observer's state estimate (only where :attr:`estimates_state`)."""
+        raise NotImplementedError(f"the {self.kind} observer does not estimate the state")
 
     @property
     @abc.abstractmethod
@@ -85,6 +107,10 @@ class AbstractDisturbanceObserver(AbstractComponent):
         """The discrete update after a step of length ``h``: here none."""
         return np.asarray(z)
 
+    def default_kernels(self) -> dict:
+        """The kernels of the optional roles an observer need not give: ``obs_seen`` (none)."""
+        return {"obs_seen": _no_seen}
+
     def exact_kernels(self) -> dict:
         """``obs_k_dot`` and ``obs_update`` of an observer without a differentiator."""
         return {"obs_k_dot": _exact_k_dot, "obs_update": _no_update}
@@ -99,4 +125,10 @@ def _exact_k_dot(z, phi_dot, op):
 @njit(cache=True, inline="always")
 def _no_update(z, phi_k, phi_next, h, op):
     """No discrete update."""
+    pass
+
+
+@njit(cache=True, inline="always")
+def _no_seen(z, op, out):
+    """No state estimate (never called: the generated code prunes the call)."""
     pass
