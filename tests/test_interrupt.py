@@ -133,3 +133,27 @@ def test_a_ctrl_c_taken_by_another_thread_while_workers_start_is_held_too():
     assert done.returncode == 0, done.stderr
     assert done.stdout.split() == ["raised", "True", "[1,", "2]"]
     assert "Traceback" not in done.stderr and "KeyboardInterrupt" not in done.stderr, done.stderr
+
+
+def test_finalizers_that_fail_after_a_ctrl_c_print_nothing():
+    """A Ctrl-C during numba's compilation leaves half-built LLVM objects whose ``__del__`` fails
+    at exit ("Exception ignored in ...", a traceback on stderr: seen in CI); after an interrupt
+    the command drops that noise."""
+    code = (
+        "import sys\n"
+        "import fuzzydob.front.cli as cli\n"
+        "class HalfBuilt:\n"
+        "    def __del__(self):\n"
+        "        raise AttributeError('_ptr')\n"
+        "kept = []\n"
+        "import atexit\n"
+        "atexit.register(kept.clear)  # freed at exit, as the interpreter frees the compiler's objects\n"
+        "def interrupted(args):\n"
+        "    kept.append(HalfBuilt())\n"
+        "    raise KeyboardInterrupt\n"
+        "cli._cmd_run = interrupted\n"
+        "sys.exit(cli.main(['run', '--example', '1', '--out', 'unused']))\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 130
+    assert done.stderr.strip().splitlines() == ["fuzzydob: interrupted"], done.stderr

@@ -346,6 +346,10 @@ def _main(argv: list[str] | None) -> int:
         print(f"fuzzydob: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:
+        # a Ctrl-C during numba's compilation leaves half-built LLVM objects whose finalizers fail
+        # when the interpreter exits ("Exception ignored in ... __del__"): nothing is left to clean
+        # up by then (the output folder is already removed), so their noise is dropped
+        sys.unraisablehook = lambda unraisable: None
         print("fuzzydob: interrupted", file=sys.stderr)
         return 130
 
