@@ -3,7 +3,7 @@ figures of docs/output-feedback.md.
 
     python studies/output_feedback.py OUT
 
-writes ``OUT/output_feedback.json`` (every number the page quotes) and four figures,
+writes ``OUT/output_feedback.json`` (every number the page quotes) and three figures,
 ``OUT/output_feedback_*.png``, and prints a summary.  About a minute on two cores: each run is a
 compiled simulation at a step well below epsilon, run on threads (the solver releases the GIL).
 """

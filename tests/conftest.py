@@ -106,6 +106,15 @@ CATALOGUE["ex1-high-gain-sampled"] = ClosedLoop(**{
 })
 
 CATALOGUE["ex1-eso"] = fuzzydob.paper_example(1, "eso")
+CATALOGUE["ex1-eso-sampled"] = ClosedLoop(**{
+    **fuzzydob.paper_example(1, "eso").__dict__,
+    "measurement": fuzzydob.Measurement(sample_time=0.005, noise_std=0.002, seed=6),
+})
+CATALOGUE["ex2-eso-measured-states-with-high-gain-none-model"] = ClosedLoop(**{
+    **fuzzydob.paper_example(2, "eso").__dict__,
+    "observer": fuzzydob.ExtendedStateObserver(omega_o=9.0, n=2, states="measured"),
+    "state_observer": fuzzydob.HighGainObserver(epsilon=0.08, model="none", saturation=1.5),
+})
 CATALOGUE["ex2-eso-measured-states-sampled"] = ClosedLoop(**{
     **fuzzydob.paper_example(2, "eso").__dict__,
     "observer": fuzzydob.ExtendedStateObserver(omega_o=12.0, n=2, states="measured", z0=(0.4, 0.1, -0.3)),

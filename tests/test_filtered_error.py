@@ -54,3 +54,9 @@ def test_any_polynomial_with_roots_in_the_left_half_plane_is_accepted(neg_roots)
 def test_q_must_be_positive():
     with pytest.raises(ValueError, match="q"):
         FilteredError.from_q(0.0, 3)
+
+
+def test_roots_on_the_imaginary_axis_are_not_hurwitz():
+    # s^3 + s^2 + s + 1 = (s + 1)(s^2 + 1): np.roots puts +-i at a real part of about -1e-16
+    with pytest.raises(ValueError, match="Hurwitz"):
+        FilteredError((1.0, 1.0, 1.0))

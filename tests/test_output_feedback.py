@@ -87,7 +87,7 @@ def test_as_eps_falls_the_output_feedback_run_approaches_the_state_feedback_one(
     for eps in (0.01, 0.005, 0.0025):
         r = simulate(_with(loop, epsilon=eps, x_hat0=loop.x0), t_final=30.0, dt=1e-4, record_dt=0.01)
         gaps.append(abs(metrics(r)["rms_e1_last10s"] - rms_sf))
-    assert gaps[0] > gaps[1] > gaps[2]
+    assert gaps[0] > 1.8 * gaps[1] > 1.8**2 * gaps[2]  # at least first order: each halving of eps about halves the gap
     assert gaps[2] < 0.2 * rms_sf
 
 
@@ -106,10 +106,15 @@ def test_saturating_the_estimates_bounds_u_while_the_estimates_peak():
     np.testing.assert_allclose(held["x2_hat"][-1], held["x2"][-1], atol=0.05)
 
 
-def test_compiled_and_numpy_agree_on_samples_of_y():
+SAMPLED = ["ex1-high-gain-sampled", "ex1-eso-sampled", "ex2-eso-measured-states-sampled"]
+
+
+@pytest.mark.parametrize("name", SAMPLED)
+def test_compiled_and_numpy_agree_on_samples_of_y(name):
     """The random-state cross-check (test_compiled) covers the continuous path; here the observer
-    runs on a held, noisy sample while the controller sees the estimate."""
-    loop = CATALOGUE["ex1-high-gain-sampled"]
+    runs on a held, noisy sample while the controller sees the estimate (or, with the ESO's
+    measured state, the sample, with u held between samples)."""
+    loop = CATALOGUE[name]
     rng = np.random.default_rng(11)
     for _ in range(50):
         s = rng.normal(scale=1.5, size=loop.initial_state().size)
@@ -120,6 +125,8 @@ def test_compiled_and_numpy_agree_on_samples_of_y():
             assert status == 0
             np.testing.assert_allclose(ds_c, ds, rtol=1e-12, atol=1e-12)
             np.testing.assert_allclose(sig_c, [sig[k] for k in loop.signal_names], rtol=1e-12, atol=1e-12)
+    if name != "ex1-high-gain-sampled":
+        return
     # the observer reads the sample, the plant evolves with the true state: u is never held
     s = loop.initial_state()
     ds, sig = loop.evaluate(0.0, s, measured=(np.array([0.7, 0.0, 0.0]), 0.0, 123.0))
@@ -127,9 +134,10 @@ def test_compiled_and_numpy_agree_on_samples_of_y():
     assert ds[-3] == pytest.approx(s[-2] + loop.state_observer.gains(3)[0] * (0.7 - s[-3]))
 
 
+@pytest.mark.parametrize("name", ["ex2-high-gain-saturated-full-model", "ex2-eso-measured-states-with-high-gain-none-model"])
 @pytest.mark.parametrize("method", ["rk4", "euler"])
-def test_compiled_trajectory_equals_a_plain_python_solver(method):
-    loop = CATALOGUE["ex2-high-gain-saturated-full-model"]
+def test_compiled_trajectory_equals_a_plain_python_solver(method, name):
+    loop = CATALOGUE[name]
     r = simulate(loop, t_final=0.3, dt=1e-3, record_dt=0.3, method=method)
     np.testing.assert_allclose(r.final_state, _numpy_solve(loop, 0.3, 1e-3, method), rtol=1e-11, atol=1e-12)
 
@@ -154,6 +162,8 @@ def test_defaults_binomial_gains_and_eigenvalues():
     ({"epsilon": 0.0}, "state_observer.epsilon: must be > 0, got 0.0"),
     ({"epsilon": -1}, "state_observer.epsilon: must be > 0, got -1"),
     ({"epsilon": 0.1, "alphas": (1.0, -2.0)}, "state_observer.alphas: s^n + alpha_1 s^(n-1) + ... + alpha_n must be Hurwitz"),
+    ({"epsilon": 0.1, "alphas": (1.0, 1.0, 1.0)}, "state_observer.alphas: s^n + alpha_1 s^(n-1) + ... + alpha_n must be Hurwitz"),  # roots -1, +-i
+    ({"epsilon": True}, "state_observer.epsilon: must be > 0, got True"),
     ({"epsilon": 0.1, "saturation": (1.0, 0.0)}, "state_observer.saturation: the levels must be > 0"),
     ({"epsilon": 0.1, "model": "exact"}, "state_observer.model: must be one of 'none', 'gu', 'full', got 'exact'"),
 ])
@@ -267,6 +277,7 @@ def test_the_eso_turns_the_fuzzy_system_off_and_the_controller_sees_its_estimate
     assert r.ok and np.all(r["w_norm"] == 0.0)
     assert loop.state_names[-3:] == ("z1", "z2", "F_hat")
     s = loop.initial_state() + 0.1
+    s[block_slices(loop.sizes)["z"][0]] += 0.2  # z_1 apart from y = x_1
     ds, sig = loop.evaluate(0.3, s)
     x, _, W, z, _ = loop.split(s)
     ctrl, fe = loop.controller, loop.filtered_error
@@ -276,6 +287,12 @@ def test_the_eso_turns_the_fuzzy_system_off_and_the_controller_sees_its_estimate
     assert sig["u"] == pytest.approx(u, rel=1e-14)
     lo, hi = block_slices(loop.sizes)["W_hat"]
     np.testing.assert_array_equal(ds[lo:hi], 0.0)  # no adaptation of W_hat
+    # the observer reads y = x_1, not its own estimate z_1 that the controller sees
+    lo, _ = block_slices(loop.sizes)["z"]
+    beta = loop.observer.betas()
+    assert ds[lo] == pytest.approx(z[1] + beta[0] * (x[0] - z[0]), rel=1e-14)
+    assert ds[lo + 2] == pytest.approx(beta[2] * (x[0] - z[0]), rel=1e-14)
+    assert x[0] != z[0]
 
 
 def test_the_eso_in_files_and_on_the_command_line(tmp_path):

@@ -16,6 +16,17 @@ from typing import ClassVar
 import numpy as np
 
 
+def hurwitz_roots(coefficients) -> tuple[bool, np.ndarray]:
+    """``(is Hurwitz, roots)`` of the polynomial with ``coefficients``, highest power first.
+
+    Strictly in the left half-plane: a root on the imaginary axis (``s^3 + s^2 + s + 1`` is
+    ``(s + 1)(s^2 + 1)``) comes out of ``np.roots`` with a real part of about ``-1e-16``, so the
+    test allows for that rounding."""
+    roots = np.roots(coefficients)
+    scale = max(1.0, float(np.max(np.abs(roots)))) if roots.size else 1.0
+    return bool(roots.size == 0 or np.max(roots.real) < -1e-9 * scale), roots
+
+
 class AbstractComponent(abc.ABC):
     """What every component of a loop has: a ``kind`` (its ``type`` in files), kernels, numbers."""
 

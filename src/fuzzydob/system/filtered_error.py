@@ -15,6 +15,8 @@ from typing import ClassVar
 import numpy as np
 from numba import njit
 
+from .base import hurwitz_roots
+
 
 @dataclass(frozen=True)
 class FilteredError:
@@ -34,8 +36,8 @@ class FilteredError:
             raise ValueError(f"filtered_error.lambdas: must be finite, got {lam}")
         if lam:
             # np.roots wants the highest power first: s^(n-1) + lambda_(n-1) s^(n-2) + ... + lambda_1
-            roots = np.roots([1.0, *lam[::-1]])
-            if not np.all(roots.real < 0):
+            hurwitz, roots = hurwitz_roots([1.0, *lam[::-1]])
+            if not hurwitz:
                 raise ValueError(
                     f"filtered_error.lambdas: the polynomial with coefficients {lam} (lambda_1 first) "
                     f"must be Hurwitz, but has roots {np.round(roots, 6).tolist()}"

@@ -66,6 +66,8 @@ class ExtendedStateObserver(AbstractDisturbanceObserver):
     reads_output: ClassVar[bool] = True
 
     def __post_init__(self):
+        if isinstance(self.omega_o, bool):
+            raise ValueError(f"observer.omega_o: must be > 0, got {self.omega_o!r}")
         positive("omega_o", self.omega_o)
         object.__setattr__(self, "omega_o", float(self.omega_o))
         if not (isinstance(self.n, int) and not isinstance(self.n, bool) and self.n >= 1):
@@ -101,7 +103,8 @@ class ExtendedStateObserver(AbstractDisturbanceObserver):
 
     def initial_state(self, phi0: float = 0.0, y0: float = 0.0) -> np.ndarray:
         """``z0``, or ``(y(0), 0, ..., 0)``: the output is known at the start, the rest is not
-        (starting ``z_1`` at ``y(0)`` avoids most of the peaking, as is usual in ADRC)."""
+        (starting ``z_1`` at ``y(0)`` avoids most of the peaking, as is usual in ADRC).  ``y0`` is
+        the exact ``x_1(0)``, also when a ``[measurement]`` adds noise to later samples."""
         return np.array([y0, *np.zeros(self.n)]) if self.z0 is None else np.array(self.z0)
 
     def gain(self, phi: float) -> float:

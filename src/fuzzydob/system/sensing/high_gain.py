@@ -40,6 +40,7 @@ from typing import ClassVar
 import numpy as np
 from numba import njit
 
+from ..base import hurwitz_roots
 from .base import AbstractStateObserver
 
 #: The nominal models ``f0`` of the observer's last equation, as weights of ``(g u, W_hat^T varphi + D_hat)``.
@@ -86,13 +87,13 @@ class HighGainObserver(AbstractStateObserver):
     kind: ClassVar[str] = "high-gain"
 
     def __post_init__(self):
-        if not (isinstance(self.epsilon, (int, float)) and math.isfinite(self.epsilon) and self.epsilon > 0):
+        if isinstance(self.epsilon, bool) or not (isinstance(self.epsilon, (int, float)) and math.isfinite(self.epsilon) and self.epsilon > 0):
             raise ValueError(f"state_observer.epsilon: must be > 0, got {self.epsilon!r}")
         object.__setattr__(self, "epsilon", float(self.epsilon))
         if self.alphas is not None:
             alphas = _numbers("alphas", self.alphas)
-            roots = np.roots([1.0, *alphas])
-            if not (len(alphas) >= 1 and np.all(roots.real < 0)):
+            hurwitz, roots = hurwitz_roots([1.0, *alphas])
+            if not (len(alphas) >= 1 and hurwitz):
                 raise ValueError(
                     f"state_observer.alphas: s^n + alpha_1 s^(n-1) + ... + alpha_n must be Hurwitz, "
                     f"but with {list(alphas)} it has roots {np.round(roots, 6).tolist()}")
