@@ -82,6 +82,15 @@ def test_ctrl_c_during_run_leaves_nothing(tmp_path):
     _assert_interrupted(done, tmp_path)
 
 
+def _quiet_script(code: str) -> list[str]:
+    """Run ``code`` in its own process group; it must exit 0 with no traceback and no
+    ``KeyboardInterrupt`` on stderr.  Returns the words it printed."""
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, start_new_session=True)
+    assert done.returncode == 0, done.stderr
+    assert "Traceback" not in done.stderr and "KeyboardInterrupt" not in done.stderr, done.stderr
+    return done.stdout.split()
+
+
 def test_a_ctrl_c_while_workers_start_is_held_not_lost():
     """A Ctrl-C that reaches the group while the pool's workers start is raised in the parent once
     they have started (it was lost when the parent ignored SIGINT then), and no worker dies of it."""
@@ -100,10 +109,7 @@ def test_a_ctrl_c_while_workers_start_is_held_not_lost():
         "finally:\n"
         "    pool.terminate()\n"
     )
-    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, start_new_session=True)
-    assert done.returncode == 0, done.stderr
-    assert done.stdout.split() == ["raised", "[1,", "2]", "True"]  # the same workers, none replaced
-    assert "Traceback" not in done.stderr and "KeyboardInterrupt" not in done.stderr, done.stderr
+    assert _quiet_script(code) == ["raised", "[1,", "2]", "True"]  # the same workers, none replaced
 
 
 def test_a_ctrl_c_taken_by_another_thread_while_workers_start_is_held_too():
@@ -129,10 +135,7 @@ def test_a_ctrl_c_taken_by_another_thread_while_workers_start_is_held_too():
         "    if pool is not None:\n"
         "        pool.terminate()\n"
     )
-    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, start_new_session=True)
-    assert done.returncode == 0, done.stderr
-    assert done.stdout.split() == ["raised", "True", "[1,", "2]"]
-    assert "Traceback" not in done.stderr and "KeyboardInterrupt" not in done.stderr, done.stderr
+    assert _quiet_script(code) == ["raised", "True", "[1,", "2]"]
 
 
 def test_finalizers_that_fail_after_a_ctrl_c_print_nothing():
