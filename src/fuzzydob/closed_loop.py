@@ -2,7 +2,8 @@
 
 The closed-loop state is one vector ``s = [x (n) | eta (n_eta) | W_hat (N) | z (n_z) | x_hat]``:
 plant states, the disturbance's internal states (its integrals), the fuzzy weights, the
-observer's states and, for output feedback, a state observer's estimate (``n`` states, else none).  :meth:`ClosedLoop.evaluate` is the plain numpy evaluation of its right-hand side, built
+observer's states and, for output feedback, a state observer's estimate (``n`` states, else
+none).  :meth:`ClosedLoop.evaluate` is the plain numpy evaluation of its right-hand side, built
 from each component's own methods; the compiled kernel (``fuzzydob.engine``) must agree with it.
 """
 
