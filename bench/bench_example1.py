@@ -19,7 +19,6 @@ Run:  python bench/bench_example1.py [--t-final 30] [--repeat 30] [--skip-cli] [
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import json
 import os
 import platform
@@ -39,15 +38,7 @@ from scipy.integrate import solve_ivp
 import fuzzydob
 
 
-def _beside(name: str):
-    """A module from a file beside this one (the hand-fused loop), without touching sys.path."""
-    spec = importlib.util.spec_from_file_location(name, Path(__file__).resolve().with_name(f"{name}.py"))
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-handfused = _beside("handfused")
+import handfused  # noqa: E402  (beside this script: running it puts its folder first on sys.path)
 
 TOL = 1e-6
 

@@ -41,7 +41,6 @@ from __future__ import annotations
 import argparse
 import contextlib
 import cProfile
-import importlib.util
 import io
 import json
 import math
@@ -74,15 +73,7 @@ execute, runs, spec = studies_pkg.execute, studies_pkg.runs, studies_pkg.spec
 load, study = studies_pkg.load, studies_pkg.study
 
 
-def _beside(name: str):
-    """A module from a file beside this one (the hand-fused loop), without touching sys.path."""
-    mspec = importlib.util.spec_from_file_location(name, Path(__file__).resolve().with_name(f"{name}.py"))
-    module = importlib.util.module_from_spec(mspec)
-    mspec.loader.exec_module(module)
-    return module
-
-
-handfused = _beside("handfused")
+import handfused  # noqa: E402  (beside this script: running it puts its folder first on sys.path)
 _hand_simulate = handfused.simulate
 
 TARGETS = {"serial": 1.8, "control": 150.0, "prange": 1.3, "dask": 1.15, "memory_mib": 2048.0}
