@@ -41,8 +41,9 @@ PARAMS = (
 
 #: How a run ended, as the compiled code reports it.  A gain that changed sign between two
 #: evaluations (it vanished in between) is reported as the status ``singular-gain`` with its
-#: own message.
-STATUS = {"ok": 0, "diverged": 1, "singular-gain": 2, "gain-sign-change": 3}
+#: own message.  The adaptive solver adds ``step-too-small`` (its step fell below 1e-14 max(1, |t|))
+#: and ``chattering`` (a guard switching back and forth where the run does not slide).
+STATUS = {"ok": 0, "diverged": 1, "singular-gain": 2, "gain-sign-change": 3, "step-too-small": 4, "chattering": 5}
 
 #: What the controller sees during an evaluation: the true state at ``t``, a new sample (from
 #: which it computes ``u``), or the last sample with the ``u`` held since (sampled-data control).

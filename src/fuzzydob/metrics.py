@@ -46,6 +46,7 @@ def metrics(result: Result, window: float = 10.0) -> dict[str, float | int | str
                    control_energy=nan, switch_events=result.switch_events, final_D_error=nan)
         if getattr(result.loop, "state_observer", None) is not None:
             out.update(max_abs_x_hat_error=nan, max_abs_x_hat_error_last10s=nan)
+        out.update(result.stats or {})
         out["tracking"] = False
         return out
     last = t >= t[-1] - window - 1e-12
@@ -62,5 +63,6 @@ def metrics(result: Result, window: float = 10.0) -> dict[str, float | int | str
     if getattr(result.loop, "state_observer", None) is not None:  # output feedback: how far the estimate is from the state
         err = np.max([np.abs(result[f"x{i + 1}_hat"] - result[f"x{i + 1}"]) for i in range(result.loop.n)], axis=0)
         out.update(max_abs_x_hat_error=float(np.max(err)), max_abs_x_hat_error_last10s=float(np.max(err[last])))
+    out.update(result.stats or {})  # the adaptive solver's work: n_rhs, n_steps, n_rejected, n_events
     out["tracking"] = tracks(result.ok, out["max_abs_e1_last10s"], float(np.max(np.abs(result["y_d"]))))
     return out

@@ -21,6 +21,8 @@ class Status(enum.Enum):
     OK = "ok"
     DIVERGED = "diverged"
     SINGULAR_GAIN = "singular-gain"
+    STEP_TOO_SMALL = "step-too-small"
+    CHATTERING = "chattering"
 
 
 #: Columns of ``trajectory.csv`` beyond ``t``, the states ``x1..xn`` and the errors ``e1..en``.
@@ -35,6 +37,9 @@ class Result:
     ``y`` is an alias of ``x1``.  A run that stopped early keeps what it recorded, and
     :attr:`status`, :attr:`message` and :attr:`t_end` say where and why.
     :meth:`to_csv` writes the run, :meth:`to_pandas` tabulates it and :meth:`plot` draws it.
+    A run of the adaptive method ``dopri5`` also has :attr:`stats` (``n_rhs``, ``n_steps``,
+    ``n_rejected``, ``n_events``) and :attr:`events` (its located events, as columns; written by
+    :meth:`events_to_csv`); for the fixed-step methods both are ``None``.
     """
 
     t: np.ndarray
@@ -47,6 +52,8 @@ class Result:
     final_state: np.ndarray
     loop: Any
     settings: Any
+    stats: dict | None = None
+    events: dict | None = None
 
     def __getitem__(self, name: str) -> np.ndarray:
         if name == "y":
@@ -74,6 +81,19 @@ class Result:
         estimate = [f"x{i + 1}_hat" for i in range(self.loop.sizes["x_hat"])]  # output feedback only
         extra = [*self.loop.disturbance.state_names, *self.loop.observer.state_names, *estimate]
         return [*lead, *CSV_SIGNALS[:2], *errors, *CSV_SIGNALS[2:], *extra]
+
+    def events_to_csv(self, path: str | Path) -> None:
+        """Write ``events.csv``: one row per located event of the adaptive solver (``t``, ``guard``,
+        ``regime_before``, ``regime_after``, ``kind``: crossing, sliding-entry, sliding-exit or
+        at-step-start)."""
+        if self.events is None:
+            raise ValueError("events: only a run of the adaptive method dopri5 locates events")
+        cols = ("t", "guard", "regime_before", "regime_after", "kind")
+        with open(path, "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(cols)
+            for row in zip(*(self.events[c] for c in cols)):
+                w.writerow([repr(float(row[0])), *row[1:]])
 
     def to_csv(self, path: str | Path) -> None:
         """Write ``trajectory.csv``: a header row, then one row per record time."""

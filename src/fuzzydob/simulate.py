@@ -10,11 +10,14 @@ from typing import ClassVar
 import numpy as np
 
 from . import layout
-from .engine.solvers import fixed
+from .engine.solvers import adaptive, fixed
 from .closed_loop import ClosedLoop
 from .result import Result, Status
 
-METHODS = tuple(fixed.METHODS)
+METHODS = (*fixed.METHODS, *adaptive.METHODS)
+
+#: The settings only the adaptive method reads.
+ADAPTIVE_ONLY = ("rtol", "atol", "max_step", "events", "sliding")
 
 
 @dataclass(frozen=True)
@@ -30,7 +33,23 @@ class Settings:
     record_dt
         Interval between recorded rows, a whole number of steps.
     method
-        ``"rk4"`` (classical fourth-order Runge-Kutta) or ``"euler"`` (explicit Euler).
+        ``"rk4"`` (classical fourth-order Runge-Kutta), ``"euler"`` (explicit Euler), or
+        ``"dopri5"``: the adaptive Dormand-Prince 5(4) pair with event location
+        (:mod:`fuzzydob.engine.solvers.adaptive`).  With ``dopri5``, ``dt`` is not a step: it is the
+        period of the sliding-mode differentiator's updates and the unit of a sampled-data
+        controller's sample time, and ``t_final`` and ``record_dt`` stay whole multiples of it.
+    rtol, atol
+        ``dopri5``'s relative and absolute tolerances (default 1e-6 and 1e-9): a step is accepted
+        when the root mean square of its error estimate over ``atol + rtol |s_i|`` is at most 1.
+    max_step
+        ``dopri5``'s largest step (default: none).
+    events
+        ``dopri5`` holds the disturbance's regimes and kinks over each step and locates their
+        switches (default ``True``); ``False`` integrates across them, as the fixed steps do.
+    sliding
+        What ``dopri5`` does where both sides of a switch push into it: ``"filippov"`` (default)
+        continues on the surface with Filippov's convex combination; ``"stop"`` ends the run there
+        with the status ``chattering``.
     state_bound
         A run whose state leaves ``|s_i| <= state_bound`` stops as diverged.
     g_min
@@ -43,6 +62,11 @@ class Settings:
     method: str = "rk4"
     state_bound: float = 1e8
     g_min: float = 1e-9
+    rtol: float | None = None
+    atol: float | None = None
+    max_step: float | None = None
+    events: bool | None = None
+    sliding: str | None = None
 
     kind: ClassVar[str] = "settings"
 
@@ -56,6 +80,21 @@ class Settings:
             raise ValueError(f"simulation.g_min: must be >= 0, got {self.g_min!r}")
         if self.method not in METHODS:
             raise ValueError(f"simulation.method: must be one of {', '.join(METHODS)}, got {self.method!r}")
+        if self.method in fixed.METHODS:
+            given = [name for name in ADAPTIVE_ONLY if getattr(self, name) is not None]
+            if given:
+                raise ValueError(f"simulation.{given[0]}: only the adaptive method dopri5 uses it, "
+                                 f"and method = {self.method!r}")
+        for name in ("rtol", "max_step"):
+            v = getattr(self, name)
+            if v is not None and not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"simulation.{name}: must be a finite number > 0, got {v!r}")
+        if self.rtol is not None and self.rtol < 1e-14:
+            raise ValueError(f"simulation.rtol: must be at least 1e-14 (about 100 times the rounding of a double), got {self.rtol!r}")
+        if self.atol is not None and not (isinstance(self.atol, (int, float)) and math.isfinite(self.atol) and self.atol >= 0):
+            raise ValueError(f"simulation.atol: must be a finite number >= 0, got {self.atol!r}")
+        if self.sliding not in (None, "filippov", "stop"):
+            raise ValueError(f"simulation.sliding: must be 'filippov' or 'stop', got {self.sliding!r}")
         if self.dt >= self.t_final:
             raise ValueError(f"simulation.dt: must be below t_final = {self.t_final}, got {self.dt}")
         self._whole("t_final", self.t_final)
@@ -101,7 +140,7 @@ def check_consistency(loop: ClosedLoop, settings: Settings) -> None:
     if loop.measurement is not None:
         loop.measurement.steps_per_sample(settings.dt)
     fast = [*(() if loop.state_observer is None else loop.state_observer.eigenvalues(loop.n)), *loop.observer.eigenvalues()]
-    if fast:
+    if fast and settings.method in fixed.METHODS:  # the adaptive step follows them by itself
         observer_step_check(fast, settings.dt, settings.method)
     try:
         s0 = loop.initial_state()  # evaluates phi(x0) for a differentiator that starts on it
@@ -160,10 +199,12 @@ def observer_step_check(eigenvalues, dt: float, method: str) -> None:
 
 
 def simulate(loop: ClosedLoop, t_final: float = 30.0, dt: float = 1e-3, **settings) -> Result:
-    """Simulate ``loop`` from ``t = 0`` to ``t_final`` with a fixed step ``dt``.
+    """Simulate ``loop`` from ``t = 0`` to ``t_final`` with a fixed step ``dt``, or adaptively.
 
     The closed loop of (1), (2), (4), (8), (9) and the observer is integrated by compiled code
     (see :class:`Settings` for ``record_dt``, ``method``, ``state_bound`` and ``g_min``).
+    ``method="dopri5"`` (with ``rtol``, ``atol``, ``max_step``, ``events``, ``sliding``) is the
+    adaptive Dormand-Prince solver that locates the disturbance's switches (docs/integration.md).
 
     Examples
     --------
@@ -180,7 +221,7 @@ def simulate(loop: ClosedLoop, t_final: float = 30.0, dt: float = 1e-3, **settin
 def run(loop: ClosedLoop, cfg: Settings) -> Result:
     """:func:`simulate` with its settings already gathered."""
     check_consistency(loop, cfg)
-    raw = fixed.integrate(loop, cfg)
+    raw = (fixed if cfg.method in fixed.METHODS else adaptive).integrate(loop, cfg)
     rec = raw.rec
     reason = list(layout.STATUS)[raw.status]
     status = Status.SINGULAR_GAIN if reason == "gain-sign-change" else Status(reason)
@@ -195,9 +236,37 @@ def run(loop: ClosedLoop, cfg: Settings) -> Result:
             message = f"diverged at t = {t_end:.6g} s: the state left |s_i| <= {cfg.state_bound:g} or became non-finite; x = {x}"
         elif reason == "singular-gain":
             message = f"|g(x)| fell below g_min = {cfg.g_min:g} at t = {t_end:.6g} s, x = {x}"
-        else:
+        elif reason == "gain-sign-change":
             message = f"the control gain g(x) changed sign within the step from t = {t_end:.6g} s (it vanished in between), x = {x}"
+        elif reason == "step-too-small" and raw.counts["n_steps"] + raw.counts["n_rejected"] >= adaptive.MAX_STEPS:
+            message = (f"dopri5 made {adaptive.MAX_STEPS:,} steps by t = {t_end:.6g} s, its limit (a switch crossed back "
+                       f"and forth? simulation.events = true locates it), x = {x}")
+        elif reason == "step-too-small":
+            message = f"dopri5's step fell below 1e-14 max(1, |t|) at t = {t_end:.6g} s (rtol = {cfg.rtol}, atol = {cfg.atol}), x = {x}"
+        else:
+            message = _chatter_message(loop, cfg, raw, t_end, x)
+    events = None if raw.events is None else _events_table(loop, raw.events)
     return Result(
         t=rec[:, 0].copy(), data=rec, names=names, status=status, message=message, t_end=t_end,
-        switch_events=raw.switches, final_state=final, loop=loop, settings=cfg,
+        switch_events=raw.switches, final_state=final, loop=loop, settings=cfg, stats=raw.counts, events=events,
     )
+
+
+def _guard_name(loop, k: int) -> str:
+    return loop.disturbance.guard_names[k]
+
+
+def _events_table(loop, ev: np.ndarray) -> dict[str, np.ndarray]:
+    """The event log as columns: ``t``, ``guard`` (its name), ``regime_before``, ``regime_after``, ``kind``."""
+    return {"t": ev[:, 0].copy(), "guard": np.array([_guard_name(loop, int(k)) for k in ev[:, 1]], dtype=object),
+            "regime_before": ev[:, 2].astype(int), "regime_after": ev[:, 3].astype(int),
+            "kind": np.array([adaptive.EVENT_KINDS[int(k)] for k in ev[:, 4]], dtype=object)}
+
+
+def _chatter_message(loop, cfg, raw, t_end: float, x: str) -> str:
+    guard = _guard_name(loop, int(raw.events[-1, 1])) if raw.events is not None and len(raw.events) else "?"
+    if cfg.sliding == "stop" and raw.events is not None and len(raw.events) and int(raw.events[-1, 4]) == 1:
+        return (f"both sides of the switch of guard {guard!r} push into it at t = {t_end:.6g} s (a sliding surface) "
+                f"and simulation.sliding = 'stop'; x = {x}")
+    return (f"the guard {guard!r} switched back and forth ({adaptive.CHATTER_COUNT} events within "
+            f"{adaptive.CHATTER_DT:g} s of each other) at t = {t_end:.6g} s and the run could not slide there; x = {x}")

@@ -294,8 +294,14 @@ def _identically_zero(expr) -> bool:
 PREFIX = "v_"
 
 
+#: The name of the symbol that stands for the held sign of guard k in a held expression.
+_MODE = "@mode"
+
+
 class _Printer(PythonCodePrinter):
     def _print_Symbol(self, expr):
+        if expr.name.startswith(_MODE):  # the held sign of a guard: the kernel's argument mode[k]
+            return f"mode[{expr.name[len(_MODE):]}]"
         return PREFIX + expr.name
 
     def _print_DiracDelta(self, expr):  # derivative of sign(): zero almost everywhere
@@ -329,6 +335,66 @@ def _kernel_module(functions: tuple[str, ...]) -> types.ModuleType:
 
     source = "import math\n\nfrom numba import njit\n\n" + "\n\n".join(f'@njit(cache=True, inline="always")\n{f}' for f in functions) + "\n"
     return cache.write_and_import(f"fuzzydob_expr_{hashlib.sha256(source.encode()).hexdigest()[:16]}", source)
+
+
+class _Guards:
+    """The guards of a set of expressions: where they are not smooth.
+
+    A comparison ``a < b`` (or ``<=``) has the guard ``b - a``, ``a > b`` the guard ``a - b``;
+    ``abs(a)``, ``sign(a)`` and ``Heaviside(a)`` the guard ``a``; ``max(a, b)`` and ``min(a, b)``
+    the guard ``a - b``.  A guard and its negative are one guard (``x2 > 0`` and ``x2 < 0`` share
+    the surface ``x2 = 0``).  :meth:`held` rewrites an expression with each guard's sign a symbol
+    ``mode[k]``, so that on one side of every guard it is smooth."""
+
+    def __init__(self):
+        self.exprs: list[sp.Expr] = []
+
+    def index(self, g: sp.Expr) -> tuple[int, int]:
+        """(k, sign): ``g = sign * guard_k``, registering a new guard."""
+        for k, known in enumerate(self.exprs):
+            if sp.expand(g - known) == 0:
+                return k, 1
+            if sp.expand(g + known) == 0:
+                return k, -1
+        self.exprs.append(g)
+        return len(self.exprs) - 1, 1
+
+    def sign(self, g: sp.Expr) -> sp.Expr:
+        k, sgn = self.index(g)
+        return sgn * sp.Symbol(f"{_MODE}{k}", real=True)
+
+    def _held_atom(self, atom):
+        if isinstance(atom, sp.core.relational.Relational):
+            a, b = atom.lhs, atom.rhs
+            g = b - a if isinstance(atom, (sp.StrictLessThan, sp.LessThan)) else a - b
+            return sp.StrictGreaterThan(self.sign(g), 0)
+        if isinstance(atom, sp.Abs):
+            return self.sign(atom.args[0]) * atom.args[0]
+        if isinstance(atom, sp.sign):
+            return self.sign(atom.args[0])
+        if isinstance(atom, sp.Heaviside):
+            return (1 + self.sign(atom.args[0])) / 2
+        a, b = atom.args[0], atom.func(*atom.args[1:]) if len(atom.args) > 2 else atom.args[1]
+        s = self.sign(a - b)
+        first, second = (a, b) if isinstance(atom, sp.Max) else (b, a)
+        return (1 + s) / 2 * first + (1 - s) / 2 * second
+
+    def held(self, expr):
+        """``expr`` with every non-smooth place replaced by its held side (outermost first)."""
+        kinds = (sp.Abs, sp.sign, sp.Heaviside, sp.Max, sp.Min, sp.StrictLessThan, sp.LessThan,
+                 sp.StrictGreaterThan, sp.GreaterThan)
+        for _ in range(MAX_DEPTH + 1):
+            atoms = [a for a in sp.preorder_traversal(expr) if isinstance(a, kinds) and not _is_held(a)]
+            if not atoms:
+                return expr
+            expr = expr.xreplace({atoms[0]: self._held_atom(atoms[0])})
+        return expr
+
+
+def _is_held(atom) -> bool:
+    """Whether ``atom`` is already a held comparison ``mode[k] > 0``."""
+    return isinstance(atom, sp.core.relational.Relational) and any(
+        str(s).startswith(_MODE) for s in atom.free_symbols)
 
 
 def _x_symbols(n: int) -> dict[str, sp.Symbol]:
@@ -487,7 +553,11 @@ class ExpressionDisturbance(_Picklable, AbstractDisturbance):
         if last_free:
             phi_dot = sum((sp.diff(phi, xs[f"x{i + 1}"]) * xs[f"x{i + 2}"] for i in range(self.n - 1)), sp.Integer(0))
             phi_dot = phi_dot.replace(sp.DiracDelta, lambda *a: 0)
-        object.__setattr__(self, "_sym", {"rates": rates, "D": D, "phi": phi, "phi_dot": phi_dot, "conds": conds, "ds": ds})
+        gs = _Guards()
+        held = {"conds": [gs.held(c) for c in conds], "ds": [gs.held(d) for d in ds], "phi": gs.held(phi),
+                "phi_dot": gs.held(phi_dot)}
+        object.__setattr__(self, "_sym", {"rates": rates, "D": D, "phi": phi, "phi_dot": phi_dot, "conds": conds, "ds": ds,
+                                          "guards": tuple(gs.exprs), "held": held})
         object.__setattr__(self, "_last_free", bool(last_free))
         object.__setattr__(self, "_lam_args", [*xs.values(), t, *etas.values(), *ps.values()])
 
@@ -498,6 +568,9 @@ class ExpressionDisturbance(_Picklable, AbstractDisturbance):
         return {
             "rates": [lam(r) for r in sym["rates"]], "D": lam(sym["D"]), "phi": lam(sym["phi"]),
             "phi_dot": lam(sym["phi_dot"]), "conds": [lam(c) for c in sym["conds"]], "ds": [lam(d) for d in sym["ds"]],
+            "guards": [lam(g) for g in sym["guards"]],
+            "held_conds": [sp.lambdify([sp.Symbol(f"{_MODE}{k}", real=True) for k in range(len(sym["guards"]))], c, modules="math")
+                           for c in sym["held"]["conds"]],
         }
 
     # --- the disturbance protocol ---------------------------------------------------------
@@ -528,6 +601,22 @@ class ExpressionDisturbance(_Picklable, AbstractDisturbance):
     def thresholds(self) -> tuple[float, ...]:
         """None drawn: an expression's regimes are conditions, not levels of one state."""
         return ()
+
+    @property
+    def guard_names(self) -> tuple[str, ...]:
+        """The guards of the regimes' conditions and of the kinks of ``d``, ``phi`` and ``phi_dot``
+        (see :class:`_Guards`), as expressions."""
+        return tuple(str(g) for g in self._sym["guards"])
+
+    def guards(self, x, t, eta) -> np.ndarray:
+        a = self._args(x, t, eta)
+        return np.array([float(g(*a)) for g in self._num["guards"]])
+
+    def regime(self, mode) -> int:
+        for i, cond in enumerate(self._num["held_conds"]):
+            if cond(*(float(m) for m in mode[: len(self.guard_names)])):
+                return i
+        return len(self.regimes) - 1
 
     def d(self, x, t, eta) -> float:
         return float(self._num["ds"][self.branch(x, t, eta)](*self._args(x, t, eta)))
@@ -572,7 +661,22 @@ class ExpressionDisturbance(_Picklable, AbstractDisturbance):
             f"def dist_phi_dot(x, dp):\n{unpack_x}    return {code(sym['phi_dot'])}\n",
             f"def dist_branch(x, t, eta, dp):\n{unpack}{chooser}    return {len(sym['conds']) - 1}.0\n",
         ))
-        return {f"dist_{r}": getattr(module, f"dist_{r}") for r in ("eta_dot", "d", "D", "phi", "phi_dot", "branch")}
+        kernels = {f"dist_{r}": getattr(module, f"dist_{r}") for r in ("eta_dot", "d", "D", "phi", "phi_dot", "branch")}
+        if not sym["guards"]:
+            return kernels
+        held = sym["held"]
+        guards = "".join(f"    out[{k}] = {code(g)}\n" for k, g in enumerate(sym["guards"]))
+        regime = "".join(f"    if {code(c)}:\n        return {i}.0\n" for i, c in enumerate(held["conds"]))
+        d_held = "".join(f"    if {code(c)}:\n        return {code(d)}\n" for c, d in zip(held["conds"], held["ds"]))
+        module = _kernel_module((
+            f"def dist_guards(x, t, eta, dp, out):\n{unpack}{guards}",
+            f"def dist_regime(mode, dp):\n{regime}    return {len(held['conds']) - 1}.0\n",
+            f"def dist_d_held(mode, x, t, eta, dp):\n{unpack}{d_held}    return {code(held['ds'][-1])}\n",
+            f"def dist_phi_held(mode, x, dp):\n{unpack_x}    return {code(held['phi'])}\n",
+            f"def dist_phi_dot_held(mode, x, dp):\n{unpack_x}    return {code(held['phi_dot'])}\n",
+        ))
+        return {**kernels, **{f"dist_{r}": getattr(module, f"dist_{r}")
+                              for r in ("guards", "regime", "d_held", "phi_held", "phi_dot_held")}}
 
     def params(self) -> np.ndarray:
         return np.array(list(self.parameters.values()), dtype=float)

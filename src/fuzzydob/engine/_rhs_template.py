@@ -3,8 +3,9 @@
 # kernels (one per role, see codegen.ROLES) and the constants of fuzzydob.layout (block sizes and
 # bounds, signal indices, status codes), and imports it.  It holds only the assembly: every
 # equation is a kernel that lives beside its numpy twin in fuzzydob/system, citing the same
-# number.  Solvers (fuzzydob/engine/solvers) import `evaluate`, `branch_at`, `phi_sample` and
-# `discrete_update` from the generated module; they know nothing of the maths.
+# number.  Solvers (fuzzydob/engine/solvers) import `evaluate`, `branch_at`, `guards`,
+# `regime_of`, `phi_sample` and `discrete_update` from the generated module; they know nothing of
+# the maths.
 #
 # Every number (gains, initial conditions, horizon, step) is run-time data in the flat array P,
 # sliced at the offsets off (the order: fuzzydob.layout.PARAMS), so each structure compiles once and numba's on-disk cache serves
@@ -26,7 +27,7 @@ def wk_size(n_basis_scratch):
 
 
 @njit(cache=True, _nrt=False)
-def evaluate(t, s, P, off, wk, ds, sig, full, xm, tc, sees, u_held, g_min):
+def evaluate(t, s, P, off, wk, ds, sig, full, xm, tc, sees, u_held, g_min, mode, held):
     """State derivative into ds (and, when full, the signals into sig; u always) at (t, s).
 
     sees (fuzzydob.layout.SEES): the controller sees the true state at t, or the sample xm
@@ -35,6 +36,11 @@ def evaluate(t, s, P, off, wk, ds, sig, full, xm, tc, sees, u_held, g_min):
     at t instead and computes u from it, while the observer reads y = x_1 (or the held sample
     xm[0]).  Returns a status code: SINGULAR_GAIN
     when |g| < g_min, before dividing by it in (8).
+
+    held (the adaptive solver with events): the disturbance's regime and the sides of its kinks
+    are the signs `mode` of its guards, held over a step, not the comparisons at (t, s), so that
+    the right-hand side is smooth between located events.  The fixed-step solvers pass mode =
+    None, which compiles a variant without any of it.
     """
     # @@UNPACK@@
     n = N_x
@@ -70,7 +76,14 @@ def evaluate(t, s, P, off, wk, ds, sig, full, xm, tc, sees, u_held, g_min):
         basis(xc, bp, ph, scratch)
         for j in range(N_W_hat):
             W_phi += W[j] * ph[j]
-    phi = dist_phi(xc, dp)
+    # mode is None (the fixed-step solvers): numba prunes every held branch at compile time
+    kinks = N_GUARD > 0 and held and sees == SEES_TRUE_STATE and not ESTIMATED  # the guards watch the true state
+    if mode is None:
+        phi = dist_phi(xc, dp)
+    elif kinks:
+        phi = dist_phi_held(mode, xc, dp)
+    else:
+        phi = dist_phi(xc, dp)
     D_hat = obs_d_hat(z, xc, e_f, phi, op)
     g = plant_g(xc, pp)
     if not abs(g) >= g_min:
@@ -79,7 +92,12 @@ def evaluate(t, s, P, off, wk, ds, sig, full, xm, tc, sees, u_held, g_min):
     sig[SIG_u] = u  # always: a sampled-data controller holds it
     g_plant = g if sees == SEES_TRUE_STATE and not ESTIMATED else plant_g(x, pp)
     sig[SIG_g] = g_plant  # always: the solver stops where it changes sign
-    d = dist_d(x, t, eta, dp)
+    if mode is None:
+        d = dist_d(x, t, eta, dp)
+    elif N_GUARD > 0 and held:
+        d = dist_d_held(mode, x, t, eta, dp)
+    else:
+        d = dist_d(x, t, eta, dp)
     # plant (1), with the true state
     for i in range(n - 1):
         ds[B_x[0] + i] = x[i + 1]
@@ -90,7 +108,13 @@ def evaluate(t, s, P, off, wk, ds, sig, full, xm, tc, sees, u_held, g_min):
     else:
         for j in range(N_W_hat):
             ds[B_W_hat[0] + j] = 0.0
-    k_dot = obs_k_dot(z, dist_phi_dot(xc, dp), op)
+    if mode is None:
+        phi_dot = dist_phi_dot(xc, dp)
+    elif kinks:
+        phi_dot = dist_phi_dot_held(mode, xc, dp)
+    else:
+        phi_dot = dist_phi_dot(xc, dp)
+    k_dot = obs_k_dot(z, phi_dot, op)
     obs_z_dot(z, xo if READS_OUTPUT else xc, e_f, phi, k_dot, W_phi, g * u, Y_d, op, ds[B_z[0] : B_z[1]])
     if STATE_OBSERVER:
         so_dot(x_hat, y, g * u, W_phi + D_hat, sp, ds[B_x_hat[0] : B_x_hat[1]])
@@ -112,7 +136,12 @@ def evaluate(t, s, P, off, wk, ds, sig, full, xm, tc, sees, u_held, g_min):
     sig[SIG_d_hat] = D_hat
     sig[SIG_w_norm] = math.sqrt(w2)
     sig[SIG_k] = obs_gain(phi, op) if STATE_GAIN else math.nan  # no state-dependent gain: empty
-    sig[SIG_branch] = dist_branch(x, t, eta, dp)
+    if mode is None:
+        sig[SIG_branch] = dist_branch(x, t, eta, dp)
+    elif N_GUARD > 0 and held:
+        sig[SIG_branch] = dist_regime(mode, dp)
+    else:
+        sig[SIG_branch] = dist_branch(x, t, eta, dp)
     sig[SIG_k_dot] = k_dot if STATE_GAIN else math.nan
     for i in range(n):
         sig[N_SIG + i] = x[i] - yd_true[i]
@@ -124,6 +153,20 @@ def branch_at(t, s, P, off):
     """The disturbance's regime at (t, s), for counting switches between recorded rows."""
     # @@UNPACK@@
     return dist_branch(s[B_x[0] : B_x[1]], t, s[B_eta[0] : B_eta[1]], dp)
+
+
+@njit(cache=True, _nrt=False, inline="always")
+def guards(t, s, P, off, out):
+    """The disturbance's guard values at (t, s) into out (N_GUARD of them): its events."""
+    # @@UNPACK@@
+    dist_guards(s[B_x[0] : B_x[1]], t, s[B_eta[0] : B_eta[1]], dp, out)
+
+
+@njit(cache=True, _nrt=False, inline="always")
+def regime_of(mode, P, off):
+    """The regime that the guard signs `mode` select."""
+    # @@UNPACK@@
+    return dist_regime(mode, dp)
 
 
 @njit(cache=True, _nrt=False, inline="always")

@@ -43,6 +43,11 @@ ROLES = {
     "dist_phi": "disturbance",
     "dist_phi_dot": "disturbance",
     "dist_branch": "disturbance",
+    "dist_guards": "disturbance",
+    "dist_regime": "disturbance",
+    "dist_d_held": "disturbance",
+    "dist_phi_held": "disturbance",
+    "dist_phi_dot_held": "disturbance",
     "reference": "reference",
     "basis": "basis",
     "filtered_error": "filtered_error",
@@ -65,7 +70,7 @@ def structure(loop) -> dict:
     kernels: dict = {}
     for slot in _SLOTS:
         component = getattr(loop, slot)
-        if slot == "observer":
+        if slot in ("observer", "disturbance"):
             kernels.update(component.default_kernels())
         kernels.update(no_state_observer_kernels() if component is None else component.kernels())
     missing = [r for r in ROLES if r not in kernels]
@@ -97,7 +102,7 @@ def _header(what: str, template: str, loop) -> str:
 
 def _constants(loop) -> str:
     return "\n".join([layout.constants(loop.sizes), f"MEASURED = {loop.measurement is not None}",
-                      f"DISCRETE = {loop.observer.discrete}", f"STATE_GAIN = {loop.observer.uses_phi}",
+                      f"DISCRETE = {loop.observer.discrete}", f"N_GUARD = {loop.disturbance.n_guards}", f"STATE_GAIN = {loop.observer.uses_phi}",
                       f"STATE_OBSERVER = {loop.state_observer is not None}",
                       f"OBS_ESTIMATE = {loop.observer.estimates_state}", f"READS_OUTPUT = {loop.observer.reads_output}",
                       f"FUZZY = {not loop.observer.replaces_fuzzy}",
@@ -145,7 +150,8 @@ def load_solver(loop, family: str) -> ModuleType:
 
 def _load_solver(key, loop, family: str) -> ModuleType:
     template = f"_{family}_template.py"
-    line = f"from {load(loop).__name__} import branch_at, discrete_update, evaluate, phi_sample, wk_size\n\n{_constants(loop)}"
+    line = (f"from {load(loop).__name__} import branch_at, discrete_update, evaluate, guards, phi_sample, regime_of, wk_size"
+            f"\n\n{_constants(loop)}")
     source = _header(f"The {family} solver of a closed loop", f"solvers/{template}", loop) + _template(
         "solvers", template).replace("# @@RHS@@", line)
     _LOADED[key] = cache.write_and_import(_named(family, source), source)
@@ -171,10 +177,13 @@ def pack(loop) -> tuple[np.ndarray, np.ndarray]:
     return np.concatenate(parts), off
 
 
-def evaluate(loop, t: float, s, g_min: float = 0.0, measured: tuple | None = None) -> tuple[int, np.ndarray, np.ndarray]:
+def evaluate(loop, t: float, s, g_min: float = 0.0, measured: tuple | None = None,
+             mode=None) -> tuple[int, np.ndarray, np.ndarray]:
     """One compiled evaluation: ``(status, s', signals)``; the twin of ``ClosedLoop.evaluate``.
 
     ``measured = (x_m, t_m, u_held)`` as in :meth:`ClosedLoop.evaluate` (sampled-data loops only).
+    ``mode``: the signs of the disturbance's guards (``+1`` or ``-1`` each) to hold its regimes
+    and kinks at, as the adaptive solver does between events; ``None``: the live comparisons.
     """
     if measured is not None and loop.measurement is None:
         raise ValueError("measured: this loop has no measurement, so its compiled form sees the true state only")
@@ -189,5 +198,9 @@ def evaluate(loop, t: float, s, g_min: float = 0.0, measured: tuple | None = Non
     else:
         xm, tc, u_held = np.ascontiguousarray(measured[0], dtype=float), float(measured[1]), measured[2]
         sees, u_held = (layout.SEES["new-sample"], 0.0) if u_held is None else (layout.SEES["held-sample"], float(u_held))
-    status = module.evaluate(float(t), s, *pack(loop), wk, ds, sig, True, xm, tc, sees, u_held, float(g_min))
+    held = mode is not None and loop.disturbance.n_guards > 0
+    if held and len(mode) != loop.disturbance.n_guards:
+        raise ValueError(f"mode: the disturbance has {loop.disturbance.n_guards} guards, got {len(mode)} signs")
+    mode = np.ascontiguousarray(mode, dtype=float) if held else np.ones(max(1, loop.disturbance.n_guards))
+    status = module.evaluate(float(t), s, *pack(loop), wk, ds, sig, True, xm, tc, sees, u_held, float(g_min), mode, held)
     return int(status), ds, sig

@@ -29,14 +29,16 @@ class _Parser(argparse.ArgumentParser):
         raise UsageError(message)
 
 
-def _positive_float(name: str):
+def _positive_float(name: str, zero: bool = False):
+    bound = ">= 0" if zero else "> 0"
+
     def parse(text: str) -> float:
         try:
             value = float(text)
         except ValueError:
-            raise argparse.ArgumentTypeError(f"must be a number > 0, got {text!r}") from None
-        if not value > 0 or value == float("inf"):
-            raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text!r}")
+            raise argparse.ArgumentTypeError(f"must be a number {bound}, got {text!r}") from None
+        if not (value >= 0 if zero else value > 0) or value == float("inf"):
+            raise argparse.ArgumentTypeError(f"must be a finite number {bound}, got {text!r}")
         return value
 
     parse.__name__ = name
@@ -56,7 +58,11 @@ def build_parser() -> argparse.ArgumentParser:
         q.add_argument("--t-final", type=_positive_float("t_final"), default=None, metavar="S", help="horizon in seconds (default 30)")
         q.add_argument("--dt", type=_positive_float("dt"), default=None, metavar="S", help="integration step (default 0.001)")
         q.add_argument("--record-dt", type=_positive_float("record_dt"), default=None, metavar="S", help="record interval (default 0.01)")
-        q.add_argument("--method", choices=("rk4", "euler"), default=None, help="fixed-step integrator (default rk4)")
+        q.add_argument("--method", choices=("rk4", "euler", "dopri5"), default=None,
+                       help="integrator: fixed-step rk4 (default) or euler, or adaptive dopri5 with event location")
+        q.add_argument("--rtol", type=_positive_float("rtol"), default=None, metavar="R", help="dopri5's relative tolerance (default 1e-6)")
+        q.add_argument("--atol", type=_positive_float("atol", zero=True), default=None, metavar="A",
+                       help="dopri5's absolute tolerance (default 1e-9; 0: relative only)")
         q.add_argument("--basis", choices=RULE_BASES, default=None, help="fuzzy rule base (default diagonal)")
         q.add_argument("--out", required=True, metavar="DIR", help="output folder")
 
@@ -120,7 +126,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _simulation_flags(args) -> dict:
     """The simulation settings given on the command line (the others keep their defaults)."""
-    given = {"t_final": args.t_final, "dt": args.dt, "record_dt": args.record_dt, "method": args.method}
+    given = {"t_final": args.t_final, "dt": args.dt, "record_dt": args.record_dt, "method": args.method,
+             "rtol": args.rtol, "atol": args.atol}
     return {k: v for k, v in given.items() if v is not None}
 
 

@@ -84,14 +84,18 @@ def _json_value(v):
 def write_run(result: Result, out: str | Path, title: str, labels: Labels = Labels(), meta: dict | None = None) -> dict:
     """Write one run's files into ``out`` (created if needed); returns its metrics.
 
-    ``metrics.json`` holds the metrics (non-finite values as ``null``) and their ``units``.
+    ``metrics.json`` holds the metrics (non-finite values as ``null``) and their ``units``; a
+    ``dopri5`` run adds ``events.csv``, its located events.
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     result.to_csv(out / "trajectory.csv")
     m = metrics(result)
-    doc = {**{k: _json_value(v) for k, v in m.items()}, "units": units(labels, result.n)}
+    doc = {**{k: _json_value(v) for k, v in m.items()},
+           "units": {**units(labels, result.n), **{k: "count" for k in result.stats or {}}}}
     (out / "metrics.json").write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n")
+    if result.events is not None:  # the adaptive solver's located events
+        result.events_to_csv(out / "events.csv")
     config.dump(out / "config.toml", result.loop, result.settings, meta)
     plotting.save(plotting.figure_run(result, title, labels), out / "summary")
     return m

@@ -14,6 +14,7 @@ import abc
 from typing import ClassVar
 
 import numpy as np
+from numba import njit
 
 
 def hurwitz_roots(coefficients) -> tuple[bool, np.ndarray]:
@@ -114,6 +115,50 @@ class AbstractDisturbance(AbstractComponent):
 
     def check(self, n: int) -> None:
         """Raise ``ValueError`` naming the field if the disturbance does not fit an ``n``-state plant."""
+
+    # --- guards: where the disturbance is not smooth (the adaptive solver's events) -------------
+    #: Names of the guard functions, one per place where ``d``, ``phi`` or ``phi_dot`` is not
+    #: smooth.  A guard's sign selects a regime or a side of a kink; between two sign changes every
+    #: kernel is smooth.  None by default: the adaptive solver then integrates across them.
+    guard_names: ClassVar[tuple[str, ...]] = ()
+
+    @property
+    def n_guards(self) -> int:
+        return len(self.guard_names)
+
+    def guards(self, x, t, eta) -> np.ndarray:
+        """The guard values at ``(x, t, eta)`` (numpy twin of ``dist_guards``)."""
+        return np.zeros(0)
+
+    def regime(self, mode) -> int:
+        """The regime selected by the signs ``mode`` of the guards (twin of ``dist_regime``)."""
+        return 0
+
+    def default_kernels(self) -> dict:
+        """The kernels of the optional roles a disturbance without guards need not give."""
+        return {"dist_guards": _no_guards, "dist_regime": _no_regime, "dist_d_held": _no_held_d,
+                "dist_phi_held": _no_held_phi, "dist_phi_dot_held": _no_held_phi}
+
+
+@njit(cache=True, inline="always")
+def _no_guards(x, t, eta, dp, out):
+    """No guard (never called: the generated code prunes the calls when ``N_GUARD = 0``)."""
+    pass
+
+
+@njit(cache=True, inline="always")
+def _no_regime(mode, dp):
+    return 0.0
+
+
+@njit(cache=True, inline="always")
+def _no_held_d(mode, x, t, eta, dp):
+    return 0.0
+
+
+@njit(cache=True, inline="always")
+def _no_held_phi(mode, x, dp):
+    return 0.0
 
 
 class AbstractReference(AbstractComponent):

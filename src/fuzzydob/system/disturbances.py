@@ -111,10 +111,16 @@ class _IntegralDisturbance(AbstractDisturbance):
         return n == 1 and len(self.integrand) > 1
 
     def kernels(self) -> dict:
-        """The shared integral kernels, with this disturbance's own ``d`` and ``branch``."""
-        d, branch = self._regime_kernels
+        """The shared integral kernels, with this disturbance's own ``d``, ``branch`` and guards."""
+        d, branch, guards, regime, d_held = self._regime_kernels
         return {"dist_eta_dot": _integral_eta_dot, "dist_d": d, "dist_D": _integral_D, "dist_phi": _integral_phi,
-                "dist_phi_dot": _integral_phi_dot, "dist_branch": branch}
+                "dist_phi_dot": _integral_phi_dot, "dist_branch": branch, "dist_guards": guards,
+                "dist_regime": regime, "dist_d_held": d_held, "dist_phi_held": _integral_phi_held,
+                "dist_phi_dot_held": _integral_phi_dot_held}
+
+    def _kink(self, x) -> float:
+        """The last guard, ``m P(x_1)``: where ``phi = |m P(x_1)|`` has its kink."""
+        return self.m * self.P(x[0])
 
 
 @dataclass(frozen=True)
@@ -153,9 +159,18 @@ class JumpDisturbance(_IntegralDisturbance):
         term = self.below if eta[0] < self.threshold else self.above
         return self.m * eta[0] + term(t)
 
+    guard_names: ClassVar[tuple[str, ...]] = ("eta - threshold", "m P(x1)")
+
+    def guards(self, x, t, eta) -> np.ndarray:
+        """``eta - threshold`` (the jump of (44)) and ``m P(x_1)`` (the kink of ``phi``)."""
+        return np.array([eta[0] - self.threshold, self._kink(x)])
+
+    def regime(self, mode) -> int:
+        return 1 if mode[0] > 0 else 0
+
     @property
     def _regime_kernels(self):
-        return _jump_d, _jump_branch
+        return _jump_d, _jump_branch, _jump_guards, _jump_regime, _jump_d_held
 
     def params(self) -> np.ndarray:
         return _pack(self.m, [self.threshold, *self.below.params(), *self.above.params()], self.integrand)
@@ -206,9 +221,20 @@ class DeadZoneDisturbance(_IntegralDisturbance):
             return self.m * (eta[0] + self.a0) + self.lower(t)
         return 0.0
 
+    guard_names: ClassVar[tuple[str, ...]] = ("eta - b0", "-a0 - eta", "m P(x1)")
+
+    def guards(self, x, t, eta) -> np.ndarray:
+        """``eta - b0`` and ``-a0 - eta`` (the edges of the dead zone (46)) and ``m P(x_1)``."""
+        return np.array([eta[0] - self.b0, -self.a0 - eta[0], self._kink(x)])
+
+    def regime(self, mode) -> int:
+        if mode[0] > 0:
+            return 1
+        return -1 if mode[1] > 0 else 0
+
     @property
     def _regime_kernels(self):
-        return _dead_zone_d, _dead_zone_branch
+        return _dead_zone_d, _dead_zone_branch, _dead_zone_guards, _dead_zone_regime, _dead_zone_d_held
 
     def params(self) -> np.ndarray:
         return _pack(self.m, [self.a0, self.b0, *self.upper.params(), *self.lower.params()], self.integrand)
@@ -371,6 +397,71 @@ def _dead_zone_branch(x, t, eta, dp):
     if eta[0] >= dp[3]:
         return 1.0
     return -1.0 if eta[0] <= -dp[2] else 0.0
+
+
+# Guards and held regimes (the adaptive solver's events).  ``mode[k] > 0`` holds guard k
+# positive for a whole step, so that d, phi and phi_dot are smooth within it; the solver changes
+# mode only at a located crossing.  The last guard of an integral disturbance is ``m P(x_1)``, the
+# kink of ``phi = |m P(x_1)|``.
+
+
+@njit(cache=True, inline="always")
+def _integral_phi_held(mode, x, dp):
+    """``phi = |m P(x_1)|`` on the side ``mode[-1]`` of its kink: ``mode[-1] m P(x_1)``."""
+    return mode[mode.size - 1] * dp[0] * _poly(dp, int(dp[1]), x[0])
+
+
+@njit(cache=True, inline="always")
+def _integral_phi_dot_held(mode, x, dp):
+    """``d phi / dt`` on the side ``mode[-1]`` of the kink: ``mode[-1] m P'(x_1) x_2``."""
+    if x.size < 2:
+        return 0.0
+    return mode[mode.size - 1] * dp[0] * _poly_slope(dp, int(dp[1]), x[0]) * x[1]
+
+
+@njit(cache=True, inline="always")
+def _jump_guards(x, t, eta, dp, out):
+    """The guards of (44): ``eta - threshold`` and ``m P(x_1)``."""
+    out[0] = eta[0] - dp[2]
+    out[1] = dp[0] * _poly(dp, int(dp[1]), x[0])
+
+
+@njit(cache=True, inline="always")
+def _jump_regime(mode, dp):
+    return 1.0 if mode[0] > 0 else 0.0
+
+
+@njit(cache=True, inline="always")
+def _jump_d_held(mode, x, t, eta, dp):
+    """(44) in the regime ``mode[0]`` (above the threshold when positive)."""
+    if mode[0] > 0:
+        return dp[0] * eta[0] + _trig(t, dp, 8)
+    return dp[0] * eta[0] + _trig(t, dp, 3)
+
+
+@njit(cache=True, inline="always")
+def _dead_zone_guards(x, t, eta, dp, out):
+    """The guards of (46): ``eta - b0``, ``-a0 - eta`` and ``m P(x_1)``."""
+    out[0] = eta[0] - dp[3]
+    out[1] = -dp[2] - eta[0]
+    out[2] = dp[0] * _poly(dp, int(dp[1]), x[0])
+
+
+@njit(cache=True, inline="always")
+def _dead_zone_regime(mode, dp):
+    if mode[0] > 0:
+        return 1.0
+    return -1.0 if mode[1] > 0 else 0.0
+
+
+@njit(cache=True, inline="always")
+def _dead_zone_d_held(mode, x, t, eta, dp):
+    """(46) in the regime selected by ``mode``."""
+    if mode[0] > 0:
+        return dp[0] * (eta[0] - dp[3]) + _trig(t, dp, 4)
+    if mode[1] > 0:
+        return dp[0] * (eta[0] + dp[2]) + _trig(t, dp, 9)
+    return 0.0
 
 
 @njit(cache=True, inline="always")

@@ -1,0 +1,64 @@
+"""The adaptive solver: Dormand-Prince 5(4) with dense output, PI step-size control, and event
+location on the disturbance's guards (``_adaptive_template.py``).
+
+It records on the same uniform grid as the fixed-step solvers (rows ``k record_dt``, from the
+dense output), so runs compare across methods.  ``dt`` keeps one meaning here: the clock of what
+is discrete in time, the sliding-mode differentiator's update period and the unit of a sampled-data
+controller's sample time; steps end on those instants (time events).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .. import codegen
+from .common import RawRun, call, check_record
+
+METHODS = ("dopri5",)
+
+#: Default tolerances (``[simulation] rtol, atol``).
+RTOL, ATOL = 1e-6, 1e-9
+
+#: The most steps (accepted and rejected) a run makes before it stops as ``step-too-small``: a
+#: run that crosses a sliding surface back and forth without events would otherwise creep on.
+MAX_STEPS = 2_000_000
+
+#: The most events a run logs (it counts them all).
+EVENT_LOG = 100_000
+
+#: Chattering: this many events in a row, each within CHATTER_DT max(1, |t|) of the last (the
+#: template's constants of the same names).
+CHATTER_COUNT, CHATTER_DT = 50, 1e-9
+
+#: The kinds of a logged event, by code.
+EVENT_KINDS = ("crossing", "sliding-entry", "sliding-exit", "at-step-start")
+
+
+def integrate(loop, settings) -> RawRun:
+    """Integrate ``loop`` from ``t = 0`` to ``settings.t_final`` with ``dopri5``."""
+    check_record(loop, settings)
+    module = codegen.load_solver(loop, "adaptive")
+    s0 = loop.initial_state()
+    n_rows = settings.n_steps // settings.record_every + 1
+    rec = np.full((n_rows, 1 + s0.size + len(loop.signal_names)), np.nan)
+    s_fail = np.full_like(s0, np.nan)
+    work = np.zeros(module.work_shape(module.wk_size(loop.basis.scratch_size())))
+    if loop.measurement is None:
+        sample_every, noise = 0, np.zeros((1, loop.n))
+    else:
+        sample_every = loop.measurement.steps_per_sample(settings.dt)
+        noise = loop.measurement.noise(settings.n_steps // sample_every + 1, loop.n)
+    events = np.zeros((EVENT_LOG, 5))
+    counts = np.zeros(4, dtype=np.int64)
+    rtol = RTOL if settings.rtol is None else settings.rtol
+    atol = ATOL if settings.atol is None else settings.atol
+    h_max = math.inf if settings.max_step is None else settings.max_step
+    args = (s0, settings.n_steps, settings.record_every, rtol, atol, h_max, 0.0, settings.state_bound,
+            settings.g_min, *codegen.pack(loop), rec, s_fail, work, settings.dt, sample_every, noise,
+            settings.events is not False, settings.sliding != "stop", MAX_STEPS, events, counts)
+    status, n_rec, switches, t_fail, n_log = call(module, args)
+    stats = dict(zip(("n_rhs", "n_steps", "n_rejected", "n_events"), map(int, counts)))
+    return RawRun(rec=rec[:n_rec], status=int(status), switches=int(switches), t_fail=float(t_fail), s_fail=s_fail,
+                  counts=stats, events=events[: min(int(n_log), EVENT_LOG)].copy())

@@ -1,0 +1,81 @@
+"""What the solvers share: the record's size limit, the result they hand back, and the first
+call of a compiled solver (under the cache's lock, so that one process compiles and the others load)."""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .. import cache
+
+log = logging.getLogger("fuzzydob")
+
+#: The most a run may record (the record is allocated before the run): 4 GiB.
+RECORD_LIMIT = 4 * 2**30
+
+log = logging.getLogger("fuzzydob")
+
+
+def _size(n_bytes: float) -> str:
+    for unit in ("B", "KiB", "MiB", "GiB", "TiB", "PiB"):
+        if n_bytes < 1024 or unit == "PiB":
+            return f"{n_bytes:.3g} {unit}"
+        n_bytes /= 1024
+
+
+def check_record(loop, settings) -> None:
+    """Refuse a run whose record would not fit :data:`RECORD_LIMIT`, before allocating it."""
+    rows = settings.n_steps // settings.record_every + 1
+    columns = 1 + loop.initial_state().size + len(loop.signal_names)
+    n_bytes = 8.0 * rows * columns
+    if loop.measurement is not None:  # the noise of every sample is drawn beforehand
+        n_bytes += 8.0 * (settings.n_steps // loop.measurement.steps_per_sample(settings.dt) + 1) * loop.n
+    if n_bytes > RECORD_LIMIT:
+        raise ValueError(
+            f"simulation.record_dt: t_final = {settings.t_final:g} s at record_dt = {settings.record_dt:g} s would record "
+            f"{rows:,} rows of {columns} columns ({_size(n_bytes)}); the limit is {_size(RECORD_LIMIT)}: raise record_dt "
+            "or lower t_final"
+        )
+
+
+def _cached(dispatcher) -> bool:
+    """Whether numba's disk cache holds machine code for this function (then it loads, not compiles)."""
+    cache = getattr(dispatcher, "_cache", None)
+    index = getattr(getattr(cache, "_cache_file", None), "_index_path", None)
+    return index is not None and Path(index).exists()
+
+
+@dataclass(frozen=True)
+class RawRun:
+    """What a solver hands back: the filled record, how it ended and where; an adaptive solver
+    adds its counts (``n_rhs``, ``n_steps``, ``n_rejected``, ``n_events``) and its event log (rows
+    ``t, guard, regime before, regime after, kind``)."""
+
+    rec: np.ndarray
+    status: int
+    switches: int
+    t_fail: float
+    s_fail: np.ndarray
+    counts: dict | None = None
+    events: np.ndarray | None = None
+
+
+def call(module, args):
+    """``module.integrate(*args)``; its first call in this process compiles it (or loads it from
+    the cache) under the cache's lock, and says so when it compiles."""
+    if module.integrate.signatures:
+        return module.integrate(*args)
+    with cache.compile_lock(module.__name__):
+        compiling = not _cached(module.integrate)
+        if compiling:
+            log.info("compiling %s (the first run of this structure; later runs load it from %s) ...",
+                     module.__name__, cache.cache_dir())
+        started = time.perf_counter()
+        out = module.integrate(*args)
+        if compiling:
+            log.info("compiled %s in %.1f s", module.__name__, time.perf_counter() - started)
+    return out
