@@ -39,7 +39,7 @@ class Settings:
         period of the sliding-mode differentiator's updates and the unit of a sampled-data
         controller's sample time, and ``t_final`` and ``record_dt`` stay whole multiples of it.
     rtol, atol
-        ``dopri5``'s relative and absolute tolerances (default 1e-6 and 1e-9): a step is accepted
+        ``dopri5``'s relative and absolute tolerances (default 1e-6 and 1e-9, both > 0): a step is accepted
         when the root mean square of its error estimate over ``atol + rtol |s_i|`` is at most 1.
     max_step
         ``dopri5``'s largest step (default: none).
@@ -85,14 +85,12 @@ class Settings:
             if given:
                 raise ValueError(f"simulation.{given[0]}: only the adaptive method dopri5 uses it, "
                                  f"and method = {self.method!r}")
-        for name in ("rtol", "max_step"):
+        for name in ("rtol", "atol", "max_step"):  # atol = 0 would divide by zero at a state component 0
             v = getattr(self, name)
             if v is not None and not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"simulation.{name}: must be a finite number > 0, got {v!r}")
         if self.rtol is not None and self.rtol < 1e-14:
             raise ValueError(f"simulation.rtol: must be at least 1e-14 (about 100 times the rounding of a double), got {self.rtol!r}")
-        if self.atol is not None and not (isinstance(self.atol, (int, float)) and math.isfinite(self.atol) and self.atol >= 0):
-            raise ValueError(f"simulation.atol: must be a finite number >= 0, got {self.atol!r}")
         if self.sliding not in (None, "filippov", "stop"):
             raise ValueError(f"simulation.sliding: must be 'filippov' or 'stop', got {self.sliding!r}")
         if self.dt >= self.t_final:

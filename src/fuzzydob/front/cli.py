@@ -29,16 +29,14 @@ class _Parser(argparse.ArgumentParser):
         raise UsageError(message)
 
 
-def _positive_float(name: str, zero: bool = False):
-    bound = ">= 0" if zero else "> 0"
-
+def _positive_float(name: str):
     def parse(text: str) -> float:
         try:
             value = float(text)
         except ValueError:
-            raise argparse.ArgumentTypeError(f"must be a number {bound}, got {text!r}") from None
-        if not (value >= 0 if zero else value > 0) or value == float("inf"):
-            raise argparse.ArgumentTypeError(f"must be a finite number {bound}, got {text!r}")
+            raise argparse.ArgumentTypeError(f"must be a number > 0, got {text!r}") from None
+        if not value > 0 or value == float("inf"):
+            raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text!r}")
         return value
 
     parse.__name__ = name
@@ -61,8 +59,7 @@ def build_parser() -> argparse.ArgumentParser:
         q.add_argument("--method", choices=("rk4", "euler", "dopri5"), default=None,
                        help="integrator: fixed-step rk4 (default) or euler, or adaptive dopri5 with event location")
         q.add_argument("--rtol", type=_positive_float("rtol"), default=None, metavar="R", help="dopri5's relative tolerance (default 1e-6)")
-        q.add_argument("--atol", type=_positive_float("atol", zero=True), default=None, metavar="A",
-                       help="dopri5's absolute tolerance (default 1e-9; 0: relative only)")
+        q.add_argument("--atol", type=_positive_float("atol"), default=None, metavar="A", help="dopri5's absolute tolerance (default 1e-9)")
         q.add_argument("--basis", choices=RULE_BASES, default=None, help="fuzzy rule base (default diagonal)")
         q.add_argument("--out", required=True, metavar="DIR", help="output folder")
 
