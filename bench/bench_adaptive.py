@@ -41,6 +41,7 @@ from CyRK import nbsolve_ivp
 import fuzzydob
 
 import handfused  # noqa: E402  (beside this script: running it puts its folder first on sys.path)
+from bench_example1 import interleaved  # noqa: E402
 
 RTOL, ATOL = 1e-8, 1e-10
 
@@ -53,15 +54,8 @@ def _cyrk_rhs(t, y):
 
 
 def best_of(fns: dict, repeat: int) -> dict[str, float]:
-    for fn in fns.values():
-        fn()
-    times = {name: [] for name in fns}
-    for _ in range(repeat):
-        for name, fn in fns.items():
-            t0 = time.perf_counter()
-            fn()
-            times[name].append(time.perf_counter() - t0)
-    return {name: min(v) for name, v in times.items()}
+    """The best wall time of each function over ``repeat`` interleaved calls."""
+    return {name: min(v) for name, v in interleaved(fns, repeat).items()}
 
 
 def example1(repeat: int, t_final: float) -> list[dict]:

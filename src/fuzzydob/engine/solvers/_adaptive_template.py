@@ -209,10 +209,10 @@ def _dense_coefficients(h, work):
 
 
 @njit(cache=True, _nrt=False, inline="always")
-def _dense(theta, work, out):
-    """The state at t + theta h on the accepted step (order 4)."""
+def _dense(theta, work, out, m=N_S):
+    """The state at t + theta h on the accepted step (order 4): its first m components."""
     th1 = 1.0 - theta
-    for i in range(N_S):
+    for i in range(m):
         out[i] = work[R_RC1, i] + theta * (work[R_RC2, i] + th1 * (
             work[R_RC3, i] + theta * (work[R_RC4, i] + th1 * work[R_RC5, i])))
 
@@ -223,11 +223,12 @@ def _values(t, theta, h, work, P, off, out):
     event when one turns negative) and, on a sliding surface, whether each side still points into
     it."""
     yd = work[R_YD, :N_S]
-    _dense(theta, work, yd)
+    ctx = work[R_CTX]
+    # the guards read x and eta only, the first blocks; a sliding segment's exit checks need all
+    _dense(theta, work, yd, N_S if ctx[C_SLIDE] != 0.0 else B_eta[1])
     tt = t + theta * h
     g = work[R_G, :N_GW]
     guards(tt, yd, P, off, g)
-    ctx = work[R_CTX]
     for k in range(N_GUARD):
         on = work[R_ARMED, k] > 0.0 and work[R_TWIN, k] == 0.0
         out[k] = g[k] * work[R_MODE, k] if on else 1.0

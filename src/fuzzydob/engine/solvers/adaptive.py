@@ -14,7 +14,7 @@ import math
 import numpy as np
 
 from .. import codegen
-from .common import RawRun, call, check_record
+from .common import RawRun, buffers, call, check_record
 
 METHODS = ("dopri5",)
 
@@ -38,19 +38,10 @@ EVENT_KINDS = ("crossing", "sliding-entry", "sliding-exit", "at-step-start")
 
 def integrate(loop, settings) -> RawRun:
     """Integrate ``loop`` from ``t = 0`` to ``settings.t_final`` with ``dopri5``."""
-    check_record(loop, settings)
+    check_record(loop, settings)  # before compiling: a record too large is refused at once
     module = codegen.load_solver(loop, "adaptive")
-    s0 = loop.initial_state()
-    n_rows = settings.n_steps // settings.record_every + 1
-    rec = np.full((n_rows, 1 + s0.size + len(loop.signal_names)), np.nan)
-    s_fail = np.full_like(s0, np.nan)
-    work = np.zeros(module.work_shape(module.wk_size(loop.basis.scratch_size())))
-    if loop.measurement is None:
-        sample_every, noise = 0, np.zeros((1, loop.n))
-    else:
-        sample_every = loop.measurement.steps_per_sample(settings.dt)
-        noise = loop.measurement.noise(settings.n_steps // sample_every + 1, loop.n)
-    events = np.zeros((EVENT_LOG, 5))
+    s0, rec, s_fail, work, sample_every, noise = buffers(loop, settings, module)
+    events = np.empty((EVENT_LOG, 5))  # only the rows written are read: zeroing 4 MB cost a tenth of a run
     counts = np.zeros(4, dtype=np.int64)
     rtol = RTOL if settings.rtol is None else settings.rtol
     atol = ATOL if settings.atol is None else settings.atol

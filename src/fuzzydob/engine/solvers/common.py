@@ -64,10 +64,29 @@ class RawRun:
     events: np.ndarray | None = None
 
 
+def buffers(loop, settings, module) -> tuple:
+    """What a solver writes into, allocated once per run: ``(s0, rec, s_fail, work, sample_every,
+    noise)``: the initial state, the record (NaN until written), the failure state, the workspace,
+    and for a sampled-data controller the steps ``dt`` per sample and every sample's noise (drawn
+    beforehand; 0 and one row of zeros without sampling).  The driver has called
+    :func:`check_record` before compiling."""
+    s0 = loop.initial_state()
+    n_rows = settings.n_steps // settings.record_every + 1
+    rec = np.full((n_rows, 1 + s0.size + len(loop.signal_names)), np.nan)
+    s_fail = np.full_like(s0, np.nan)
+    work = np.zeros(module.work_shape(module.wk_size(loop.basis.scratch_size())))
+    if loop.measurement is None:
+        sample_every, noise = 0, np.zeros((1, loop.n))
+    else:
+        sample_every = loop.measurement.steps_per_sample(settings.dt)
+        noise = loop.measurement.noise(settings.n_steps // sample_every + 1, loop.n)
+    return s0, rec, s_fail, work, sample_every, noise
+
+
 def call(module, args):
     """``module.integrate(*args)``; its first call in this process compiles it (or loads it from
     the cache) under the cache's lock, and says so when it compiles."""
-    if module.integrate.signatures:
+    if module.integrate.overloads:  # compiled or loaded already (a dict: cheaper than .signatures)
         return module.integrate(*args)
     with cache.compile_lock(module.__name__):
         compiling = not _cached(module.integrate)
