@@ -9,8 +9,11 @@ from each component's own methods; the compiled kernel (``fuzzydob.engine``) mus
 
 from __future__ import annotations
 
+import functools
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
+from types import MappingProxyType
 
 import numpy as np
 
@@ -120,18 +123,18 @@ class ClosedLoop:
     def n(self) -> int:
         return self.plant.n
 
-    @property
-    def sizes(self) -> dict[str, int]:
-        """The size of each block of the state vector (:data:`fuzzydob.layout.BLOCKS`)."""
-        return {"x": self.n, "eta": self.disturbance.n_eta, "W_hat": self.basis.n_rules(self.n), "z": self.observer.n_z,
-                "x_hat": 0 if self.state_observer is None else self.n}
+    @functools.cached_property  # a loop never changes (frozen, and so are its components): once per loop
+    def sizes(self) -> Mapping[str, int]:
+        """The size of each block of the state vector (:data:`fuzzydob.layout.BLOCKS`), read-only."""
+        return MappingProxyType({"x": self.n, "eta": self.disturbance.n_eta, "W_hat": self.basis.n_rules(self.n), "z": self.observer.n_z,
+                "x_hat": 0 if self.state_observer is None else self.n})
 
     @property
     def dims(self) -> tuple[int, ...]:
         """The sizes of the blocks, in their order: ``(n, n_eta, N, n_z, n_x_hat)``."""
         return tuple(self.sizes[b] for b in BLOCKS)
 
-    @property
+    @functools.cached_property
     def state_names(self) -> tuple[str, ...]:
         n, N = self.n, self.sizes["W_hat"]
         return (
@@ -142,7 +145,7 @@ class ClosedLoop:
             *(f"x{i + 1}_hat" for i in range(self.sizes["x_hat"])),
         )
 
-    @property
+    @functools.cached_property
     def signal_names(self) -> tuple[str, ...]:
         return (*SIGNALS, *(f"e{i + 1}" for i in range(self.n)))
 

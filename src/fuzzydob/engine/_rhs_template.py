@@ -27,8 +27,9 @@ def wk_size(n_basis_scratch):
 
 
 @njit(cache=True, _nrt=False)
-def evaluate(t, s, P, off, wk, ds, sig, full, xm, tc, sees, u_held, g_min, mode, held):
+def evaluate(t, s, P, off, wk, ds, sig, full, deriv, xm, tc, sees, u_held, g_min, mode, held):
     """State derivative into ds (and, when full, the signals into sig; u always) at (t, s).
+    Without deriv, only the signals (for a recorded row between steps: ds is left alone).
 
     sees (fuzzydob.layout.SEES): the controller sees the true state at t, or the sample xm
     taken at tc, from which it computes u (new sample) or applies the held u_held.  With a state
@@ -98,16 +99,17 @@ def evaluate(t, s, P, off, wk, ds, sig, full, xm, tc, sees, u_held, g_min, mode,
         d = dist_d_held(mode, x, t, eta, dp)
     else:
         d = dist_d(x, t, eta, dp)
-    # plant (1), with the true state
-    for i in range(n - 1):
-        ds[B_x[0] + i] = x[i + 1]
-    ds[B_x[0] + n - 1] = plant_f(x, pp) + g_plant * u + d
-    dist_eta_dot(x, t, eta, dp, ds[B_eta[0] : B_eta[1]])
-    if FUZZY:
-        adaptation(e_f, ph, W, cp, Gm, ds[B_W_hat[0] : B_W_hat[1]])
-    else:
-        for j in range(N_W_hat):
-            ds[B_W_hat[0] + j] = 0.0
+    if deriv:
+        # plant (1), with the true state
+        for i in range(n - 1):
+            ds[B_x[0] + i] = x[i + 1]
+        ds[B_x[0] + n - 1] = plant_f(x, pp) + g_plant * u + d
+        dist_eta_dot(x, t, eta, dp, ds[B_eta[0] : B_eta[1]])
+        if FUZZY:
+            adaptation(e_f, ph, W, cp, Gm, ds[B_W_hat[0] : B_W_hat[1]])
+        else:
+            for j in range(N_W_hat):
+                ds[B_W_hat[0] + j] = 0.0
     if mode is None:
         phi_dot = dist_phi_dot(xc, dp)
     elif kinks:
@@ -115,9 +117,10 @@ def evaluate(t, s, P, off, wk, ds, sig, full, xm, tc, sees, u_held, g_min, mode,
     else:
         phi_dot = dist_phi_dot(xc, dp)
     k_dot = obs_k_dot(z, phi_dot, op)
-    obs_z_dot(z, xo if READS_OUTPUT else xc, e_f, phi, k_dot, W_phi, g * u, Y_d, op, ds[B_z[0] : B_z[1]])
-    if STATE_OBSERVER:
-        so_dot(x_hat, y, g * u, W_phi + D_hat, sp, ds[B_x_hat[0] : B_x_hat[1]])
+    if deriv:
+        obs_z_dot(z, xo if READS_OUTPUT else xc, e_f, phi, k_dot, W_phi, g * u, Y_d, op, ds[B_z[0] : B_z[1]])
+        if STATE_OBSERVER:
+            so_dot(x_hat, y, g * u, W_phi + D_hat, sp, ds[B_x_hat[0] : B_x_hat[1]])
 
     if not full:  # the intermediate Runge-Kutta stages need no signals
         return OK

@@ -23,6 +23,7 @@ import functools
 import hashlib
 import sys
 import threading
+import weakref
 from importlib import resources
 from types import ModuleType
 
@@ -116,8 +117,19 @@ def _named(prefix: str, source: str) -> str:
 
 
 def structure_key(loop) -> tuple:
-    """What decides the compiled code of ``loop`` (loops with equal keys share it): hashable, per process."""
-    return (tuple(structure(loop).values()), _constants(loop))  # the constants hold the sizes and every compile-time flag
+    """What decides the compiled code of ``loop`` (loops with equal keys share it): hashable, per process.
+
+    Computed once per loop object (a loop is frozen, and so are its components): it cost a
+    tenth of a millisecond, on every run."""
+    key = _KEYS.get(id(loop))
+    if key is None or key[0]() is not loop:
+        key = (weakref.ref(loop), (tuple(structure(loop).values()), _constants(loop)))  # the constants: the sizes and every flag
+        _KEYS[id(loop)] = key
+        weakref.finalize(loop, _KEYS.pop, id(loop), None)
+    return key[1]
+
+
+_KEYS: dict[int, tuple] = {}  # id(loop) -> (a weak reference to it, its key), dropped with the loop
 
 
 _LOADED: dict[tuple, ModuleType] = {}  # per process: (structure, what) -> module
@@ -202,5 +214,5 @@ def evaluate(loop, t: float, s, g_min: float = 0.0, measured: tuple | None = Non
     if held and len(mode) != loop.disturbance.n_guards:
         raise ValueError(f"mode: the disturbance has {loop.disturbance.n_guards} guards, got {len(mode)} signs")
     mode = np.ascontiguousarray(mode, dtype=float) if held else np.ones(max(1, loop.disturbance.n_guards))
-    status = module.evaluate(float(t), s, *pack(loop), wk, ds, sig, True, xm, tc, sees, u_held, float(g_min), mode, held)
+    status = module.evaluate(float(t), s, *pack(loop), wk, ds, sig, True, True, xm, tc, sees, u_held, float(g_min), mode, held)
     return int(status), ds, sig

@@ -31,8 +31,8 @@ R_SIG, R_WK, R_XM, R_MODE, R_MODEB, R_FB, R_SIGB, R_G, R_G2 = 15, 16, 17, 18, 19
 R_YD, R_YE, R_FA, R_SIGA, R_VA, R_VB, R_VC, R_ARMED, R_TWIN, R_CTX = 24, 25, 26, 27, 28, 29, 30, 31, 32, 33
 WORK_ROWS = 34
 # the scalars of the run, in the row R_CTX
-C_TC, C_UH, C_GMIN, C_GREF, C_SEES, C_HELD, C_SLIDE, C_SK, C_GDA, C_GDB, C_ALPHA, C_RTOL, C_ATOL, C_NRHS = range(14)
-N_CTX = 14
+C_TC, C_UH, C_GMIN, C_GREF, C_SEES, C_HELD, C_SLIDE, C_SK, C_GDA, C_GDB, C_ALPHA, C_RTOL, C_ATOL, C_NRHS, C_V0 = range(15)
+N_CTX = 15
 N_GW = max(N_GUARD, 1)  # the guard rows are never empty slices
 N_VAL = N_GUARD + 2  # event values: the guards, then the two exit conditions of a sliding segment
 
@@ -83,13 +83,13 @@ def _copy(src, dst):
 
 
 @njit(cache=True, _nrt=False)
-def _eval(t, y, out, sig, full, work, P, off, mode):
+def _eval(t, y, out, sig, full, deriv, work, P, off, mode):
     """The right-hand side with the guard signs `mode`; GAIN_SIGN_CHANGE when g's sign differs
     from the one at the step's start.  No argument of these calls is ever a literal (numba would
-    compile one variant of evaluate per literal value): `full` comes from _yes()/_no()."""
+    compile one variant of evaluate per literal value): `full` and `deriv` come from _yes()/_no()."""
     ctx = work[R_CTX]
     ctx[C_NRHS] += 1.0  # every evaluation counts: stages, both sides of a sliding surface, records, events
-    status = evaluate(t, y, P, off, work[R_WK], out, sig, full, work[R_XM, :N_x], ctx[C_TC], int(ctx[C_SEES]),
+    status = evaluate(t, y, P, off, work[R_WK], out, sig, full, deriv, work[R_XM, :N_x], ctx[C_TC], int(ctx[C_SEES]),
                       ctx[C_UH], ctx[C_GMIN], mode, ctx[C_HELD] > 0.0)
     if status == OK and sig[SIG_g] * ctx[C_GREF] < 0.0:
         return GAIN_SIGN_CHANGE
@@ -123,13 +123,13 @@ def _gdot(t, y, f, k, work, P, off):
 def _rhs(t, y, out, sig, full, work, P, off):
     """What the solver integrates: the right-hand side in the held mode or, on a sliding surface,
     Filippov's convex combination of the two sides."""
-    status = _eval(t, y, out, sig, full, work, P, off, work[R_MODE, :N_GW])
+    status = _eval(t, y, out, sig, full, _yes(work), work, P, off, work[R_MODE, :N_GW])
     ctx = work[R_CTX]
     if status != OK or ctx[C_SLIDE] == 0.0:
         return status
     fb = work[R_FB, :N_S]
     sb = work[R_SIGB, : N_SIG + N_x]
-    status = _eval(t, y, fb, sb, full, work, P, off, work[R_MODEB, :N_GW])
+    status = _eval(t, y, fb, sb, full, _yes(work), work, P, off, work[R_MODEB, :N_GW])
     if status != OK:
         return status
     k = int(ctx[C_SK])
@@ -278,7 +278,9 @@ def _bracket(t, h, i, a, b, fa, fb, work, P, off):
 def _locate(t, h, work, P, off):
     """The earliest event on the accepted step: (theta, value index), or (1, -1) when none."""
     va, vb = work[R_VA, :N_VAL], work[R_VB, :N_VAL]
-    _values(t, 0.0, h, work, P, off, va)
+    if work[R_CTX, C_V0] == 0.0:  # else _rearm left the values at the step's start in va
+        _values(t, 0.0, h, work, P, off, va)
+    work[R_CTX, C_V0] = 0.0
     th_a = 0.0
     for c in range(1, N_CHECK + 1):
         th_b = c / N_CHECK
@@ -320,7 +322,7 @@ def _initial_mode(t, work, P, off):
     held = work[R_CTX, C_HELD]
     work[R_CTX, C_HELD] = 0.0  # the live regimes, to see where the flow goes
     f = work[R_FA, :N_S]
-    status = _eval(t, y, f, work[R_SIGA, : N_SIG + N_x], _no(work), work, P, off, work[R_MODE, :N_GW])
+    status = _eval(t, y, f, work[R_SIGA, : N_SIG + N_x], _no(work), _yes(work), work, P, off, work[R_MODE, :N_GW])
     work[R_CTX, C_HELD] = held
     for k in range(N_GUARD):
         if g[k] == 0.0 and status == OK:
@@ -353,9 +355,9 @@ def _cross(t, idx, work, P, off, filippov):
     after = regime_of(modeb, P, off)
     fa, sa = work[R_FA, :N_S], work[R_SIGA, : N_SIG + N_x]
     fb, sb = work[R_FB, :N_S], work[R_SIGB, : N_SIG + N_x]
-    status = _eval(t, y, fa, sa, _no(work), work, P, off, work[R_MODE, :N_GW])
+    status = _eval(t, y, fa, sa, _no(work), _yes(work), work, P, off, work[R_MODE, :N_GW])
     if status == OK:
-        status = _eval(t, y, fb, sb, _no(work), work, P, off, work[R_MODEB, :N_GW])
+        status = _eval(t, y, fb, sb, _no(work), _yes(work), work, P, off, work[R_MODEB, :N_GW])
     if status != OK:
         return EV_CROSSING, before, after, status
     s_a = mode[idx]
@@ -393,7 +395,9 @@ def _leave(idx, work, P, off):
 @njit(cache=True, _nrt=False)
 def _rearm(t, work, P, off):
     """Watch again the guards that have left their surface (after a sliding segment), and
-    report a guard found on the wrong side at the start of a step (an event at the start)."""
+    report a guard found on the wrong side at the start of a step (an event at the start).
+    When nothing changes, the values are those _locate would compute at the next step's start
+    (its dense output at theta = 0 is y itself): they are left in R_VA for it (C_V0)."""
     y = work[R_Y, :N_S]
     g = work[R_G, :N_GW]
     guards(t, y, P, off, g)
@@ -408,6 +412,14 @@ def _rearm(t, work, P, off):
                 work[R_ARMED, k] = 1.0
         elif work[R_TWIN, k] == 0.0 and v < 0.0 and wrong < 0:
             wrong = k
+    if wrong < 0 and work[R_CTX, C_SLIDE] == 0.0:
+        va = work[R_VA, :N_VAL]
+        for k in range(N_GUARD):
+            on = work[R_ARMED, k] > 0.0 and work[R_TWIN, k] == 0.0
+            va[k] = g[k] * work[R_MODE, k] if on else 1.0
+        va[N_GUARD] = 1.0
+        va[N_GUARD + 1] = 1.0
+        work[R_CTX, C_V0] = 1.0
     return wrong
 
 
@@ -485,6 +497,7 @@ def integrate(s0, n_steps, rec_every, rtol, atol, h_max, h0, bound, g_min, P, of
     ctx[C_RTOL] = rtol
     ctx[C_ATOL] = atol
     ctx[C_NRHS] = 0.0
+    ctx[C_V0] = 0.0
     for k in range(N_GW):
         work[R_MODE, k] = 1.0
         work[R_MODEB, k] = 1.0
@@ -583,7 +596,10 @@ def integrate(s0, n_steps, rec_every, rtol, atol, h_max, h0, bound, g_min, P, of
             while kr < n_rows and (kr * rec_every) * clock < t_new - tol_t:
                 tr = (kr * rec_every) * clock
                 _dense((tr - t) / h, work, yd)
-                status = _rhs(tr, yd, fa, sig, _yes(work), work, P, off)
+                if ctx[C_SLIDE] == 0.0:  # the signals only: nothing integrates this derivative
+                    status = _eval(tr, yd, fa, sig, _yes(work), _no(work), work, P, off, work[R_MODE, :N_GW])
+                else:  # on a sliding surface, Filippov's combination of both sides' signals
+                    status = _rhs(tr, yd, fa, sig, _yes(work), work, P, off)
                 _record(rec, kr, tr, yd, sig)
                 kr += 1
             if status != OK:

@@ -30,8 +30,8 @@ def _stage(t, s, P, off, wk, ds, sig, full, xm, tc, sees, u_held, g_min, g_ref):
     (the gain vanished in between, though never below g_min at an evaluation).  The regimes are
     the live comparisons: no held mode (None prunes its code at compile time; `g_min < 0.0` is a
     run-time False, as a literal would compile one more variant), the fixed steps step across
-    the switches."""
-    status = evaluate(t, s, P, off, wk, ds, sig, full, xm, tc, sees, u_held, g_min, None, g_min < 0.0)
+    the switches.  Every evaluation computes the derivative (`g_min >= 0.0`: a run-time True)."""
+    status = evaluate(t, s, P, off, wk, ds, sig, full, g_min >= 0.0, xm, tc, sees, u_held, g_min, None, g_min < 0.0)
     if status == OK and sig[SIG_g] * g_ref < 0.0:
         return GAIN_SIGN_CHANGE
     return status
