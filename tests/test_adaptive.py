@@ -144,20 +144,29 @@ def test_compiled_guards_and_regimes_equal_their_numpy_twins(any_loop, request):
     module = codegen.load(any_loop)
     P, off = codegen.pack(any_loop)
     rng = np.random.default_rng(int.from_bytes(request.node.name.encode()[-8:], "little"))
+    n_g = any_loop.n_guards
+    assert any_loop.guard_names == (*d.guard_names, *any_loop.plant.guard_names)
     for _ in range(20):
         s = random_state(any_loop, rng)
         t = float(rng.uniform(0, 10))
         x, _, _, _, _ = any_loop.split(s)
         eta = any_loop.split(s)[1]
-        out = np.zeros(max(1, d.n_guards))
+        out = np.zeros(max(1, n_g))
         module.guards(t, s, P, off, out)
-        np.testing.assert_allclose(out[: d.n_guards], d.guards(x, t, eta), rtol=1e-13, atol=1e-13)
-        mode = rng.choice([-1.0, 1.0], size=max(1, d.n_guards))
-        assert module.regime_of(mode, P, off) == d.regime(mode)
-        # in the mode the state is in, the held evaluation is the live one
-        live = np.where(d.guards(x, t, eta) >= 0, 1.0, -1.0) if d.n_guards else np.ones(1)
-        if d.n_guards and np.all(np.abs(d.guards(x, t, eta)) > 1e-9):
-            assert d.regime(live) == d.branch(x, t, eta)
+        np.testing.assert_allclose(out[:n_g], any_loop.guards(t, s), rtol=1e-13, atol=1e-13)
+        mode = rng.choice([-1.0, 1.0], size=max(1, n_g))
+        assert module.regime_of(mode, P, off) == d.regime(mode[: d.n_guards])
+        # in the mode the state is in, the held evaluation is the live one: regime, derivative, signals
+        g = any_loop.guards(t, s)
+        if n_g and np.all(np.abs(g) > 1e-9):
+            live = np.where(g >= 0, 1.0, -1.0)
+            assert d.regime(live[: d.n_guards]) == d.branch(x, t, eta)
+            st_live, ds_live, sig_live = codegen.evaluate(any_loop, t, s)
+            st_held, ds_held, sig_held = codegen.evaluate(any_loop, t, s, mode=live)
+            assert st_live == st_held
+            if st_live == 0:
+                np.testing.assert_allclose(ds_held, ds_live, rtol=1e-12, atol=1e-12)
+                np.testing.assert_allclose(sig_held, sig_live, rtol=1e-12, atol=1e-12, equal_nan=True)
 
 
 #: s' = s from s(0) = 1 crosses 3 at t = ln 3; c = sin t exceeds 0.999 only for 0.089 s around
@@ -224,6 +233,43 @@ def test_example_2_keeps_its_order_across_switches_where_rk4_does_not():
     rk4 = [np.max(np.abs(simulate(loop, t_final=30.0, dt=dt, record_dt=0.02)["x1"] - ref["x1"][::2])) for dt in dts]
     order = np.polyfit(np.log(dts), np.log(rk4), 1)[0]
     assert 0.6 < order < 1.8, (rk4, order)  # first order across the switches, far from four
+
+
+def _friction_in_the_plant():
+    """The friction mass with its Coulomb friction written in the plant's f (a kink of the plant,
+    not a regime of the disturbance), and a disturbance state whose rate |sin t| has kinks at
+    t = k pi (it acts on nothing)."""
+    data = config.read(FRICTION)
+    data["plant"]["f"] = "-(k*x1 + c*x2)/mass - Fc*sign(x2)/mass"
+    data["plant"]["parameters"]["Fc"] = 0.6
+    data["disturbance"].update(regimes=[{"when": "otherwise", "d": "-kc*x1**3/mass"}],
+                               states=["s"], rates=["abs(sin(t))"], initial=[0.0])
+    data["simulation"].update({"method": "dopri5", "rtol": 1e-9, "atol": 1e-11})
+    return config.from_dict(data)
+
+
+def test_kinks_of_the_plant_and_of_the_rates_are_guards():
+    """Friction in f is located and slid on as in the disturbance: the same trajectory; the rate's
+    kinks are located at k pi, and its state follows the closed form."""
+    loop, st = _friction_in_the_plant()
+    assert loop.plant.guard_names == ("x2",) and set(loop.disturbance.guard_names) == {"x2", "sin(t)"}
+    assert loop.guard_names == (*loop.disturbance.guard_names, "x2")
+    assert loop.disturbance.held_rates
+    plant = simulate(loop, t_final=20.0, dt=1e-3, method="dopri5", rtol=1e-9, atol=1e-11)
+    ref_loop, _ = _friction(method="dopri5", rtol=1e-9, atol=1e-11)
+    ref = simulate(ref_loop, t_final=20.0, dt=1e-3, method="dopri5", rtol=1e-9, atol=1e-11)
+    assert plant.status.value == ref.status.value == "ok"
+    assert np.max(np.abs(plant.data[:, 1:3] - ref.data[:, 1:3])) < 1e-9
+    kinds = lambda r: [(k, round(float(t), 9)) for t, g, k in zip(r.events["t"], r.events["guard"], r.events["kind"]) if g == "x2"]
+    assert kinds(plant) == kinds(ref) and ("sliding-entry" in {k for k, _ in kinds(plant)})
+    # the kinks of |sin t|: crossings without a change of regime, located to 1e-10 s
+    ev = _events(plant, "sin(t)")
+    np.testing.assert_allclose(ev["t"], math.pi * np.arange(1, 7), rtol=0, atol=1e-10)
+    assert set(ev["kind"]) == {"crossing"} and list(ev["regime_before"]) == list(ev["regime_after"])
+    t = plant.t
+    np.testing.assert_allclose(plant["s"], 2 * np.floor(t / math.pi) + 1 - np.cos(np.mod(t, math.pi)), rtol=0, atol=1e-8)
+    # a kink is no switch of regime: the friction crossings count where the regimes change
+    assert plant.switch_events == sum(1 for k, _ in kinds(plant) if k != "crossing")
 
 
 # --- sliding ---------------------------------------------------------------------------------

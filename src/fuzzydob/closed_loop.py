@@ -146,6 +146,23 @@ class ClosedLoop:
         )
 
     @functools.cached_property
+    def guard_names(self) -> tuple[str, ...]:
+        """The guards of the loop, where its right-hand side is not smooth (the adaptive solver's
+        events): the disturbance's, then the plant's."""
+        return (*self.disturbance.guard_names, *self.plant.guard_names)
+
+    @property
+    def n_guards(self) -> int:
+        return len(self.guard_names)
+
+    def guards(self, t: float, s) -> np.ndarray:
+        """The guard values at ``(t, s)``, in the order of :attr:`guard_names` (numpy twin of the
+        compiled ``guards``)."""
+        x, eta = self.split(np.asarray(s, dtype=float))[:2]
+        return np.concatenate([np.asarray(self.disturbance.guards(x, t, eta), dtype=float).reshape(-1),
+                               np.asarray(self.plant.guards(x), dtype=float).reshape(-1)])
+
+    @functools.cached_property
     def signal_names(self) -> tuple[str, ...]:
         return (*SIGNALS, *(f"e{i + 1}" for i in range(self.n)))
 

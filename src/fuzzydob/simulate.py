@@ -251,7 +251,7 @@ def run(loop: ClosedLoop, cfg: Settings) -> Result:
 
 
 def _guard_name(loop, k: int) -> str:
-    return loop.disturbance.guard_names[k]
+    return loop.guard_names[k]
 
 
 def _events_table(loop, ev: np.ndarray) -> dict[str, np.ndarray]:

@@ -445,10 +445,20 @@ class ExpressionPlant(_Picklable, AbstractPlant):
             raise ValueError(f"plant.g: the control gain must not be identically zero, got {self.g_expr!r}")
         object.__setattr__(self, "_lam_args", [*xs.values(), *(names[p] for p in params)])
         object.__setattr__(self, "_sym", (f, g))
+        gs = _Guards()  # the kinks of f and g: the adaptive solver's events
+        object.__setattr__(self, "_held", (gs.held(f), gs.held(g), tuple(gs.exprs)))
 
     @functools.cached_property
     def _num(self):  # the plain evaluation, built on first use (the compiled path never needs it)
-        return tuple(sp.lambdify(self._lam_args, e, modules="math") for e in self._sym)
+        return tuple(sp.lambdify(self._lam_args, e, modules="math") for e in (*self._sym, *self._held[2]))
+
+    @property
+    def guard_names(self) -> tuple[str, ...]:
+        """The guards of the kinks of ``f`` and ``g`` (see :class:`_Guards`), as expressions."""
+        return tuple(str(g) for g in self._held[2])
+
+    def guards(self, x) -> np.ndarray:
+        return np.array([float(g(*x, *self.parameters.values())) for g in self._num[2:]])
 
     def f(self, x) -> float:
         return float(self._num[0](*x, *self.parameters.values()))
@@ -464,10 +474,21 @@ class ExpressionPlant(_Picklable, AbstractPlant):
             f"def plant_f(x, pp):\n{unpack}    return {code(f)}\n",
             f"def plant_g(x, pp):\n{unpack}    return {code(g)}\n",
         ))
-        return {"plant_f": module.plant_f, "plant_g": module.plant_g}
+        kernels = {"plant_f": module.plant_f, "plant_g": module.plant_g}
+        f_held, g_held, guards = self._held
+        if not guards:
+            return kernels
+        lines = "".join(f"    out[{k}] = {code(g)}\n" for k, g in enumerate(guards))
+        module = _kernel_module((
+            f"def plant_guards(x, pp, out):\n{unpack}{lines}",
+            f"def plant_f_held(mode, x, pp):\n{unpack}    return {code(f_held)}\n",
+            f"def plant_g_held(mode, x, pp):\n{unpack}    return {code(g_held)}\n",
+        ))
+        return {**kernels, **{r: getattr(module, r) for r in ("plant_guards", "plant_f_held", "plant_g_held")}}
 
     def kernels(self) -> dict:
-        """``f`` and ``g`` printed into numba kernels (rendered once per component)."""
+        """``f`` and ``g`` printed into numba kernels (rendered once per component), with their
+        guards and held sides when they have kinks."""
         return self._kernels
 
     def params(self) -> np.ndarray:
@@ -555,10 +576,11 @@ class ExpressionDisturbance(_Picklable, AbstractDisturbance):
             phi_dot = phi_dot.replace(sp.DiracDelta, lambda *a: 0)
         gs = _Guards()
         held = {"conds": [gs.held(c) for c in conds], "ds": [gs.held(d) for d in ds], "phi": gs.held(phi),
-                "phi_dot": gs.held(phi_dot)}
+                "phi_dot": gs.held(phi_dot), "rates": [gs.held(r) for r in rates]}
         object.__setattr__(self, "_sym", {"rates": rates, "D": D, "phi": phi, "phi_dot": phi_dot, "conds": conds, "ds": ds,
                                           "guards": tuple(gs.exprs), "held": held})
         object.__setattr__(self, "_last_free", bool(last_free))
+        object.__setattr__(self, "_held_rates", any(h != r for h, r in zip(held["rates"], rates)))
         object.__setattr__(self, "_lam_args", [*xs.values(), t, *etas.values(), *ps.values()])
 
     @functools.cached_property
@@ -603,9 +625,14 @@ class ExpressionDisturbance(_Picklable, AbstractDisturbance):
         return ()
 
     @property
+    def held_rates(self) -> bool:
+        """Whether a rate has a kink (an ``abs``, ``sign``...): then it is held too."""
+        return self._held_rates
+
+    @property
     def guard_names(self) -> tuple[str, ...]:
-        """The guards of the regimes' conditions and of the kinks of ``d``, ``phi`` and ``phi_dot``
-        (see :class:`_Guards`), as expressions."""
+        """The guards of the regimes' conditions and of the kinks of ``d``, the rates, ``phi`` and
+        ``phi_dot`` (see :class:`_Guards`), as expressions."""
         return tuple(str(g) for g in self._sym["guards"])
 
     def guards(self, x, t, eta) -> np.ndarray:
@@ -666,6 +693,7 @@ class ExpressionDisturbance(_Picklable, AbstractDisturbance):
             return kernels
         held = sym["held"]
         guards = "".join(f"    out[{k}] = {code(g)}\n" for k, g in enumerate(sym["guards"]))
+        held_rates = "".join(f"    out[{i}] = {code(r)}\n" for i, r in enumerate(held["rates"])) or "    pass\n"
         regime = "".join(f"    if {code(c)}:\n        return {i}.0\n" for i, c in enumerate(held["conds"]))
         d_held = "".join(f"    if {code(c)}:\n        return {code(d)}\n" for c, d in zip(held["conds"], held["ds"]))
         module = _kernel_module((
@@ -674,9 +702,10 @@ class ExpressionDisturbance(_Picklable, AbstractDisturbance):
             f"def dist_d_held(mode, x, t, eta, dp):\n{unpack}{d_held}    return {code(held['ds'][-1])}\n",
             f"def dist_phi_held(mode, x, dp):\n{unpack_x}    return {code(held['phi'])}\n",
             f"def dist_phi_dot_held(mode, x, dp):\n{unpack_x}    return {code(held['phi_dot'])}\n",
+            f"def dist_eta_dot_held(mode, x, t, eta, dp, out):\n{unpack}{held_rates}",
         ))
         return {**kernels, **{f"dist_{r}": getattr(module, f"dist_{r}")
-                              for r in ("guards", "regime", "d_held", "phi_held", "phi_dot_held")}}
+                              for r in ("guards", "regime", "d_held", "phi_held", "phi_dot_held", "eta_dot_held")}}
 
     def params(self) -> np.ndarray:
         return np.array(list(self.parameters.values()), dtype=float)

@@ -38,10 +38,11 @@ def evaluate(t, s, P, off, wk, ds, sig, full, deriv, xm, tc, sees, u_held, g_min
     xm[0]).  Returns a status code: SINGULAR_GAIN
     when |g| < g_min, before dividing by it in (8).
 
-    held (the adaptive solver with events): the disturbance's regime and the sides of its kinks
-    are the signs `mode` of its guards, held over a step, not the comparisons at (t, s), so that
-    the right-hand side is smooth between located events.  The fixed-step solvers pass mode =
-    None, which compiles a variant without any of it.
+    held (the adaptive solver with events): the disturbance's regime and the sides of its and the
+    plant's kinks are the signs `mode` of the guards (the disturbance's N_GUARD_D, then the
+    plant's N_GUARD_P), held over a step, not the comparisons at (t, s), so that the right-hand
+    side is smooth between located events.  The fixed-step solvers pass mode = None, which
+    compiles a variant without any of it.
     """
     # @@UNPACK@@
     n = N_x
@@ -78,33 +79,57 @@ def evaluate(t, s, P, off, wk, ds, sig, full, deriv, xm, tc, sees, u_held, g_min
         for j in range(N_W_hat):
             W_phi += W[j] * ph[j]
     # mode is None (the fixed-step solvers): numba prunes every held branch at compile time
-    kinks = N_GUARD > 0 and held and sees == SEES_TRUE_STATE and not ESTIMATED  # the guards watch the true state
+    seen_true = sees == SEES_TRUE_STATE and not ESTIMATED  # the guards watch the true state
+    kinks = N_GUARD_D > 0 and held and seen_true
     if mode is None:
         phi = dist_phi(xc, dp)
     elif kinks:
-        phi = dist_phi_held(mode, xc, dp)
+        phi = dist_phi_held(mode[:N_GUARD_D], xc, dp)
     else:
         phi = dist_phi(xc, dp)
     D_hat = obs_d_hat(z, xc, e_f, phi, op)
-    g = plant_g(xc, pp)
+    if mode is None:
+        g = plant_g(xc, pp)
+    elif N_GUARD_P > 0 and held and seen_true:
+        g = plant_g_held(mode[N_GUARD_D:N_GUARD], xc, pp)
+    else:
+        g = plant_g(xc, pp)
     if not abs(g) >= g_min:
         return SINGULAR_GAIN
     u = u_held if sees == SEES_HELD_SAMPLE and not ESTIMATED else control(e_f, W_phi, D_hat, Y_d, g, cp)
     sig[SIG_u] = u  # always: a sampled-data controller holds it
-    g_plant = g if sees == SEES_TRUE_STATE and not ESTIMATED else plant_g(x, pp)
+    if seen_true:
+        g_plant = g
+    elif mode is None:
+        g_plant = plant_g(x, pp)
+    elif N_GUARD_P > 0 and held:
+        g_plant = plant_g_held(mode[N_GUARD_D:N_GUARD], x, pp)
+    else:
+        g_plant = plant_g(x, pp)
     sig[SIG_g] = g_plant  # always: the solver stops where it changes sign
     if mode is None:
         d = dist_d(x, t, eta, dp)
-    elif N_GUARD > 0 and held:
-        d = dist_d_held(mode, x, t, eta, dp)
+    elif N_GUARD_D > 0 and held:
+        d = dist_d_held(mode[:N_GUARD_D], x, t, eta, dp)
     else:
         d = dist_d(x, t, eta, dp)
     if deriv:
         # plant (1), with the true state
         for i in range(n - 1):
             ds[B_x[0] + i] = x[i + 1]
-        ds[B_x[0] + n - 1] = plant_f(x, pp) + g_plant * u + d
-        dist_eta_dot(x, t, eta, dp, ds[B_eta[0] : B_eta[1]])
+        if mode is None:
+            f = plant_f(x, pp)
+        elif N_GUARD_P > 0 and held:
+            f = plant_f_held(mode[N_GUARD_D:N_GUARD], x, pp)
+        else:
+            f = plant_f(x, pp)
+        ds[B_x[0] + n - 1] = f + g_plant * u + d
+        if mode is None:
+            dist_eta_dot(x, t, eta, dp, ds[B_eta[0] : B_eta[1]])
+        elif HELD_RATES and held:
+            dist_eta_dot_held(mode[:N_GUARD_D], x, t, eta, dp, ds[B_eta[0] : B_eta[1]])
+        else:
+            dist_eta_dot(x, t, eta, dp, ds[B_eta[0] : B_eta[1]])
         if FUZZY:
             adaptation(e_f, ph, W, cp, Gm, ds[B_W_hat[0] : B_W_hat[1]])
         else:
@@ -113,7 +138,7 @@ def evaluate(t, s, P, off, wk, ds, sig, full, deriv, xm, tc, sees, u_held, g_min
     if mode is None:
         phi_dot = dist_phi_dot(xc, dp)
     elif kinks:
-        phi_dot = dist_phi_dot_held(mode, xc, dp)
+        phi_dot = dist_phi_dot_held(mode[:N_GUARD_D], xc, dp)
     else:
         phi_dot = dist_phi_dot(xc, dp)
     k_dot = obs_k_dot(z, phi_dot, op)
@@ -141,8 +166,8 @@ def evaluate(t, s, P, off, wk, ds, sig, full, deriv, xm, tc, sees, u_held, g_min
     sig[SIG_k] = obs_gain(phi, op) if STATE_GAIN else math.nan  # no state-dependent gain: empty
     if mode is None:
         sig[SIG_branch] = dist_branch(x, t, eta, dp)
-    elif N_GUARD > 0 and held:
-        sig[SIG_branch] = dist_regime(mode, dp)
+    elif N_GUARD_D > 0 and held:
+        sig[SIG_branch] = dist_regime(mode[:N_GUARD_D], dp)
     else:
         sig[SIG_branch] = dist_branch(x, t, eta, dp)
     sig[SIG_k_dot] = k_dot if STATE_GAIN else math.nan
@@ -160,16 +185,19 @@ def branch_at(t, s, P, off):
 
 @njit(cache=True, _nrt=False, inline="always")
 def guards(t, s, P, off, out):
-    """The disturbance's guard values at (t, s) into out (N_GUARD of them): its events."""
+    """The guard values at (t, s) into out (N_GUARD of them, the disturbance's then the plant's): the events."""
     # @@UNPACK@@
-    dist_guards(s[B_x[0] : B_x[1]], t, s[B_eta[0] : B_eta[1]], dp, out)
+    if N_GUARD_D > 0:
+        dist_guards(s[B_x[0] : B_x[1]], t, s[B_eta[0] : B_eta[1]], dp, out[:N_GUARD_D])
+    if N_GUARD_P > 0:
+        plant_guards(s[B_x[0] : B_x[1]], pp, out[N_GUARD_D:N_GUARD])
 
 
 @njit(cache=True, _nrt=False, inline="always")
 def regime_of(mode, P, off):
-    """The regime that the guard signs `mode` select."""
+    """The disturbance's regime that the guard signs `mode` select."""
     # @@UNPACK@@
-    return dist_regime(mode, dp)
+    return dist_regime(mode[:N_GUARD_D], dp)
 
 
 @njit(cache=True, _nrt=False, inline="always")

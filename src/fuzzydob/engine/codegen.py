@@ -38,6 +38,9 @@ from . import cache
 ROLES = {
     "plant_f": "plant",
     "plant_g": "plant",
+    "plant_guards": "plant",
+    "plant_f_held": "plant",
+    "plant_g_held": "plant",
     "dist_eta_dot": "disturbance",
     "dist_d": "disturbance",
     "dist_D": "disturbance",
@@ -49,6 +52,7 @@ ROLES = {
     "dist_d_held": "disturbance",
     "dist_phi_held": "disturbance",
     "dist_phi_dot_held": "disturbance",
+    "dist_eta_dot_held": "disturbance",
     "reference": "reference",
     "basis": "basis",
     "filtered_error": "filtered_error",
@@ -71,7 +75,7 @@ def structure(loop) -> dict:
     kernels: dict = {}
     for slot in _SLOTS:
         component = getattr(loop, slot)
-        if slot in ("observer", "disturbance"):
+        if slot in ("observer", "disturbance", "plant"):
             kernels.update(component.default_kernels())
         kernels.update(no_state_observer_kernels() if component is None else component.kernels())
     missing = [r for r in ROLES if r not in kernels]
@@ -103,7 +107,9 @@ def _header(what: str, template: str, loop) -> str:
 
 def _constants(loop) -> str:
     return "\n".join([layout.constants(loop.sizes), f"MEASURED = {loop.measurement is not None}",
-                      f"DISCRETE = {loop.observer.discrete}", f"N_GUARD = {loop.disturbance.n_guards}", f"STATE_GAIN = {loop.observer.uses_phi}",
+                      f"DISCRETE = {loop.observer.discrete}", f"N_GUARD_D = {loop.disturbance.n_guards}",
+                      f"N_GUARD_P = {loop.plant.n_guards}", f"N_GUARD = {loop.n_guards}",
+                      f"HELD_RATES = {loop.disturbance.held_rates and loop.disturbance.n_guards > 0}", f"STATE_GAIN = {loop.observer.uses_phi}",
                       f"STATE_OBSERVER = {loop.state_observer is not None}",
                       f"OBS_ESTIMATE = {loop.observer.estimates_state}", f"READS_OUTPUT = {loop.observer.reads_output}",
                       f"FUZZY = {not loop.observer.replaces_fuzzy}",
@@ -194,8 +200,9 @@ def evaluate(loop, t: float, s, g_min: float = 0.0, measured: tuple | None = Non
     """One compiled evaluation: ``(status, s', signals)``; the twin of ``ClosedLoop.evaluate``.
 
     ``measured = (x_m, t_m, u_held)`` as in :meth:`ClosedLoop.evaluate` (sampled-data loops only).
-    ``mode``: the signs of the disturbance's guards (``+1`` or ``-1`` each) to hold its regimes
-    and kinks at, as the adaptive solver does between events; ``None``: the live comparisons.
+    ``mode``: the signs of the loop's guards (``+1`` or ``-1`` each, the disturbance's then the
+    plant's: :attr:`ClosedLoop.guard_names`) to hold the regimes and kinks at, as the adaptive
+    solver does between events; ``None``: the live comparisons.
     """
     if measured is not None and loop.measurement is None:
         raise ValueError("measured: this loop has no measurement, so its compiled form sees the true state only")
@@ -210,9 +217,9 @@ def evaluate(loop, t: float, s, g_min: float = 0.0, measured: tuple | None = Non
     else:
         xm, tc, u_held = np.ascontiguousarray(measured[0], dtype=float), float(measured[1]), measured[2]
         sees, u_held = (layout.SEES["new-sample"], 0.0) if u_held is None else (layout.SEES["held-sample"], float(u_held))
-    held = mode is not None and loop.disturbance.n_guards > 0
-    if held and len(mode) != loop.disturbance.n_guards:
-        raise ValueError(f"mode: the disturbance has {loop.disturbance.n_guards} guards, got {len(mode)} signs")
-    mode = np.ascontiguousarray(mode, dtype=float) if held else np.ones(max(1, loop.disturbance.n_guards))
+    held = mode is not None and loop.n_guards > 0
+    if held and len(mode) != loop.n_guards:
+        raise ValueError(f"mode: the loop has {loop.n_guards} guards, got {len(mode)} signs")
+    mode = np.ascontiguousarray(mode, dtype=float) if held else np.ones(max(1, loop.n_guards))
     status = module.evaluate(float(t), s, *pack(loop), wk, ds, sig, True, True, xm, tc, sees, u_held, float(g_min), mode, held)
     return int(status), ds, sig

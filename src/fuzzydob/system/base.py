@@ -58,6 +58,25 @@ class AbstractPlant(AbstractComponent):
     def g(self, x) -> float:
         """The known control gain ``g(x)``, which must not vanish."""
 
+    # --- guards: where f or g is not smooth (the adaptive solver's events) -------------------
+    #: Names of the guard functions of ``f`` and ``g`` (an ``abs``, ``sign``, ``min``...): between
+    #: two sign changes of every guard, both are smooth.  Roles of their kernels:
+    #: ``plant_guards(x, pp, out)``, ``plant_f_held(mode, x, pp)``, ``plant_g_held(mode, x, pp)``
+    #: (``mode[k]``, +1 or -1: the side of guard k held over a step).  None by default.
+    guard_names: ClassVar[tuple[str, ...]] = ()
+
+    @property
+    def n_guards(self) -> int:
+        return len(self.guard_names)
+
+    def guards(self, x) -> np.ndarray:
+        """The guard values at ``x`` (numpy twin of ``plant_guards``)."""
+        return np.zeros(0)
+
+    def default_kernels(self) -> dict:
+        """The kernels of the optional roles a plant without guards need not give."""
+        return {"plant_guards": _no_plant_guards, "plant_f_held": _no_plant_held, "plant_g_held": _no_plant_held}
+
 
 class AbstractDisturbance(AbstractComponent):
     """A compounded disturbance ``d(x, t) = D + eps`` (2) satisfying Assumption 1.
@@ -134,10 +153,14 @@ class AbstractDisturbance(AbstractComponent):
         """The regime selected by the signs ``mode`` of the guards (twin of ``dist_regime``)."""
         return 0
 
+    #: Whether ``eta'`` has kinks at the guards too (then ``dist_eta_dot_held(mode, x, t, eta, dp,
+    #: out)`` gives it on the held sides); the built-in rates are smooth.
+    held_rates: ClassVar[bool] = False
+
     def default_kernels(self) -> dict:
         """The kernels of the optional roles a disturbance without guards need not give."""
         return {"dist_guards": _no_guards, "dist_regime": _no_regime, "dist_d_held": _no_held_d,
-                "dist_phi_held": _no_held_phi, "dist_phi_dot_held": _no_held_phi}
+                "dist_phi_held": _no_held_phi, "dist_phi_dot_held": _no_held_phi, "dist_eta_dot_held": _no_held_rates}
 
 
 @njit(cache=True, inline="always")
@@ -158,6 +181,22 @@ def _no_held_d(mode, x, t, eta, dp):
 
 @njit(cache=True, inline="always")
 def _no_held_phi(mode, x, dp):
+    return 0.0
+
+
+@njit(cache=True, inline="always")
+def _no_held_rates(mode, x, t, eta, dp, out):
+    pass
+
+
+@njit(cache=True, inline="always")
+def _no_plant_guards(x, pp, out):
+    """No guard (never called: the generated code prunes the calls when the plant has none)."""
+    pass
+
+
+@njit(cache=True, inline="always")
+def _no_plant_held(mode, x, pp):
     return 0.0
 
 
