@@ -272,6 +272,27 @@ def test_kinks_of_the_plant_and_of_the_rates_are_guards():
     assert plant.switch_events == sum(1 for k, _ in kinds(plant) if k != "crossing")
 
 
+def test_kinks_of_an_expression_reference_are_guards():
+    """y_d = 0.3 |sin 0.8 t| (outside Assumption 2, which wants it smooth): its kinks at
+    t = k pi / 0.8 are located, and on each side the held derivatives are the live ones."""
+    data = config.read(FRICTION)
+    data["reference"] = {"type": "expression", "y_d": "0.3*abs(sin(0.8*t))"}
+    data["observer"] = {"type": "set-invariance", "c2": 4.0}
+    data["simulation"].update({"method": "dopri5", "rtol": 1e-10, "atol": 1e-12})
+    loop, st = config.from_dict(data)
+    assert loop.reference.guard_names == ("sin(0.8*t)",) and loop.guard_names[-1] == "sin(0.8*t)"
+    r = simulate(loop, t_final=20.0, dt=1e-3, method="dopri5", rtol=1e-10, atol=1e-12)
+    assert r.status.value == "ok"
+    ev = _events(r, "sin(0.8*t)")
+    np.testing.assert_allclose(ev["t"], math.pi / 0.8 * np.arange(1, 6), rtol=0, atol=1e-10)
+    np.testing.assert_allclose(r["y_d"], 0.3 * np.abs(np.sin(0.8 * r.t)), rtol=0, atol=1e-15)
+    rng = np.random.default_rng(8)
+    for t in rng.uniform(0.1, 20.0, 5):
+        s = random_state(loop, rng)
+        live = np.where(loop.guards(t, s) >= 0, 1.0, -1.0)
+        np.testing.assert_allclose(codegen.evaluate(loop, t, s, mode=live)[1], codegen.evaluate(loop, t, s)[1], rtol=1e-12, atol=1e-12)
+
+
 # --- sliding ---------------------------------------------------------------------------------
 
 

@@ -11,9 +11,7 @@ from __future__ import annotations
 
 import functools
 import math
-from collections.abc import Mapping
 from dataclasses import dataclass, field
-from types import MappingProxyType
 
 import numpy as np
 
@@ -123,11 +121,15 @@ class ClosedLoop:
     def n(self) -> int:
         return self.plant.n
 
+    @property
+    def sizes(self) -> dict[str, int]:
+        """The size of each block of the state vector (:data:`fuzzydob.layout.BLOCKS`)."""
+        return dict(self._sizes)
+
     @functools.cached_property  # a loop never changes (frozen, and so are its components): once per loop
-    def sizes(self) -> Mapping[str, int]:
-        """The size of each block of the state vector (:data:`fuzzydob.layout.BLOCKS`), read-only."""
-        return MappingProxyType({"x": self.n, "eta": self.disturbance.n_eta, "W_hat": self.basis.n_rules(self.n), "z": self.observer.n_z,
-                "x_hat": 0 if self.state_observer is None else self.n})
+    def _sizes(self) -> dict[str, int]:
+        return {"x": self.n, "eta": self.disturbance.n_eta, "W_hat": self.basis.n_rules(self.n), "z": self.observer.n_z,
+                "x_hat": 0 if self.state_observer is None else self.n}
 
     @property
     def dims(self) -> tuple[int, ...]:
@@ -148,8 +150,8 @@ class ClosedLoop:
     @functools.cached_property
     def guard_names(self) -> tuple[str, ...]:
         """The guards of the loop, where its right-hand side is not smooth (the adaptive solver's
-        events): the disturbance's, then the plant's."""
-        return (*self.disturbance.guard_names, *self.plant.guard_names)
+        events): the disturbance's, the plant's, then the reference's."""
+        return (*self.disturbance.guard_names, *self.plant.guard_names, *self.reference.guard_names)
 
     @property
     def n_guards(self) -> int:
@@ -160,7 +162,8 @@ class ClosedLoop:
         compiled ``guards``)."""
         x, eta = self.split(np.asarray(s, dtype=float))[:2]
         return np.concatenate([np.asarray(self.disturbance.guards(x, t, eta), dtype=float).reshape(-1),
-                               np.asarray(self.plant.guards(x), dtype=float).reshape(-1)])
+                               np.asarray(self.plant.guards(x), dtype=float).reshape(-1),
+                               np.asarray(self.reference.guards(t), dtype=float).reshape(-1)])
 
     @functools.cached_property
     def signal_names(self) -> tuple[str, ...]:

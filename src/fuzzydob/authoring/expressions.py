@@ -736,10 +736,20 @@ class ExpressionReference(_Picklable, AbstractReference):
             derivs.append(sp.diff(derivs[-1], t))
         object.__setattr__(self, "_sym", derivs)
         object.__setattr__(self, "_lam_args", (t, *ps.values()))
+        gs = _Guards()  # kinks in t (Assumption 2 wants none): the adaptive solver's events
+        object.__setattr__(self, "_held", ([gs.held(e) for e in derivs], tuple(gs.exprs)))
 
     @functools.cached_property
     def _num(self):
-        return [sp.lambdify(self._lam_args, e, modules="math") for e in self._sym]
+        return [sp.lambdify(self._lam_args, e, modules="math") for e in (*self._sym, *self._held[1])]
+
+    @property
+    def guard_names(self) -> tuple[str, ...]:
+        """The guards of the kinks of ``y_d`` and its derivatives (see :class:`_Guards`)."""
+        return tuple(str(g) for g in self._held[1])
+
+    def guards(self, t: float) -> np.ndarray:
+        return np.array([float(g(t, *self.parameters.values())) for g in self._num[len(self._sym):]])
 
     def derivatives(self, t: float, order: int) -> np.ndarray:
         return np.array([float(f(t, *self.parameters.values())) for f in self._num[: order + 1]])
@@ -752,10 +762,19 @@ class ExpressionReference(_Picklable, AbstractReference):
     def _kernels(self) -> dict:
         unpack = _unpack([("t", "t")] + [(p, f"rp[{j}]") for j, p in enumerate(self.parameters)])
         lines = "".join(f"    if out.size > {k}:\n        out[{k}] = {code(e)}\n" for k, e in enumerate(self._sym))
-        return {"reference": _kernel_module((f"def reference(t, rp, out):\n{unpack}{lines}",)).reference}
+        kernels = {"reference": _kernel_module((f"def reference(t, rp, out):\n{unpack}{lines}",)).reference}
+        held, guards = self._held
+        if not guards:
+            return kernels
+        held_lines = "".join(f"    if out.size > {k}:\n        out[{k}] = {code(e)}\n" for k, e in enumerate(held))
+        guard_lines = "".join(f"    out[{k}] = {code(g)}\n" for k, g in enumerate(guards))
+        module = _kernel_module((f"def reference_guards(t, rp, out):\n{unpack}{guard_lines}",
+                                 f"def reference_held(mode, t, rp, out):\n{unpack}{held_lines}"))
+        return {**kernels, "reference_guards": module.reference_guards, "reference_held": module.reference_held}
 
     def kernels(self) -> dict:
-        """``y_d`` and its derivatives printed into a numba kernel (rendered once per component)."""
+        """``y_d`` and its derivatives printed into a numba kernel (rendered once per component),
+        with their guards and held sides when they have kinks."""
         return self._kernels
 
     def params(self) -> np.ndarray:

@@ -38,10 +38,10 @@ def evaluate(t, s, P, off, wk, ds, sig, full, deriv, xm, tc, sees, u_held, g_min
     xm[0]).  Returns a status code: SINGULAR_GAIN
     when |g| < g_min, before dividing by it in (8).
 
-    held (the adaptive solver with events): the disturbance's regime and the sides of its and the
-    plant's kinks are the signs `mode` of the guards (the disturbance's N_GUARD_D, then the
-    plant's N_GUARD_P), held over a step, not the comparisons at (t, s), so that the right-hand
-    side is smooth between located events.  The fixed-step solvers pass mode = None, which
+    held (the adaptive solver with events): the disturbance's regime and the sides of its, the
+    plant's and the reference's kinks are the signs `mode` of the guards (the disturbance's
+    N_GUARD_D, the plant's N_GUARD_P, the reference's N_GUARD_R), held over a step, not the
+    comparisons at (t, s), so that the right-hand side is smooth between located events.  The fixed-step solvers pass mode = None, which
     compiles a variant without any of it.
     """
     # @@UNPACK@@
@@ -71,7 +71,12 @@ def evaluate(t, s, P, off, wk, ds, sig, full, deriv, xm, tc, sees, u_held, g_min
         xc = xs
         tcc = t
 
-    reference(tcc, rp, yd)
+    if mode is None:
+        reference(tcc, rp, yd)
+    elif N_GUARD_R > 0 and held and (sees == SEES_TRUE_STATE or ESTIMATED):  # tcc = t: the guards' time
+        reference_held(mode[N_GUARD_D + N_GUARD_P : N_GUARD], tcc, rp, yd)
+    else:
+        reference(tcc, rp, yd)
     e_f, Y_d = filtered_error(xc, yd, fp)
     W_phi = 0.0
     if FUZZY:  # off where the observer's D_hat is a total-disturbance estimate
@@ -91,7 +96,7 @@ def evaluate(t, s, P, off, wk, ds, sig, full, deriv, xm, tc, sees, u_held, g_min
     if mode is None:
         g = plant_g(xc, pp)
     elif N_GUARD_P > 0 and held and seen_true:
-        g = plant_g_held(mode[N_GUARD_D:N_GUARD], xc, pp)
+        g = plant_g_held(mode[N_GUARD_D : N_GUARD_D + N_GUARD_P], xc, pp)
     else:
         g = plant_g(xc, pp)
     if not abs(g) >= g_min:
@@ -103,7 +108,7 @@ def evaluate(t, s, P, off, wk, ds, sig, full, deriv, xm, tc, sees, u_held, g_min
     elif mode is None:
         g_plant = plant_g(x, pp)
     elif N_GUARD_P > 0 and held:
-        g_plant = plant_g_held(mode[N_GUARD_D:N_GUARD], x, pp)
+        g_plant = plant_g_held(mode[N_GUARD_D : N_GUARD_D + N_GUARD_P], x, pp)
     else:
         g_plant = plant_g(x, pp)
     sig[SIG_g] = g_plant  # always: the solver stops where it changes sign
@@ -120,7 +125,7 @@ def evaluate(t, s, P, off, wk, ds, sig, full, deriv, xm, tc, sees, u_held, g_min
         if mode is None:
             f = plant_f(x, pp)
         elif N_GUARD_P > 0 and held:
-            f = plant_f_held(mode[N_GUARD_D:N_GUARD], x, pp)
+            f = plant_f_held(mode[N_GUARD_D : N_GUARD_D + N_GUARD_P], x, pp)
         else:
             f = plant_f(x, pp)
         ds[B_x[0] + n - 1] = f + g_plant * u + d
@@ -185,12 +190,14 @@ def branch_at(t, s, P, off):
 
 @njit(cache=True, _nrt=False, inline="always")
 def guards(t, s, P, off, out):
-    """The guard values at (t, s) into out (N_GUARD of them, the disturbance's then the plant's): the events."""
+    """The guard values at (t, s) into out (N_GUARD of them: the disturbance's, the plant's, the reference's): the events."""
     # @@UNPACK@@
     if N_GUARD_D > 0:
         dist_guards(s[B_x[0] : B_x[1]], t, s[B_eta[0] : B_eta[1]], dp, out[:N_GUARD_D])
     if N_GUARD_P > 0:
-        plant_guards(s[B_x[0] : B_x[1]], pp, out[N_GUARD_D:N_GUARD])
+        plant_guards(s[B_x[0] : B_x[1]], pp, out[N_GUARD_D : N_GUARD_D + N_GUARD_P])
+    if N_GUARD_R > 0:
+        reference_guards(t, rp, out[N_GUARD_D + N_GUARD_P : N_GUARD])
 
 
 @njit(cache=True, _nrt=False, inline="always")

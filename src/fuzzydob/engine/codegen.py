@@ -54,6 +54,8 @@ ROLES = {
     "dist_phi_dot_held": "disturbance",
     "dist_eta_dot_held": "disturbance",
     "reference": "reference",
+    "reference_guards": "reference",
+    "reference_held": "reference",
     "basis": "basis",
     "filtered_error": "filtered_error",
     "control": "controller",
@@ -75,7 +77,7 @@ def structure(loop) -> dict:
     kernels: dict = {}
     for slot in _SLOTS:
         component = getattr(loop, slot)
-        if slot in ("observer", "disturbance", "plant"):
+        if slot in ("observer", "disturbance", "plant", "reference"):
             kernels.update(component.default_kernels())
         kernels.update(no_state_observer_kernels() if component is None else component.kernels())
     missing = [r for r in ROLES if r not in kernels]
@@ -108,7 +110,8 @@ def _header(what: str, template: str, loop) -> str:
 def _constants(loop) -> str:
     return "\n".join([layout.constants(loop.sizes), f"MEASURED = {loop.measurement is not None}",
                       f"DISCRETE = {loop.observer.discrete}", f"N_GUARD_D = {loop.disturbance.n_guards}",
-                      f"N_GUARD_P = {loop.plant.n_guards}", f"N_GUARD = {loop.n_guards}",
+                      f"N_GUARD_P = {loop.plant.n_guards}", f"N_GUARD_R = {loop.reference.n_guards}",
+                      f"N_GUARD = {loop.n_guards}",
                       f"HELD_RATES = {loop.disturbance.held_rates and loop.disturbance.n_guards > 0}", f"STATE_GAIN = {loop.observer.uses_phi}",
                       f"STATE_OBSERVER = {loop.state_observer is not None}",
                       f"OBS_ESTIMATE = {loop.observer.estimates_state}", f"READS_OUTPUT = {loop.observer.reads_output}",
@@ -200,8 +203,8 @@ def evaluate(loop, t: float, s, g_min: float = 0.0, measured: tuple | None = Non
     """One compiled evaluation: ``(status, s', signals)``; the twin of ``ClosedLoop.evaluate``.
 
     ``measured = (x_m, t_m, u_held)`` as in :meth:`ClosedLoop.evaluate` (sampled-data loops only).
-    ``mode``: the signs of the loop's guards (``+1`` or ``-1`` each, the disturbance's then the
-    plant's: :attr:`ClosedLoop.guard_names`) to hold the regimes and kinks at, as the adaptive
+    ``mode``: the signs of the loop's guards (``+1`` or ``-1`` each, the disturbance's, the
+    plant's, the reference's: :attr:`ClosedLoop.guard_names`) to hold the regimes and kinks at, as the adaptive
     solver does between events; ``None``: the live comparisons.
     """
     if measured is not None and loop.measurement is None:

@@ -209,3 +209,31 @@ class AbstractReference(AbstractComponent):
 
     def check(self, n: int) -> None:
         """Raise ``ValueError`` if the derivatives up to order ``n`` are not available."""
+
+    # --- guards: where y_d or a derivative is not smooth in t (the adaptive solver's events) ----
+    #: Names of the guard functions of ``t`` (Assumption 2 wants none; an ``abs`` or ``sign`` in an
+    #: expression reference makes them).  Roles: ``reference_guards(t, rp, out)`` and
+    #: ``reference_held(mode, t, rp, out)``, the derivatives on the held sides.  None by default.
+    guard_names: ClassVar[tuple[str, ...]] = ()
+
+    @property
+    def n_guards(self) -> int:
+        return len(self.guard_names)
+
+    def guards(self, t: float) -> np.ndarray:
+        """The guard values at ``t`` (numpy twin of ``reference_guards``)."""
+        return np.zeros(0)
+
+    def default_kernels(self) -> dict:
+        """The kernels of the optional roles a reference without guards need not give."""
+        return {"reference_guards": _no_reference_guards, "reference_held": _no_reference_held}
+
+
+@njit(cache=True, inline="always")
+def _no_reference_guards(t, rp, out):
+    pass
+
+
+@njit(cache=True, inline="always")
+def _no_reference_held(mode, t, rp, out):
+    pass
