@@ -145,7 +145,8 @@ def test_compiled_guards_and_regimes_equal_their_numpy_twins(any_loop, request):
     P, off = codegen.pack(any_loop)
     rng = np.random.default_rng(int.from_bytes(request.node.name.encode()[-8:], "little"))
     n_g = any_loop.n_guards
-    assert any_loop.guard_names == (*d.guard_names, *any_loop.plant.guard_names)
+    so = () if any_loop.state_observer is None else any_loop.state_observer.guard_names(any_loop.n)
+    assert any_loop.guard_names == (*d.guard_names, *any_loop.plant.guard_names, *any_loop.reference.guard_names, *so)
     for _ in range(20):
         s = random_state(any_loop, rng)
         t = float(rng.uniform(0, 10))
@@ -291,6 +292,20 @@ def test_kinks_of_an_expression_reference_are_guards():
         s = random_state(loop, rng)
         live = np.where(loop.guards(t, s) >= 0, 1.0, -1.0)
         np.testing.assert_allclose(codegen.evaluate(loop, t, s, mode=live)[1], codegen.evaluate(loop, t, s)[1], rtol=1e-12, atol=1e-12)
+
+
+def test_the_edges_of_a_state_observers_saturation_are_guards():
+    """The high-gain observer's clip of x_hat at +-M: the estimate is a state, so its edges are
+    located on the dense output of x_hat, and the run stays with RK4 at a tenth of the step."""
+    loop = CATALOGUE["ex2-high-gain-saturated-full-model"]
+    assert loop.guard_names[-4:] == ("1.1 - x1_hat", "x1_hat + 1.1", "0.9 - x2_hat", "x2_hat + 0.9")
+    r = simulate(loop, t_final=5.0, dt=1e-3, method="dopri5", rtol=1e-9, atol=1e-11)
+    tight = simulate(loop, t_final=5.0, dt=1e-3, method="dopri5", rtol=1e-12, atol=1e-14)
+    edges = [k for k, g in enumerate(r.events["guard"]) if g.endswith("_hat") or "_hat +" in g]
+    assert len(edges) >= 2 and {r.events["kind"][k] for k in edges} == {"crossing"}  # none found late, at a step's start
+    assert np.max(np.abs(r["x1"] - tight["x1"])) < 1e-8
+    rk4 = simulate(loop, t_final=5.0, dt=1e-4, record_dt=0.01)
+    assert np.max(np.abs(r["x1"] - rk4["x1"])) < 1e-6
 
 
 # --- sliding ---------------------------------------------------------------------------------

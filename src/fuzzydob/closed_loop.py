@@ -150,8 +150,9 @@ class ClosedLoop:
     @functools.cached_property
     def guard_names(self) -> tuple[str, ...]:
         """The guards of the loop, where its right-hand side is not smooth (the adaptive solver's
-        events): the disturbance's, the plant's, then the reference's."""
-        return (*self.disturbance.guard_names, *self.plant.guard_names, *self.reference.guard_names)
+        events): the disturbance's, the plant's, the reference's, then the state observer's."""
+        so = () if self.state_observer is None else self.state_observer.guard_names(self.n)
+        return (*self.disturbance.guard_names, *self.plant.guard_names, *self.reference.guard_names, *so)
 
     @property
     def n_guards(self) -> int:
@@ -160,10 +161,10 @@ class ClosedLoop:
     def guards(self, t: float, s) -> np.ndarray:
         """The guard values at ``(t, s)``, in the order of :attr:`guard_names` (numpy twin of the
         compiled ``guards``)."""
-        x, eta = self.split(np.asarray(s, dtype=float))[:2]
-        return np.concatenate([np.asarray(self.disturbance.guards(x, t, eta), dtype=float).reshape(-1),
-                               np.asarray(self.plant.guards(x), dtype=float).reshape(-1),
-                               np.asarray(self.reference.guards(t), dtype=float).reshape(-1)])
+        x, eta, _, _, x_hat = self.split(np.asarray(s, dtype=float))
+        so = np.zeros(0) if self.state_observer is None else self.state_observer.guards(x_hat)
+        return np.concatenate([np.asarray(g, dtype=float).reshape(-1) for g in (
+            self.disturbance.guards(x, t, eta), self.plant.guards(x), self.reference.guards(t), so)])
 
     @functools.cached_property
     def signal_names(self) -> tuple[str, ...]:

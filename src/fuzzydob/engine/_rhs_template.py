@@ -39,10 +39,10 @@ def evaluate(t, s, P, off, wk, ds, sig, full, deriv, xm, tc, sees, u_held, g_min
     when |g| < g_min, before dividing by it in (8).
 
     held (the adaptive solver with events): the disturbance's regime and the sides of its, the
-    plant's and the reference's kinks are the signs `mode` of the guards (the disturbance's
-    N_GUARD_D, the plant's N_GUARD_P, the reference's N_GUARD_R), held over a step, not the
-    comparisons at (t, s), so that the right-hand side is smooth between located events.  The fixed-step solvers pass mode = None, which
-    compiles a variant without any of it.
+    plant's, the reference's and the state observer's kinks are the signs `mode` of the guards
+    (N_GUARD_D, N_GUARD_P, N_GUARD_R, N_GUARD_S of them, in that order), held over a step, not the
+    comparisons at (t, s), so that the right-hand side is smooth between located events.  The
+    fixed-step solvers pass mode = None, which compiles a variant without any of it.
     """
     # @@UNPACK@@
     n = N_x
@@ -63,7 +63,12 @@ def evaluate(t, s, P, off, wk, ds, sig, full, deriv, xm, tc, sees, u_held, g_min
     xo = xc  # the measurement, which an observer of the output reads
     y = xc[0]
     if STATE_OBSERVER:  # output feedback: the state observer reads y, the controller sees its estimate
-        so_seen(x_hat, sp, xs)
+        if mode is None:
+            so_seen(x_hat, sp, xs)
+        elif N_GUARD_S > 0 and held:  # the saturation's edges held: x_hat is a state, so they are exact
+            so_seen_held(mode[N_GUARD - N_GUARD_S : N_GUARD], x_hat, sp, xs)
+        else:
+            so_seen(x_hat, sp, xs)
         xc = xs
         tcc = t
     if OBS_ESTIMATE:  # a disturbance observer that estimates the state too (the ESO)
@@ -74,7 +79,7 @@ def evaluate(t, s, P, off, wk, ds, sig, full, deriv, xm, tc, sees, u_held, g_min
     if mode is None:
         reference(tcc, rp, yd)
     elif N_GUARD_R > 0 and held and (sees == SEES_TRUE_STATE or ESTIMATED):  # tcc = t: the guards' time
-        reference_held(mode[N_GUARD_D + N_GUARD_P : N_GUARD], tcc, rp, yd)
+        reference_held(mode[N_GUARD_D + N_GUARD_P : N_GUARD_D + N_GUARD_P + N_GUARD_R], tcc, rp, yd)
     else:
         reference(tcc, rp, yd)
     e_f, Y_d = filtered_error(xc, yd, fp)
@@ -190,14 +195,17 @@ def branch_at(t, s, P, off):
 
 @njit(cache=True, _nrt=False, inline="always")
 def guards(t, s, P, off, out):
-    """The guard values at (t, s) into out (N_GUARD of them: the disturbance's, the plant's, the reference's): the events."""
+    """The guard values at (t, s) into out (N_GUARD of them: the disturbance's, the plant's, the
+    reference's, the state observer's): the events."""
     # @@UNPACK@@
     if N_GUARD_D > 0:
         dist_guards(s[B_x[0] : B_x[1]], t, s[B_eta[0] : B_eta[1]], dp, out[:N_GUARD_D])
     if N_GUARD_P > 0:
         plant_guards(s[B_x[0] : B_x[1]], pp, out[N_GUARD_D : N_GUARD_D + N_GUARD_P])
     if N_GUARD_R > 0:
-        reference_guards(t, rp, out[N_GUARD_D + N_GUARD_P : N_GUARD])
+        reference_guards(t, rp, out[N_GUARD_D + N_GUARD_P : N_GUARD_D + N_GUARD_P + N_GUARD_R])
+    if N_GUARD_S > 0:
+        so_guards(s[B_x_hat[0] : B_x_hat[1]], sp, out[N_GUARD - N_GUARD_S : N_GUARD])
 
 
 @njit(cache=True, _nrt=False, inline="always")

@@ -68,6 +68,8 @@ ROLES = {
     "obs_seen": "observer",
     "so_seen": "state_observer",
     "so_dot": "state_observer",
+    "so_guards": "state_observer",
+    "so_seen_held": "state_observer",
 }
 _SLOTS = tuple(dict.fromkeys(ROLES.values()))
 
@@ -77,7 +79,7 @@ def structure(loop) -> dict:
     kernels: dict = {}
     for slot in _SLOTS:
         component = getattr(loop, slot)
-        if slot in ("observer", "disturbance", "plant", "reference"):
+        if component is not None and slot in ("observer", "disturbance", "plant", "reference", "state_observer"):
             kernels.update(component.default_kernels())
         kernels.update(no_state_observer_kernels() if component is None else component.kernels())
     missing = [r for r in ROLES if r not in kernels]
@@ -111,6 +113,7 @@ def _constants(loop) -> str:
     return "\n".join([layout.constants(loop.sizes), f"MEASURED = {loop.measurement is not None}",
                       f"DISCRETE = {loop.observer.discrete}", f"N_GUARD_D = {loop.disturbance.n_guards}",
                       f"N_GUARD_P = {loop.plant.n_guards}", f"N_GUARD_R = {loop.reference.n_guards}",
+                      f"N_GUARD_S = {0 if loop.state_observer is None else len(loop.state_observer.guard_names(loop.n))}",
                       f"N_GUARD = {loop.n_guards}",
                       f"HELD_RATES = {loop.disturbance.held_rates and loop.disturbance.n_guards > 0}", f"STATE_GAIN = {loop.observer.uses_phi}",
                       f"STATE_OBSERVER = {loop.state_observer is not None}",
@@ -204,7 +207,7 @@ def evaluate(loop, t: float, s, g_min: float = 0.0, measured: tuple | None = Non
 
     ``measured = (x_m, t_m, u_held)`` as in :meth:`ClosedLoop.evaluate` (sampled-data loops only).
     ``mode``: the signs of the loop's guards (``+1`` or ``-1`` each, the disturbance's, the
-    plant's, the reference's: :attr:`ClosedLoop.guard_names`) to hold the regimes and kinks at, as the adaptive
+    plant's, the reference's, the state observer's: :attr:`ClosedLoop.guard_names`) to hold the regimes and kinks at, as the adaptive
     solver does between events; ``None``: the live comparisons.
     """
     if measured is not None and loop.measurement is None:

@@ -224,8 +224,9 @@ def _values(t, theta, h, work, P, off, out):
     it."""
     yd = work[R_YD, :N_S]
     ctx = work[R_CTX]
-    # the guards read x and eta only, the first blocks; a sliding segment's exit checks need all
-    _dense(theta, work, yd, N_S if ctx[C_SLIDE] != 0.0 else B_eta[1])
+    # the guards read x and eta only, the first blocks (and x_hat, the last, for a state observer's);
+    # a sliding segment's exit checks need all
+    _dense(theta, work, yd, N_S if ctx[C_SLIDE] != 0.0 or N_GUARD_S > 0 else B_eta[1])
     tt = t + theta * h
     g = work[R_G, :N_GW]
     guards(tt, yd, P, off, g)

@@ -75,11 +75,36 @@ class AbstractStateObserver(abc.ABC):
     def params(self, n: int) -> np.ndarray:
         """The numbers its kernels read, for an ``n``-state plant."""
 
+    # --- guards: where what the controller sees is not smooth in x_hat (the adaptive solver's events)
+    def guard_names(self, n: int) -> tuple[str, ...]:
+        """Names of the guard functions of ``x_hat`` (a saturation's edges) for an ``n``-state
+        plant.  Roles: ``so_guards(x_hat, sp, out)`` and ``so_seen_held(mode, x_hat, sp, out)``,
+        :meth:`seen` on the held sides.  None by default."""
+        return ()
+
+    def guards(self, x_hat) -> np.ndarray:
+        """The guard values at ``x_hat`` (numpy twin of ``so_guards``)."""
+        return np.zeros(0)
+
+    def default_kernels(self) -> dict:
+        """The kernels of the optional roles a state observer without guards need not give."""
+        return {"so_guards": _no_guards, "so_seen_held": _no_seen_held}
+
 
 def no_state_observer_kernels() -> dict:
     """The kernels of the roles ``so_*`` in a loop without a state observer (never called: the
     generated code prunes their calls at compile time)."""
-    return {"so_seen": _no_seen, "so_dot": _no_dot}
+    return {"so_seen": _no_seen, "so_dot": _no_dot, "so_guards": _no_guards, "so_seen_held": _no_seen_held}
+
+
+@njit(cache=True, inline="always")
+def _no_guards(x_hat, sp, out):
+    pass
+
+
+@njit(cache=True, inline="always")
+def _no_seen_held(mode, x_hat, sp, out):
+    pass
 
 
 @njit(cache=True, inline="always")

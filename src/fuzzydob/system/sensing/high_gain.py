@@ -150,9 +150,25 @@ class HighGainObserver(AbstractStateObserver):
         w_gu, w_est = MODELS[self.model]
         return np.append(x_hat[1:], w_gu * gu + w_est * W_phi_D_hat) + inn
 
+    def guard_names(self, n: int) -> tuple[str, ...]:
+        """With a saturation, its two edges per state: ``M_i - x_hat_i`` and ``x_hat_i + M_i``
+        (both positive inside), the kinks of :meth:`seen`."""
+        if self.saturation is None:
+            return ()
+        return tuple(name for i, M in enumerate(self.levels(n))
+                     for name in (f"{M:g} - x{i + 1}_hat", f"x{i + 1}_hat + {M:g}"))
+
+    def guards(self, x_hat) -> np.ndarray:
+        if self.saturation is None:
+            return np.zeros(0)
+        x_hat = np.asarray(x_hat, dtype=float)
+        M = self.levels(x_hat.size)
+        return np.column_stack([M - x_hat, x_hat + M]).ravel()
+
     # --- compiled form ------------------------------------------------------------------
     def kernels(self) -> dict:
-        return {"so_seen": _high_gain_seen, "so_dot": _high_gain_dot}
+        return {"so_seen": _high_gain_seen, "so_dot": _high_gain_dot, "so_guards": _high_gain_guards,
+                "so_seen_held": _high_gain_seen_held}
 
     def params(self, n: int) -> np.ndarray:
         """``sp = [alpha_1/eps, ..., alpha_n/eps^n, M_1, ..., M_n, w_gu, w_est]``."""
@@ -177,6 +193,29 @@ def _high_gain_seen(x_hat, sp, out):
     n = out.size
     for i in range(n):
         out[i] = min(max(x_hat[i], -sp[n + i]), sp[n + i])
+
+
+@njit(cache=True, inline="always")
+def _high_gain_guards(x_hat, sp, out):
+    """The saturation's edges, ``M_i - x_hat_i`` and ``x_hat_i + M_i`` (twin of :meth:`HighGainObserver.guards`)."""
+    n = x_hat.size
+    for i in range(n):
+        out[2 * i] = sp[n + i] - x_hat[i]
+        out[2 * i + 1] = x_hat[i] + sp[n + i]
+
+
+@njit(cache=True, inline="always")
+def _high_gain_seen_held(mode, x_hat, sp, out):
+    """The clipped estimate on the held sides of the saturation's edges: ``M_i`` above, ``-M_i``
+    below, ``x_hat_i`` between."""
+    n = out.size
+    for i in range(n):
+        if mode[2 * i] < 0.0:
+            out[i] = sp[n + i]
+        elif mode[2 * i + 1] < 0.0:
+            out[i] = -sp[n + i]
+        else:
+            out[i] = x_hat[i]
 
 
 @njit(cache=True, inline="always")
