@@ -9,7 +9,6 @@ from each component's own methods; the compiled kernel (``fuzzydob.engine``) mus
 
 from __future__ import annotations
 
-import functools
 import math
 from dataclasses import dataclass, field
 
@@ -124,10 +123,6 @@ class ClosedLoop:
     @property
     def sizes(self) -> dict[str, int]:
         """The size of each block of the state vector (:data:`fuzzydob.layout.BLOCKS`)."""
-        return dict(self._sizes)
-
-    @functools.cached_property  # a loop never changes (frozen, and so are its components): once per loop
-    def _sizes(self) -> dict[str, int]:
         return {"x": self.n, "eta": self.disturbance.n_eta, "W_hat": self.basis.n_rules(self.n), "z": self.observer.n_z,
                 "x_hat": 0 if self.state_observer is None else self.n}
 
@@ -136,7 +131,7 @@ class ClosedLoop:
         """The sizes of the blocks, in their order: ``(n, n_eta, N, n_z, n_x_hat)``."""
         return tuple(self.sizes[b] for b in BLOCKS)
 
-    @functools.cached_property
+    @property
     def state_names(self) -> tuple[str, ...]:
         n, N = self.n, self.sizes["W_hat"]
         return (
@@ -147,7 +142,7 @@ class ClosedLoop:
             *(f"x{i + 1}_hat" for i in range(self.sizes["x_hat"])),
         )
 
-    @functools.cached_property
+    @property
     def guard_names(self) -> tuple[str, ...]:
         """The guards of the loop, where its right-hand side is not smooth (the adaptive solver's
         events): the disturbance's, the plant's, the reference's, then the state observer's."""
@@ -166,7 +161,7 @@ class ClosedLoop:
         return np.concatenate([np.asarray(g, dtype=float).reshape(-1) for g in (
             self.disturbance.guards(x, t, eta), self.plant.guards(x), self.reference.guards(t), so)])
 
-    @functools.cached_property
+    @property
     def signal_names(self) -> tuple[str, ...]:
         return (*SIGNALS, *(f"e{i + 1}" for i in range(self.n)))
 

@@ -223,10 +223,11 @@ def run(loop: ClosedLoop, cfg: Settings) -> Result:
     rec = raw.rec
     reason = list(layout.STATUS)[raw.status]
     status = Status.SINGULAR_GAIN if reason == "gain-sign-change" else Status(reason)
-    names = ("t", *loop.state_names, *loop.signal_names)
+    state_names = loop.state_names
+    names = ("t", *state_names, *loop.signal_names)
     n = loop.n
     if status is Status.OK:
-        message, t_end, final = "completed", float(rec[-1, 0]), rec[-1, 1 : 1 + len(loop.state_names)].copy()
+        message, t_end, final = "completed", float(rec[-1, 0]), rec[-1, 1 : 1 + len(state_names)].copy()
     else:
         t_end, final = raw.t_fail, raw.s_fail
         x = "[" + ", ".join(f"{v:.6g}" for v in final[:n]) + "]"

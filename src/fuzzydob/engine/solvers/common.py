@@ -30,7 +30,7 @@ def _size(n_bytes: float) -> str:
 def check_record(loop, settings) -> None:
     """Refuse a run whose record would not fit :data:`RECORD_LIMIT`, before allocating it."""
     rows = settings.n_steps // settings.record_every + 1
-    columns = 1 + loop.initial_state().size + len(loop.signal_names)
+    columns = 1 + sum(loop.sizes.values()) + len(loop.signal_names)  # the state's size, without building it
     n_bytes = 8.0 * rows * columns
     if loop.measurement is not None:  # the noise of every sample is drawn beforehand
         n_bytes += 8.0 * (settings.n_steps // loop.measurement.steps_per_sample(settings.dt) + 1) * loop.n
