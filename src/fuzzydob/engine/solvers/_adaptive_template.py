@@ -217,7 +217,7 @@ def _dense(theta, work, out, m=N_S):
             work[R_RC3, i] + theta * (work[R_RC4, i] + th1 * work[R_RC5, i])))
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, _nrt=False, inline="always")
 def _values(t, theta, h, work, P, off, out):
     """The event values at t + theta h on the dense output: g_k mode_k for each armed guard (an
     event when one turns negative) and, on a sliding surface, whether each side still points into
