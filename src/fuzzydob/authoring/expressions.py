@@ -452,7 +452,7 @@ class ExpressionPlant(_Picklable, AbstractPlant):
     def _num(self):  # the plain evaluation, built on first use (the compiled path never needs it)
         return tuple(sp.lambdify(self._lam_args, e, modules="math") for e in (*self._sym, *self._held[2]))
 
-    @property
+    @functools.cached_property  # printing SymPy is slow (a millisecond), and asked for every run
     def guard_names(self) -> tuple[str, ...]:
         """The guards of the kinks of ``f`` and ``g`` (see :class:`_Guards`), as expressions."""
         return tuple(str(g) for g in self._held[2])
@@ -629,7 +629,7 @@ class ExpressionDisturbance(_Picklable, AbstractDisturbance):
         """Whether a rate has a kink (an ``abs``, ``sign``...): then it is held too."""
         return self._held_rates
 
-    @property
+    @functools.cached_property  # printing SymPy is slow (a millisecond), and asked for every run
     def guard_names(self) -> tuple[str, ...]:
         """The guards of the regimes' conditions and of the kinks of ``d``, the rates, ``phi`` and
         ``phi_dot`` (see :class:`_Guards`), as expressions."""
@@ -743,7 +743,7 @@ class ExpressionReference(_Picklable, AbstractReference):
     def _num(self):
         return [sp.lambdify(self._lam_args, e, modules="math") for e in (*self._sym, *self._held[1])]
 
-    @property
+    @functools.cached_property  # printing SymPy is slow (a millisecond), and asked for every run
     def guard_names(self) -> tuple[str, ...]:
         """The guards of the kinks of ``y_d`` and its derivatives (see :class:`_Guards`)."""
         return tuple(str(g) for g in self._held[1])
