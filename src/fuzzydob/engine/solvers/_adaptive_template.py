@@ -1,14 +1,14 @@
 # Template of the adaptive solver: Dormand and Prince's embedded Runge-Kutta 5(4) pair with its
 # continuous extension of order 4, Hairer's stabilised (PI) step-size control and automatic initial
 # step (Hairer, Norsett and Wanner, Solving Ordinary Differential Equations I, 2nd ed., II.4-II.6
-# and the code DOPRI5), and event location on the guards of the disturbance.
+# and the code DOPRI5), and event location on the loop's guards (its components' switches and kinks).
 # fuzzydob.engine.codegen writes one copy per loop structure, replacing the marker line below by
 # the import of that structure's generated right-hand side.  Like the fixed-step template it knows
 # no equation of the paper and allocates nothing (_nrt=False).
 #
-# Events.  With `events`, the disturbance's regime and the sides of its kinks are held fixed over
-# a step (the signs `mode` of its guards, fuzzydob.system.base.AbstractDisturbance.guard_names), so
-# the right-hand side the solver sees is smooth.  After each accepted step the guards are checked on
+# Events.  With `events`, the disturbance's regime and the sides of every kink are held fixed over
+# a step (the signs `mode` of the loop's guards, fuzzydob.ClosedLoop.guard_names), so the
+# right-hand side the solver sees is smooth.  After each accepted step the guards are checked on
 # the dense output at N_CHECK points; the earliest crossing is bracketed and located by the
 # Illinois method to T_TOL; the step is cut there (its right end, where the guard has crossed, so
 # that it never triggers again), the guards that crossed change sign, and integration restarts.

@@ -1,5 +1,5 @@
 """The adaptive solver: Dormand-Prince 5(4) with dense output, PI step-size control, and event
-location on the disturbance's guards (``_adaptive_template.py``).
+location on the loop's guards (``_adaptive_template.py``).
 
 It records on the same uniform grid as the fixed-step solvers (rows ``k record_dt``, from the
 dense output), so runs compare across methods.  ``dt`` keeps one meaning here: the clock of what
