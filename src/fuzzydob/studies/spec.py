@@ -32,7 +32,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy.stats import qmc
 
 from ..io import config
 
@@ -337,6 +336,8 @@ def _unit_cube(design: str, n: int, d: int, seed: int) -> np.ndarray:
         return np.zeros((n, 0))
     if design == "random":
         return rng.random((n, d))
+    from scipy.stats import qmc  # here: importing scipy.stats takes about 2 s, and only these designs need it
+
     if design == "sobol":
         return qmc.Sobol(d, scramble=True, seed=rng).random_base2(max(0, math.ceil(math.log2(n))))[:n]
     return qmc.LatinHypercube(d, seed=rng).random(n)
