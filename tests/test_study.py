@@ -235,3 +235,12 @@ def test_a_bad_study_file_exits_2_with_one_line_and_writes_nothing(path, tmp_pat
 
 def test_the_corpus_of_bad_study_files_is_there():
     assert len(BAD) >= 15
+
+
+def test_a_single_run_does_not_import_scipy_stats():
+    """fuzzydob run writes its folder through the report, which imports the study package; the
+    Sobol and Latin-hypercube designs import scipy.stats (about 2 s) only when a study uses them."""
+    code = ("import sys, fuzzydob.front.cli, fuzzydob.front.report, fuzzydob.studies; "
+            "print('scipy.stats' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
