@@ -296,9 +296,10 @@ def test_kinks_of_an_expression_reference_are_guards():
 
 def test_the_edges_of_a_state_observers_saturation_are_guards():
     """The high-gain observer's clip of x_hat at +-M: the estimate is a state, so its edges are
-    located on the dense output of x_hat, and the run stays with RK4 at a tenth of the step."""
-    loop = CATALOGUE["ex2-high-gain-saturated-full-model"]
-    assert loop.guard_names[-4:] == ("1.1 - x1_hat", "x1_hat + 1.1", "0.9 - x2_hat", "x2_hat + 0.9")
+    located on the dense output of x_hat, and the run stays with RK4 at a tenth of the step.  The
+    loop's disturbance observer is the extended state observer, which dopri5 runs here too."""
+    loop = CATALOGUE["ex2-eso-measured-states-with-high-gain-none-model"]
+    assert loop.guard_names[-4:] == ("1.5 - x1_hat", "x1_hat + 1.5", "1.5 - x2_hat", "x2_hat + 1.5")
     r = simulate(loop, t_final=5.0, dt=1e-3, method="dopri5", rtol=1e-9, atol=1e-11)
     tight = simulate(loop, t_final=5.0, dt=1e-3, method="dopri5", rtol=1e-12, atol=1e-14)
     edges = [k for k, g in enumerate(r.events["guard"]) if g.endswith("_hat") or "_hat +" in g]
