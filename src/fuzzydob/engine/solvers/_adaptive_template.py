@@ -218,6 +218,17 @@ def _dense(theta, work, out, m=N_S):
 
 
 @njit(cache=True, _nrt=False, inline="always")
+def _signed(g, work, out):
+    """The event values of the guard values g off a sliding segment: g_k mode_k for each armed
+    guard (an event when one turns negative), 1 for the others and for the two exit conditions."""
+    for k in range(N_GUARD):
+        on = work[R_ARMED, k] > 0.0 and work[R_TWIN, k] == 0.0
+        out[k] = g[k] * work[R_MODE, k] if on else 1.0
+    out[N_GUARD] = 1.0
+    out[N_GUARD + 1] = 1.0
+
+
+@njit(cache=True, _nrt=False, inline="always")
 def _values(t, theta, h, work, P, off, out):
     """The event values at t + theta h on the dense output: g_k mode_k for each armed guard (an
     event when one turns negative) and, on a sliding surface, whether each side still points into
@@ -230,11 +241,7 @@ def _values(t, theta, h, work, P, off, out):
     tt = t + theta * h
     g = work[R_G, :N_GW]
     guards(tt, yd, P, off, g)
-    for k in range(N_GUARD):
-        on = work[R_ARMED, k] > 0.0 and work[R_TWIN, k] == 0.0
-        out[k] = g[k] * work[R_MODE, k] if on else 1.0
-    out[N_GUARD] = 1.0
-    out[N_GUARD + 1] = 1.0
+    _signed(g, work, out)
     if ctx[C_SLIDE] != 0.0:
         _rhs(tt, yd, work[R_FA, :N_S], work[R_SIGA, : N_SIG + N_x], _no(work), work, P, off)
         s_a = work[R_MODE, int(ctx[C_SK])]
@@ -414,12 +421,7 @@ def _rearm(t, work, P, off):
         elif work[R_TWIN, k] == 0.0 and v < 0.0 and wrong < 0:
             wrong = k
     if wrong < 0 and work[R_CTX, C_SLIDE] == 0.0:
-        va = work[R_VA, :N_VAL]
-        for k in range(N_GUARD):
-            on = work[R_ARMED, k] > 0.0 and work[R_TWIN, k] == 0.0
-            va[k] = g[k] * work[R_MODE, k] if on else 1.0
-        va[N_GUARD] = 1.0
-        va[N_GUARD + 1] = 1.0
+        _signed(g, work, work[R_VA, :N_VAL])
         work[R_CTX, C_V0] = 1.0
     return wrong
 
