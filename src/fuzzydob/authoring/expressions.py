@@ -677,9 +677,14 @@ class ExpressionDisturbance(_Picklable, AbstractDisturbance):
             + [(p, f"dp[{j}]") for j, p in enumerate(self.parameters)]
         )
         unpack_x = _unpack([(f"x{i + 1}", f"x[{i}]") for i in range(self.n)] + [(p, f"dp[{j}]") for j, p in enumerate(self.parameters)])
-        rates = "".join(f"    out[{i}] = {code(r)}\n" for i, r in enumerate(sym["rates"])) or "    pass\n"
-        chooser = "".join(f"    if {code(c)}:\n        return {i}.0\n" for i, c in enumerate(sym["conds"]))
-        d_body = "".join(f"    if {code(c)}:\n        return {code(d)}\n" for c, d in zip(sym["conds"], sym["ds"]))
+
+        def bodies(part):  # the live expressions (sym) or the held ones: the same kernels' bodies
+            rates = "".join(f"    out[{i}] = {code(r)}\n" for i, r in enumerate(part["rates"])) or "    pass\n"
+            chooser = "".join(f"    if {code(c)}:\n        return {i}.0\n" for i, c in enumerate(part["conds"]))
+            d_body = "".join(f"    if {code(c)}:\n        return {code(d)}\n" for c, d in zip(part["conds"], part["ds"]))
+            return rates, chooser, d_body
+
+        rates, chooser, d_body = bodies(sym)
         module = _kernel_module((
             f"def dist_eta_dot(x, t, eta, dp, out):\n{unpack}{rates}",
             f"def dist_d(x, t, eta, dp):\n{unpack}{d_body}    return {code(sym['ds'][-1])}\n",
@@ -693,9 +698,7 @@ class ExpressionDisturbance(_Picklable, AbstractDisturbance):
             return kernels
         held = sym["held"]
         guards = "".join(f"    out[{k}] = {code(g)}\n" for k, g in enumerate(sym["guards"]))
-        held_rates = "".join(f"    out[{i}] = {code(r)}\n" for i, r in enumerate(held["rates"])) or "    pass\n"
-        regime = "".join(f"    if {code(c)}:\n        return {i}.0\n" for i, c in enumerate(held["conds"]))
-        d_held = "".join(f"    if {code(c)}:\n        return {code(d)}\n" for c, d in zip(held["conds"], held["ds"]))
+        held_rates, regime, d_held = bodies(held)
         module = _kernel_module((
             f"def dist_guards(x, t, eta, dp, out):\n{unpack}{guards}",
             f"def dist_regime(mode, dp):\n{regime}    return {len(held['conds']) - 1}.0\n",
