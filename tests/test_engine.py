@@ -50,6 +50,29 @@ def test_the_code_that_runs_for_29_cites_29_and_is_named_by_its_component():
     assert f"from {kernel.py_func.__module__} import {kernel.py_func.__name__} as obs_z_dot" in source
 
 
+def test_sized_kernels_run_with_their_shape_written_in_and_the_shape_is_structure():
+    loop = fuzzydob.paper_example(1, observer="state-gain")
+    kernels = codegen.structure(loop)
+    assert kernels["reference"].shape == (2,) and kernels["basis"].shape == (0, 5)
+    assert kernels["dist_phi"].shape == kernels["dist_eta_dot"].shape == (13, 17)  # P = x1^3 in params()[13:17]
+    assert loop.disturbance.params()[13:].tolist() == [0.0, 0.0, 0.0, 1.0]
+    source = Path(codegen.load(loop).__file__).read_text()
+    assert "def reference(t, rp, out):\n    return _reference_sized(t, rp, out, (2,))" in source
+    # a third sinusoid is another structure, and its compiled evaluation equals the numpy one
+    three = fuzzydob.ClosedLoop(**{**loop.__dict__, "reference": fuzzydob.SinusoidReference(
+        amplitudes=(0.5, 0.5, 0.2), omegas=(1.0, 0.5, 3.0), phases=(0.0, 0.0, 0.4))})
+    assert codegen.structure(three)["reference"].shape == (3,)
+    assert codegen.structure_key(three) != codegen.structure_key(loop)
+    s = loop.initial_state() + np.linspace(0.1, 0.5, loop.initial_state().size)
+    ds, sig = three.evaluate(0.7, s)
+    status, ds_c, sig_c = codegen.evaluate(three, 0.7, s)
+    assert status == layout.STATUS["ok"]
+    np.testing.assert_allclose(ds_c, ds, rtol=1e-12, atol=1e-12)
+    assert sig_c[layout.SIGNALS.index("y_d")] == pytest.approx(sig["y_d"], rel=1e-14)
+    with pytest.raises(ValueError, match="last parameter must be `shape`"):
+        codegen._import_line("plant_f", fuzzydob.system.base.Sized(kernels["plant_f"], (1,)))
+
+
 def test_generated_files_say_what_they_are():
     loop = fuzzydob.paper_example(2, observer="constant-gain")
     rhs = Path(codegen.load(loop).__file__).read_text().splitlines()

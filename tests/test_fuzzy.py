@@ -31,7 +31,9 @@ def test_compiled_basis_equals_numpy_basis(x, rules):
     basis = FuzzyBasis(rules=rules)
     x = np.array(x, dtype=float)
     out = np.empty(basis.n_rules(x.size))
-    (_diagonal_basis if rules == "diagonal" else _grid_basis)(x, basis.params(), out, np.empty(basis.scratch_size()))
+    kernel = basis.kernels()["basis"]  # sized: called from Python, it appends its shape
+    assert kernel.kernel is (_diagonal_basis if rules == "diagonal" else _grid_basis)
+    kernel(x, basis.params(), out, np.empty(basis.scratch_size()))
     np.testing.assert_allclose(out, basis.evaluate(x), rtol=1e-12, atol=1e-15)
 
 
@@ -79,7 +81,9 @@ def test_a_basis_on_chosen_inputs_equals_the_basis_of_those_states():
         full_on_two = FuzzyBasis(rules=rules)
         np.testing.assert_allclose(chosen.evaluate(x), full_on_two.evaluate(x[[0, 2]]), rtol=1e-14)
         out = np.empty(chosen.n_rules(3))
-        (_diagonal_basis if rules == "diagonal" else _grid_basis)(x, chosen.params(), out, np.empty(chosen.scratch_size()))
+        kernel = chosen.kernels()["basis"]
+        assert kernel.kernel is (_diagonal_basis if rules == "diagonal" else _grid_basis) and kernel.shape == (2, 5)
+        kernel(x, chosen.params(), out, np.empty(chosen.scratch_size()))
         np.testing.assert_allclose(out, chosen.evaluate(x), rtol=1e-12)
     assert FuzzyBasis(rules="grid", inputs=(2,)).n_rules(3) == 5
     with pytest.raises(ValueError, match="basis.inputs"):

@@ -1,9 +1,10 @@
 """Turn a :class:`~fuzzydob.closed_loop.ClosedLoop` into compiled modules.
 
 Each component returns its numba kernels by role (``component.kernels()``: the function objects
-themselves, defined beside their numpy twins) and packs its numbers into a float array
-(``component.params()``).  The *structure* of a loop is its kernels, the sizes of the state's
-blocks (:data:`fuzzydob.layout.BLOCKS`) and whether the controller is sampled-data.  For each
+themselves, defined beside their numpy twins, or :class:`~fuzzydob.system.base.Sized` ones that
+are compiled for the component's sizes) and packs its numbers into a float array
+(``component.params()``).  The *structure* of a loop is its kernels (with their shapes), the sizes
+of the state's blocks (:data:`fuzzydob.layout.BLOCKS`) and whether the controller is sampled-data.  For each
 structure this module renders two small modules into the kernel cache (:mod:`.cache`):
 
 * the right-hand side, from ``_rhs_template.py``: the imports of the kernels, the constants of
@@ -21,6 +22,7 @@ from __future__ import annotations
 
 import functools
 import hashlib
+import inspect
 import sys
 import threading
 import weakref
@@ -31,6 +33,7 @@ import numpy as np
 
 from .. import layout
 from .._version import __version__
+from ..system.base import Sized
 from ..system.sensing.base import no_state_observer_kernels
 from . import cache
 
@@ -89,11 +92,20 @@ def structure(loop) -> dict:
 
 
 def _import_line(role: str, kernel) -> str:
-    fn = getattr(kernel, "py_func", None)
+    sized = isinstance(kernel, Sized)
+    fn = getattr(kernel.kernel if sized else kernel, "py_func", None)
     module, name = getattr(fn, "__module__", None), getattr(fn, "__name__", None)
-    if fn is None or getattr(sys.modules.get(module), name, None) is not kernel:
+    if fn is None or getattr(sys.modules.get(module), name, None) is not (kernel.kernel if sized else kernel):
         raise ValueError(f"{role}: the kernel {kernel!r} must be a numba function importable as module.name")
-    return f"from {module} import {name} as {role}"
+    if sized and list(inspect.signature(fn).parameters)[-1:] != ["shape"]:
+        raise ValueError(f"{role}: a sized kernel's last parameter must be `shape`, got {name}")
+    return f"from {module} import {name} as {'_' + role + '_sized' if sized else role}"
+
+
+def _sized_role(role: str, sized: Sized) -> str:
+    """The role's function for a sized kernel: it calls the kernel with its shape, a constant."""
+    args = ", ".join(list(inspect.signature(sized.kernel.py_func).parameters)[:-1])
+    return f'\n\n@njit(_nrt=False, inline="always")\ndef {role}({args}):\n    return _{role}_sized({args}, {sized.shape!r})\n'
 
 
 @functools.cache
@@ -156,10 +168,12 @@ def load(loop) -> ModuleType:
 
 
 def _load_rhs(key, loop) -> ModuleType:
-    imports = "\n".join(_import_line(r, k) for r, k in structure(loop).items())
+    kernels = structure(loop)
+    imports = "\n".join(_import_line(r, k) for r, k in kernels.items())
+    sized = "".join(_sized_role(r, k) for r, k in kernels.items() if isinstance(k, Sized))
     body = _template("_rhs_template.py").replace("# @@UNPACK@@", layout.unpack_params())
     source = _header("The right-hand side of a closed loop", "_rhs_template.py", loop) + body.replace(
-        "# @@STRUCTURE@@", f"{imports}\n\n{_constants(loop)}")
+        "# @@STRUCTURE@@", f"{imports}\n{sized}\n{_constants(loop)}")
     _LOADED[key] = cache.write_and_import(_named("rhs", source), source)
     return _LOADED[key]
 

@@ -11,7 +11,8 @@ array, in the order its kernels read them).  The disturbance observers' interfac
 from __future__ import annotations
 
 import abc
-from typing import ClassVar
+from dataclasses import dataclass
+from typing import Any, ClassVar
 
 import numpy as np
 from numba import njit
@@ -28,6 +29,29 @@ def hurwitz_roots(coefficients) -> tuple[bool, np.ndarray]:
     return bool(roots.size == 0 or np.max(roots.real) < -1e-9 * scale), roots
 
 
+@dataclass(frozen=True)
+class Sized:
+    """A kernel compiled for the integer sizes ``shape`` of its component (a number of rules, of
+    sinusoids, of polynomial coefficients): ``kernel(*args, shape)``.
+
+    ``component.kernels()`` may give one for any role.  The generated code calls it with the role's
+    arguments and ``shape`` written in as a constant, so that the kernel's loops over those sizes
+    have known lengths and unroll as in hand-written code (Example 1 ran 1.5x slower than a
+    hand-fused loop with the lengths read from the parameters at run time).  The shape is part
+    of the loop's structure: loops that differ in it compile apart, as they already do in the
+    sizes of the state's blocks.  Called from Python, it runs ``kernel`` with its shape appended.
+    """
+
+    kernel: Any
+    shape: tuple[int, ...]
+
+    def __post_init__(self):
+        object.__setattr__(self, "shape", tuple(int(v) for v in self.shape))
+
+    def __call__(self, *args):
+        return self.kernel(*args, self.shape)
+
+
 class AbstractComponent(abc.ABC):
     """What every component of a loop has: a ``kind`` (its ``type`` in files), kernels, numbers."""
 
@@ -36,7 +60,8 @@ class AbstractComponent(abc.ABC):
 
     @abc.abstractmethod
     def kernels(self) -> dict:
-        """The compiled twins of the component's methods, by role (see ``engine.codegen.ROLES``)."""
+        """The compiled twins of the component's methods, by role (see ``engine.codegen.ROLES``):
+        numba functions, or :class:`Sized` ones."""
 
     @abc.abstractmethod
     def params(self) -> np.ndarray:

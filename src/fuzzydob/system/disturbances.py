@@ -20,7 +20,7 @@ from typing import ClassVar
 import numpy as np
 from numba import njit
 
-from .base import AbstractDisturbance
+from .base import AbstractDisturbance, Sized
 
 
 @dataclass(frozen=True)
@@ -111,12 +111,18 @@ class _IntegralDisturbance(AbstractDisturbance):
         return n == 1 and len(self.integrand) > 1
 
     def kernels(self) -> dict:
-        """The shared integral kernels, with this disturbance's own ``d``, ``branch`` and guards."""
+        """The shared integral kernels, with this disturbance's own ``d``, ``branch`` and guards.
+
+        Those that evaluate ``P`` are sized (:class:`~fuzzydob.system.base.Sized`) by ``(i0, n)``:
+        its coefficients are ``params()[i0:n]``."""
         d, branch, guards, regime, d_held = self._regime_kernels
-        return {"dist_eta_dot": _integral_eta_dot, "dist_d": d, "dist_D": _integral_D, "dist_phi": _integral_phi,
-                "dist_phi_dot": _integral_phi_dot, "dist_branch": branch, "dist_guards": guards,
-                "dist_regime": regime, "dist_d_held": d_held, "dist_phi_held": _integral_phi_held,
-                "dist_phi_dot_held": _integral_phi_dot_held}
+        n = self.params().size
+        shape = (n - len(self.integrand), n)
+        return {"dist_eta_dot": Sized(_integral_eta_dot, shape), "dist_d": d, "dist_D": _integral_D,
+                "dist_phi": Sized(_integral_phi, shape), "dist_phi_dot": Sized(_integral_phi_dot, shape),
+                "dist_branch": branch, "dist_guards": Sized(guards, shape), "dist_regime": regime,
+                "dist_d_held": d_held, "dist_phi_held": Sized(_integral_phi_held, shape),
+                "dist_phi_dot_held": Sized(_integral_phi_dot_held, shape)}
 
     def _kink(self, x) -> float:
         """The last guard, ``m P(x_1)``: where ``phi = |m P(x_1)|`` has its kink."""
@@ -324,25 +330,29 @@ def _trig(t, p, i):
 
 
 @njit(cache=True, inline="always")
-def _poly(p, i0, x1):
+def _poly(p, shape, x1):
+    """``P(x_1)``, Horner, from the coefficients ``p[i0:n]`` (``shape = (i0, n)``)."""
+    i0, n = shape
     acc = 0.0
-    for k in range(p.size - 1, i0 - 1, -1):
+    for k in range(n - 1, i0 - 1, -1):
         acc = acc * x1 + p[k]
     return acc
 
 
 @njit(cache=True, inline="always")
-def _poly_slope(p, i0, x1):
+def _poly_slope(p, shape, x1):
+    """``P'(x_1)``, Horner, from the coefficients ``p[i0:n]`` (``shape = (i0, n)``)."""
+    i0, n = shape
     acc = 0.0
-    for k in range(p.size - 1, i0, -1):
+    for k in range(n - 1, i0, -1):
         acc = acc * x1 + (k - i0) * p[k]
     return acc
 
 
 @njit(cache=True, inline="always")
-def _integral_eta_dot(x, t, eta, dp, out):
+def _integral_eta_dot(x, t, eta, dp, out, shape):
     """``eta' = P(x_1)`` compiled: the integral state of (44), (46), Remark 2."""
-    out[0] = _poly(dp, int(dp[1]), x[0])
+    out[0] = _poly(dp, shape, x[0])
 
 
 @njit(cache=True, inline="always")
@@ -352,19 +362,18 @@ def _integral_D(x, t, eta, dp):
 
 
 @njit(cache=True, inline="always")
-def _integral_phi(x, dp):
+def _integral_phi(x, dp, shape):
     """``phi(x) = |m P(x_1)|`` (Assumption 1) compiled."""
-    return abs(dp[0] * _poly(dp, int(dp[1]), x[0]))
+    return abs(dp[0] * _poly(dp, shape, x[0]))
 
 
 @njit(cache=True, inline="always")
-def _integral_phi_dot(x, dp):
+def _integral_phi_dot(x, dp, shape):
     """``d phi / dt`` along ``x_1' = x_2`` compiled: the exact ``k_dot`` of (14)."""
-    i0 = int(dp[1])
-    mp = dp[0] * _poly(dp, i0, x[0])
+    mp = dp[0] * _poly(dp, shape, x[0])
     if mp == 0.0 or x.size < 2:
         return 0.0
-    return math.copysign(1.0, mp) * dp[0] * _poly_slope(dp, i0, x[0]) * x[1]
+    return math.copysign(1.0, mp) * dp[0] * _poly_slope(dp, shape, x[0]) * x[1]
 
 
 @njit(cache=True, inline="always")
@@ -406,24 +415,24 @@ def _dead_zone_branch(x, t, eta, dp):
 
 
 @njit(cache=True, inline="always")
-def _integral_phi_held(mode, x, dp):
+def _integral_phi_held(mode, x, dp, shape):
     """``phi = |m P(x_1)|`` on the side ``mode[-1]`` of its kink: ``mode[-1] m P(x_1)``."""
-    return mode[mode.size - 1] * dp[0] * _poly(dp, int(dp[1]), x[0])
+    return mode[mode.size - 1] * dp[0] * _poly(dp, shape, x[0])
 
 
 @njit(cache=True, inline="always")
-def _integral_phi_dot_held(mode, x, dp):
+def _integral_phi_dot_held(mode, x, dp, shape):
     """``d phi / dt`` on the side ``mode[-1]`` of the kink: ``mode[-1] m P'(x_1) x_2``."""
     if x.size < 2:
         return 0.0
-    return mode[mode.size - 1] * dp[0] * _poly_slope(dp, int(dp[1]), x[0]) * x[1]
+    return mode[mode.size - 1] * dp[0] * _poly_slope(dp, shape, x[0]) * x[1]
 
 
 @njit(cache=True, inline="always")
-def _jump_guards(x, t, eta, dp, out):
+def _jump_guards(x, t, eta, dp, out, shape):
     """The guards of (44): ``eta - threshold`` and ``m P(x_1)``."""
     out[0] = eta[0] - dp[2]
-    out[1] = dp[0] * _poly(dp, int(dp[1]), x[0])
+    out[1] = dp[0] * _poly(dp, shape, x[0])
 
 
 @njit(cache=True, inline="always")
@@ -440,11 +449,11 @@ def _jump_d_held(mode, x, t, eta, dp):
 
 
 @njit(cache=True, inline="always")
-def _dead_zone_guards(x, t, eta, dp, out):
+def _dead_zone_guards(x, t, eta, dp, out, shape):
     """The guards of (46): ``eta - b0``, ``-a0 - eta`` and ``m P(x_1)``."""
     out[0] = eta[0] - dp[3]
     out[1] = -dp[2] - eta[0]
-    out[2] = dp[0] * _poly(dp, int(dp[1]), x[0])
+    out[2] = dp[0] * _poly(dp, shape, x[0])
 
 
 @njit(cache=True, inline="always")

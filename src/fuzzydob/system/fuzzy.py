@@ -31,6 +31,8 @@ from typing import ClassVar
 import numpy as np
 from numba import njit
 
+from .base import Sized
+
 RULE_BASES = ("diagonal", "grid")
 X_CLIP = 1e150
 
@@ -117,10 +119,14 @@ class FuzzyBasis:
 
     # --- compiled form -------------------------------------------------------------------
     def kernels(self) -> dict:
-        return {"basis": _diagonal_basis if self.rules == "diagonal" else _grid_basis}
+        """The basis kernel, sized (:class:`~fuzzydob.system.base.Sized`) by ``(k, m)``: the number of
+        listed inputs (0: all the states) and of centres."""
+        kernel = _diagonal_basis if self.rules == "diagonal" else _grid_basis
+        return {"basis": Sized(kernel, (0 if self.inputs is None else len(self.inputs), len(self.centres)))}
 
     def params(self) -> np.ndarray:
-        """``[1 / (2 sigma^2), k, input indices (k, 0-based), centres]``; ``k = 0``: all states."""
+        """``[1 / (2 sigma^2), k, input indices (k, 0-based), centres]``; ``k = 0``: all states
+        (``k`` and the number of centres are also the kernels' shape)."""
         idx = [] if self.inputs is None else [i - 1 for i in self.inputs]
         return np.array([1.0 / (2.0 * self.sigma**2), float(len(idx)), *idx, *self.centres])
 
@@ -130,59 +136,62 @@ class FuzzyBasis:
 
 
 @njit(cache=True, inline="always")
-def _normalize_log(v):
-    """In place: v <- exp(v - max v) / sum exp(v - max v)."""
+def _normalize_log(v, m):
+    """In place, on ``v[:m]``: v <- exp(v - max v) / sum exp(v - max v)."""
     vmax = -np.inf
-    for j in range(v.size):
+    for j in range(m):
         if v[j] > vmax:
             vmax = v[j]
     total = 0.0
-    for j in range(v.size):
+    for j in range(m):
         v[j] = math.exp(v[j] - vmax)
         total += v[j]
-    for j in range(v.size):
+    for j in range(m):
         v[j] /= total
 
 
 @njit(cache=True, inline="always")
-def _input(x, bp, i):
+def _input(x, bp, i, listed):
     """The i-th input of the fuzzy system, clipped."""
-    v = x[i] if bp[1] == 0.0 else x[int(bp[2 + i])]
+    v = x[int(bp[2 + i])] if listed else x[i]
     return min(max(v, -X_CLIP), X_CLIP)
 
 
 @njit(cache=True, inline="always")
-def _diagonal_basis(x, bp, out, work):
-    """``varphi(x)`` of (6) compiled, diagonal rule base (see :meth:`FuzzyBasis.evaluate`)."""
+def _diagonal_basis(x, bp, out, work, shape):
+    """``varphi(x)`` of (6) compiled, diagonal rule base (see :meth:`FuzzyBasis.evaluate`);
+    ``shape = (listed inputs or 0 for all the states, centres)``."""
+    listed, m = shape
     inv2s2 = bp[0]
-    k = x.size if bp[1] == 0.0 else int(bp[1])
-    c0 = 2 + int(bp[1])
+    k = listed if listed else x.size
+    c0 = 2 + listed
     # sum_i (2 c x_i - c^2) = 2 c S - k c^2 with S = sum_i x_i
     S = 0.0
     for i in range(k):
-        S += _input(x, bp, i)
-    for j in range(bp.size - c0):
+        S += _input(x, bp, i, listed)
+    for j in range(m):
         c = bp[c0 + j]
         out[j] = (2.0 * c * S - k * c * c) * inv2s2
-    _normalize_log(out)
+    _normalize_log(out, m)
 
 
 @njit(cache=True, inline="always")
-def _grid_basis(x, bp, out, work):
-    """``varphi(x)`` of (6) compiled, full grid rule base (see :meth:`FuzzyBasis.evaluate`)."""
+def _grid_basis(x, bp, out, work, shape):
+    """``varphi(x)`` of (6) compiled, full grid rule base (see :meth:`FuzzyBasis.evaluate`);
+    ``shape = (listed inputs or 0 for all the states, centres per input)``."""
+    listed, m = shape
     inv2s2 = bp[0]
-    k = x.size if bp[1] == 0.0 else int(bp[1])
-    c0 = 2 + int(bp[1])
-    m = bp.size - c0
+    k = listed if listed else x.size
+    c0 = 2 + listed
     psi = work[:m]
     out[0] = 1.0
     size = 1
     for i in range(k):
         # normalized memberships of input i (log domain) ...
-        xi = _input(x, bp, i)
+        xi = _input(x, bp, i, listed)
         for j in range(m):
             psi[j] = (2.0 * bp[c0 + j] * xi - bp[c0 + j] * bp[c0 + j]) * inv2s2
-        _normalize_log(psi)
+        _normalize_log(psi, m)
         # ... then expand the product in place, C order (the first input's index varies slowest)
         for r in range(size - 1, -1, -1):
             v = out[r]

@@ -14,7 +14,7 @@ from typing import ClassVar
 import numpy as np
 from numba import njit
 
-from .base import AbstractReference
+from .base import AbstractReference, Sized
 
 
 @dataclass(frozen=True)
@@ -55,16 +55,18 @@ class SinusoidReference(AbstractReference):
         return out
 
     def kernels(self) -> dict:
-        return {"reference": _sinusoids}
+        """The reference kernel, sized (:class:`~fuzzydob.system.base.Sized`) by the number of sinusoids."""
+        return {"reference": Sized(_sinusoids, (len(self.amplitudes),))}
 
     def params(self) -> np.ndarray:
         return np.array([self.offset, *self.amplitudes, *self.omegas, *self.phases])
 
 
 @njit(cache=True, inline="always")
-def _sinusoids(t, rp, out):
-    """``[y_d, y_d', ..., y_d^(out.size - 1)]`` at ``t`` compiled, ``rp = [offset, amplitudes, omegas, phases]``."""
-    m = (rp.size - 1) // 3
+def _sinusoids(t, rp, out, shape):
+    """``[y_d, y_d', ..., y_d^(out.size - 1)]`` at ``t`` compiled, ``rp = [offset, amplitudes, omegas, phases]``,
+    ``shape = (number of sinusoids,)``."""
+    m = shape[0]
     for k in range(out.size):
         out[k] = 0.0
     out[0] = rp[0]
