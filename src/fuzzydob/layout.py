@@ -79,6 +79,12 @@ def constants(sizes: dict[str, int]) -> str:
     return "\n".join(lines)
 
 
-def unpack_params(indent: str = "    ") -> str:
-    """The lines that name the parameter slices in generated code: ``pp = P[off[0] : off[1]]``..."""
-    return f"\n{indent}".join(f"{short} = P[off[{i}] : off[{i + 1}]]" for i, (_, short) in enumerate(PARAMS))
+def unpack_params(indent: str = "    ", names: tuple[str, ...] | None = None) -> str:
+    """The lines that name the parameter slices in generated code: ``pp = P[off[0] : off[1]]``...,
+    all of them or only ``names`` (short names: ``("dp", "op")``)."""
+    shorts = [short for _, short in PARAMS]
+    unknown = set(names or ()) - set(shorts)
+    if unknown:
+        raise ValueError(f"unpack_params: no parameter slice named {', '.join(sorted(unknown))}")
+    return f"\n{indent}".join(f"{short} = P[off[{i}] : off[{i + 1}]]" for i, short in enumerate(shorts)
+                              if names is None or short in names)

@@ -8,7 +8,8 @@
 # the maths.
 #
 # Every number (gains, initial conditions, horizon, step) is run-time data in the flat array P,
-# sliced at the offsets off (the order: fuzzydob.layout.PARAMS), so each structure compiles once and numba's on-disk cache serves
+# sliced at the offsets off (the order: fuzzydob.layout.PARAMS; an UNPACK marker followed by short names
+# names only those slices, without names all of them: every slice costs compile time), so each structure compiles once and numba's on-disk cache serves
 # every later process.  The sizes are compile-time constants because that made the loop 13%
 # faster.  Nothing here allocates: the caller provides all memory (the workspace `wk`), so the
 # code runs without numba's reference-counted runtime (_nrt=False; its atomic counting cost half
@@ -189,7 +190,7 @@ def evaluate(t, s, P, off, wk, ds, sig, full, deriv, xm, tc, sees, u_held, g_min
 @njit(cache=True, _nrt=False, inline="always")
 def branch_at(t, s, P, off):
     """The disturbance's regime at (t, s), for counting switches between recorded rows."""
-    # @@UNPACK@@
+    # @@UNPACK dp@@
     return dist_branch(s[B_x[0] : B_x[1]], t, s[B_eta[0] : B_eta[1]], dp)
 
 
@@ -197,7 +198,7 @@ def branch_at(t, s, P, off):
 def guards(t, s, P, off, out):
     """The guard values at (t, s) into out (N_GUARD of them: the disturbance's, the plant's, the
     reference's, the state observer's): the events."""
-    # @@UNPACK@@
+    # @@UNPACK pp dp rp sp@@
     if N_GUARD_D > 0:
         dist_guards(s[B_x[0] : B_x[1]], t, s[B_eta[0] : B_eta[1]], dp, out[:N_GUARD_D])
     if N_GUARD_P > 0:
@@ -211,19 +212,19 @@ def guards(t, s, P, off, out):
 @njit(cache=True, _nrt=False, inline="always")
 def regime_of(mode, P, off):
     """The disturbance's regime that the guard signs `mode` select."""
-    # @@UNPACK@@
+    # @@UNPACK dp@@
     return dist_regime(mode[:N_GUARD_D], dp)
 
 
 @njit(cache=True, _nrt=False, inline="always")
 def phi_sample(x, P, off):
     """phi(x): the signal the observer's discrete update differentiates."""
-    # @@UNPACK@@
+    # @@UNPACK dp@@
     return dist_phi(x, dp)
 
 
 @njit(cache=True, _nrt=False, inline="always")
 def discrete_update(s, phi_prev, phi_new, h, P, off):
     """The observer's discrete update after a step or sample of length h (Remark 5)."""
-    # @@UNPACK@@
+    # @@UNPACK op@@
     obs_update(s[B_z[0] : B_z[1]], phi_prev, phi_new, h, op)

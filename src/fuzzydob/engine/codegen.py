@@ -23,6 +23,7 @@ from __future__ import annotations
 import functools
 import hashlib
 import inspect
+import re
 import sys
 import threading
 import weakref
@@ -171,7 +172,8 @@ def _load_rhs(key, loop) -> ModuleType:
     kernels = structure(loop)
     imports = "\n".join(_import_line(r, k) for r, k in kernels.items())
     sized = "".join(_sized_role(r, k) for r, k in kernels.items() if isinstance(k, Sized))
-    body = _template("_rhs_template.py").replace("# @@UNPACK@@", layout.unpack_params())
+    body = re.sub(r"(?m)^    # @@UNPACK ?([\w ]*)@@$", lambda m: "    " + layout.unpack_params(names=tuple(m[1].split()) or None),
+                  _template("_rhs_template.py"))
     source = _header("The right-hand side of a closed loop", "_rhs_template.py", loop) + body.replace(
         "# @@STRUCTURE@@", f"{imports}\n{sized}\n{_constants(loop)}")
     _LOADED[key] = cache.write_and_import(_named("rhs", source), source)
