@@ -252,3 +252,19 @@ def test_the_zero_gain_check_expands_only_what_is_small():
     assert time.perf_counter() - started < 1.0
     with pytest.raises(ValueError, match="plant.g: the control gain must not be identically zero"):
         ExpressionPlant(n=2, f_expr="x1", g_expr="(x1 + 1)**2 - x1**2 - 2*x1 - 1")
+
+
+def test_generated_kernels_bind_only_the_names_they_read():
+    """numba types and lowers every line of a kernel, used or not: the unused bindings are dropped."""
+    import inspect
+    import re
+
+    loop, _ = config.load(experiment_file(1))
+    kernels = loop.disturbance.kernels()
+    source = inspect.getsource(kernels["dist_eta_dot"].py_func)  # x1**3 reads x1 alone
+    assert re.findall(r"v_\w+ = ", source) == ["v_x1 = "]
+    for kernel in (*kernels.values(), *loop.plant.kernels().values(), *loop.reference.kernels().values()):
+        lines = inspect.getsource(kernel.py_func).splitlines()
+        for i, line in enumerate(lines):
+            if m := re.match(r"    (v_\w+) = ", line):
+                assert any(re.search(rf"\b{m[1]}\b", other) for other in lines[i + 1:]), (kernel, line)

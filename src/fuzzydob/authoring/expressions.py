@@ -22,6 +22,7 @@ import functools
 import hashlib
 import keyword
 import math
+import re
 import sys
 import types
 from dataclasses import dataclass, field
@@ -328,12 +329,23 @@ def _unpack(names: list[tuple[str, str]]) -> str:
     return "".join(f"    {PREFIX}{name} = {src}\n" for name, src in names)
 
 
+def _without_unused_names(function: str) -> str:
+    """``function``'s source without the lines of :func:`_unpack` whose name it never reads: numba
+    types and lowers every line, used or not (a fifth of a second of each structure's compile)."""
+    lines = function.split("\n")
+    bound = re.compile(rf"    ({PREFIX}\w+) = ")
+    def used(i: int, name: str) -> bool:
+        return any(re.search(rf"\b{name}\b", line) for j, line in enumerate(lines) if j != i)
+    return "\n".join(line for i, line in enumerate(lines) if not ((m := bound.match(line)) and not used(i, m[1])))
+
+
 @functools.cache
 def _kernel_module(functions: tuple[str, ...]) -> types.ModuleType:
     """The module of numba kernels with these sources, in the kernel cache."""
     from ..engine import cache
 
-    source = "import math\n\nfrom numba import njit\n\n" + "\n\n".join(f'@njit(cache=True, inline="always")\n{f}' for f in functions) + "\n"
+    source = "import math\n\nfrom numba import njit\n\n" + "\n\n".join(
+        f'@njit(cache=True, inline="always")\n{_without_unused_names(f)}' for f in functions) + "\n"
     return cache.write_and_import(f"fuzzydob_expr_{hashlib.sha256(source.encode()).hexdigest()[:16]}", source)
 
 
