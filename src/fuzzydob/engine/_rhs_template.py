@@ -109,7 +109,7 @@ def evaluate(t, s, P, off, wk, ds, sig, full, deriv, xm, tc, sees, u_held, g_min
         return SINGULAR_GAIN
     u = u_held if sees == SEES_HELD_SAMPLE and not ESTIMATED else control(e_f, W_phi, D_hat, Y_d, g, cp)
     sig[SIG_u] = u  # always: a sampled-data controller holds it
-    if seen_true:
+    if not (MEASURED or ESTIMATED) or seen_true:  # constants first: numba drops the rest for a continuous loop
         g_plant = g
     elif mode is None:
         g_plant = plant_g(x, pp)
@@ -160,7 +160,7 @@ def evaluate(t, s, P, off, wk, ds, sig, full, deriv, xm, tc, sees, u_held, g_min
 
     if not full:  # the intermediate Runge-Kutta stages need no signals
         return OK
-    if sees == SEES_TRUE_STATE or ESTIMATED:
+    if not MEASURED or ESTIMATED or sees == SEES_TRUE_STATE:
         for i in range(n + 1):
             yd_true[i] = yd[i]
     else:

@@ -519,7 +519,7 @@ def integrate(s0, n_steps, rec_every, rtol, atol, h_max, h0, bound, g_min, P, of
     phi_m = 0.0
     phi_old = 0.0
     tol_t = 1e-9 * min(rec_dt, period) if period > 0.0 else 1e-9 * rec_dt
-    if measured:  # the first sample
+    if MEASURED and measured:  # the first sample (the constant first: numba drops the block for a continuous loop)
         for i in range(N_x):
             xm[i] = y[B_x[0] + i] + noise[0, i]
         j_s = 1
@@ -644,7 +644,7 @@ def integrate(s0, n_steps, rec_every, rtol, atol, h_max, h0, bound, g_min, P, of
                 _copy(y, s_fail)
                 break
         if last and idx < 0 and period > 0.0 and abs(t - (j_ev * ev_every) * clock) <= tol_t:  # a time event
-            if measured:
+            if MEASURED and measured:
                 for i in range(N_x):
                     xm[i] = y[B_x[0] + i] + noise[j_s, i]
                 j_s += 1

@@ -81,7 +81,7 @@ def integrate(s0, t0, dt, n_steps, rec_every, method, bound, g_min, P, off, rec,
     t_fail = t0
     for step in range(n_steps + 1):
         t = t0 + step * dt
-        if measured:
+        if MEASURED and measured:  # the constant first: numba drops the block for a continuous loop
             sees = SEES_HELD_SAMPLE
             if step % sample_every == 0:  # a new sample
                 for i in range(n):
