@@ -204,6 +204,43 @@ def test_a_study_killed_with_sigkill_resumes_to_the_uninterrupted_table(tmp_path
     assert not list(out.glob("**/.*tmp-*"))  # no temporary file left behind
 
 
+def test_kept_signals_are_the_single_runs_in_a_store_that_xarray_opens_and_resume_alike(tmp_path):
+    import xarray as xr
+
+    from fuzzydob.simulate import run as simulate_run
+
+    table = _study([{"key": "controller.c1", "values": [2.0, 5.0]}, {"key": "simulation.t_final", "values": [2.0, 1.0]}],
+                   set={}, keep=["y", "u", "e_f"], keep_dt=0.1)
+    st = load(table)
+    with pytest.raises(StudyError, match="study.keep: the kept signals are written to DIR/signals.zarr"):
+        study(table, None, quiet=True, progress=lambda _: None)
+    df = study(table, tmp_path / "S", workers=2, chunk=1, quiet=True, progress=lambda _: None)
+    ds = xr.open_zarr(tmp_path / "S" / "signals.zarr")
+    assert dict(ds.sizes) == {"run": 4, "t": 21} and sorted(ds.data_vars) == ["e_f", "u", "y"]
+    np.testing.assert_allclose(ds.t.values, np.arange(21) * 0.1, rtol=0, atol=1e-12)
+    for r in spec.runs(st, noise=False):
+        result = simulate_run(*build(st, r))
+        for name in ("y", "u", "e_f"):
+            got = ds[name].sel(run=r.index).values
+            n = len(result[name][::10])
+            assert np.array_equal(got[:n], result[name][::10]) and np.all(np.isnan(got[n:]))
+        assert n == (21 if dict(r.values)["simulation.t_final"] == 2.0 else 11)
+    assert df["run"].tolist() == [0, 1, 2, 3]
+    # a lost chunk (its rows and signals) and a stray file of signals: the rerun restores the same store
+    whole = {name: ds[name].values.copy() for name in ds.data_vars}
+    lost = sorted((tmp_path / "S" / "chunks").glob("chunk-*.json"))[2]
+    lost.unlink()
+    lost.with_suffix(".npz").rename(tmp_path / "S" / "chunks" / "chunk-0000009-stray.npz")
+    said = []
+    study(table, tmp_path / "S", workers=2, chunk=1, quiet=True, progress=said.append)
+    assert any("3 already done; 1 to run" in line for line in said)
+    again = xr.open_zarr(tmp_path / "S" / "signals.zarr")
+    for name, values in whole.items():
+        assert np.array_equal(again[name].values, values, equal_nan=True)
+    assert not (tmp_path / "S" / "chunks" / "chunk-0000009-stray.npz").exists()
+    assert len(list((tmp_path / "S" / "chunks").glob("*.npz"))) == len(list((tmp_path / "S" / "chunks").glob("*.json"))) == 4
+
+
 # --- the command --------------------------------------------------------------------------
 
 

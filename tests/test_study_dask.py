@@ -21,6 +21,7 @@ from pathlib import Path
 import cloudpickle
 import distributed
 import numba
+import numpy as np
 import pytest
 from pandas.testing import assert_frame_equal
 
@@ -209,9 +210,10 @@ def own_cluster(tmp_path):
         running.close()
 
 
-def _grid(observers: list[str], c1: list[float]):
+def _grid(observers: list[str], c1: list[float], **extra):
     return load({"study": {"base": "example-1", "set": {"simulation.t_final": 2.0},
-                           "vary": [{"key": "observer", "values": observers}, {"key": "controller.c1", "values": c1}]}})
+                           "vary": [{"key": "observer", "values": observers}, {"key": "controller.c1", "values": c1}],
+                           **extra}})
 
 
 def _probe(cluster: Cluster) -> dict[str, tuple[dict, int, dict]]:
@@ -234,7 +236,7 @@ def _probe(cluster: Cluster) -> dict[str, tuple[dict, int, dict]]:
 
 
 def test_a_cluster_gives_the_local_table(cluster, tmp_path):
-    st = _grid(["state-gain", "none"], [2.0, 3.0, 3.5, 4.0])
+    st = _grid(["state-gain", "none"], [2.0, 3.0, 3.5, 4.0], keep=["u"], keep_dt=0.05)
     local = study(st, tmp_path / "local", workers=1, quiet=True, report=False, progress=_quiet)
     remote = study(st, tmp_path / "dask", scheduler=cluster.address, chunk=2, quiet=True, report=False,
                    progress=_quiet)
@@ -243,6 +245,11 @@ def test_a_cluster_gives_the_local_table(cluster, tmp_path):
     # the command alone writes the folder: four chunks of two runs, then the same tables
     assert len(list((tmp_path / "dask" / "chunks").glob("chunk-*.json"))) == 4
     assert (tmp_path / "dask" / "runs.csv").read_text() == (tmp_path / "local" / "runs.csv").read_text()
+    # the kept signals come back with the rows: the command writes the same store
+    import xarray as xr
+
+    kept = [xr.open_zarr(tmp_path / where / "signals.zarr").u.values for where in ("local", "dask")]
+    assert kept[0].shape == (8, 41) and np.array_equal(kept[0], kept[1])
 
 
 def test_each_worker_process_loads_a_structure_once(cluster):

@@ -218,7 +218,8 @@ def _cmd_study(args) -> int:
     failed = int((table["status"] != "ok").sum())
     if failed:
         print(f"note: {failed} run(s) did not complete (their status is in the table)", file=sys.stderr)
-    print(f"{len(table)} runs; files in {args.out}: runs.csv, runs.parquet, index.html")
+    kept = ", signals.zarr" if source.keep else ""
+    print(f"{len(table)} runs; files in {args.out}: runs.csv, runs.parquet{kept}, index.html")
     return 0
 
 

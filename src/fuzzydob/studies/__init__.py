@@ -8,6 +8,7 @@ it finishes (:mod:`.store`) and returns the table, one row per run in design ord
 
 from __future__ import annotations
 
+import importlib.util
 import math
 import os
 import sys
@@ -99,6 +100,17 @@ def run_chunks(st: Study, chunks: list[list[tuple]], workers: int, scheduler: st
     return execute.local(st, chunks, workers)
 
 
+def _keep_dt(st: Study, built: list[tuple]) -> float | None:
+    """The interval of the kept signals: ``study.keep_dt``, else the runs' common ``record_dt``."""
+    if not st.keep or st.keep_dt is not None:
+        return st.keep_dt
+    steps = sorted({settings.record_dt for _, _, settings in built})
+    if len(steps) > 1:
+        raise StudyError(f"study.keep_dt: the runs record every {', '.join(f'{v:g}' for v in steps)} s; "
+                         "give the interval of the kept signals")
+    return steps[0]
+
+
 def study(source: str | Path | dict | Study, out: str | Path | None = None, *, workers: int | None = None,
           scheduler: str | None = None, overrides: list[str] = (), chunk: int | None = None, restart: bool = False,
           quiet: bool = False, report: bool = True, progress: Callable[[str], None] | None = None):
@@ -139,8 +151,13 @@ def study(source: str | Path | dict | Study, out: str | Path | None = None, *, w
             raise StudyError(problem)
     done = folder.done() if folder is not None and not restart else {}
 
+    if st.keep and folder is None:
+        raise StudyError("study.keep: the kept signals are written to DIR/signals.zarr; give an output folder")
+    if st.keep and importlib.util.find_spec("zarr") is None:
+        raise StudyError("study.keep: writing the kept signals needs zarr: pip install 'fuzzydob[zarr]'")
     memo: dict = {}
     built = [(r, *runs.build(st, r, memo)) for r in design]  # every run checked before anything is written
+    keep_dt = _keep_dt(st, built)
     todo = [b for b in built if b[0].index not in done]
     if folder is not None:
         folder.open(restart)
@@ -153,8 +170,9 @@ def study(source: str | Path | dict | Study, out: str | Path | None = None, *, w
     t0 = time.perf_counter()
     try:
         for chunk_rows in run_chunks(st, chunks, workers, scheduler):
+            kept = {r["run"]: r.pop(runs.KEPT) for r in chunk_rows} if st.keep else None
             if folder is not None:
-                folder.write_chunk(chunk_rows)
+                folder.write_chunk(chunk_rows, kept)
             rows.extend(chunk_rows)
             bar.update(chunk_rows)
     finally:
@@ -162,6 +180,9 @@ def study(source: str | Path | dict | Study, out: str | Path | None = None, *, w
     df = table(rows)
     if folder is not None:
         folder.write_tables(df)
+        if st.keep:
+            path = folder.write_signals(st.keep, keep_dt, len(design))
+            say(f"study: kept {', '.join(st.keep)} of every run every {keep_dt:g} s in {path}")
         if report:
             from . import report as report_mod
 

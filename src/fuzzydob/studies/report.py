@@ -722,6 +722,14 @@ def _save(fig: Figure, stem: Path, pdf: bool) -> list[Path]:
     return [stem.with_suffix(".png")]
 
 
+def _kept_note(study) -> str:
+    if not getattr(study, "keep", ()):
+        return ""
+    names = ", ".join(html.escape(n) for n in study.keep)
+    return (f" The kept signals ({names}) of every run: <code>signals.zarr</code>, which "
+            "<code>xarray.open_zarr</code> opens.")
+
+
 def write(out: Path, study, table: pd.DataFrame, *, pdf: bool = True) -> list[Path]:
     """Write ``out/index.html`` and its figures (PNG, and PDF unless ``pdf`` is false); returns
     the files written.
@@ -761,7 +769,7 @@ def write(out: Path, study, table: pd.DataFrame, *, pdf: bool = True) -> list[Pa
 <h1>{html.escape(title)}</h1>
 <h2>Summary</h2>{_summary(study, context(study, table)) if len(table) else "<p>The study has no runs.</p>"}
 <p>Every run: <a href="runs.csv">runs.csv</a>, <a href="runs.parquet">runs.parquet</a>; the study (its base
-experiment in full): <a href="study.toml">study.toml</a>.</p>
+experiment in full): <a href="study.toml">study.toml</a>.{_kept_note(study)}</p>
 <h2>Figures</h2>{''.join(figs) or "<p>No figure: the study has no runs.</p>"}
 {failures}
 <h2>Runs</h2><p>{head_note[0].upper()}{head_note[1:]} runs, in design order; a red status marks a run that did not complete.</p>

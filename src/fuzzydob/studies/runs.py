@@ -14,6 +14,8 @@ import json
 import re
 from typing import Any
 
+import numpy as np
+
 from .. import paper
 from ..io import config
 from ..metrics import metrics
@@ -22,6 +24,8 @@ from ..system.dob import ALL_OBSERVERS as OBSERVERS
 from .spec import Run, Study, StudyError
 
 _INDEX = re.compile(r"^(.*)\[(\d+)\]$")
+#: The key of a row that carries its kept signals (``study.keep``) back to the command.
+KEPT = "_kept"
 
 
 def _set(data: dict, key: str, value: Any) -> None:
@@ -112,11 +116,32 @@ def build(study: Study, run: Run, memo: dict | None = None):
     """``(loop, settings)`` of ``run``, checked as an experiment file is; a :class:`StudyError`
     names the run, its values and the field."""
     try:
-        return config.from_dict(experiment(study, run), memo=memo)
+        loop, settings = config.from_dict(experiment(study, run), memo=memo)
+        if study.keep:
+            _check_keep(study, loop, settings)
+        return loop, settings
     except StudyError as exc:
         raise StudyError(f"run {run.index} ({_describe(run)}): {exc}") from None
     except ValueError as exc:
         raise StudyError(f"run {run.index} ({_describe(run)}): {exc}") from None
+
+
+def _check_keep(study: Study, loop, settings) -> None:
+    names = ("y", *loop.state_names, *loop.signal_names)
+    for name in study.keep:
+        if name not in names:
+            raise StudyError(f"study.keep: no signal {name!r}; the runs have {', '.join(names)}")
+    if study.keep_dt is not None:
+        k = study.keep_dt / settings.record_dt
+        if not (k > 1 - 1e-9 and abs(k - round(k)) <= 1e-9 * k):
+            raise StudyError(f"study.keep_dt: must be a whole multiple of the runs' record_dt = {settings.record_dt:g} s, "
+                             f"got {study.keep_dt:g}")
+
+
+def kept(study: Study, result) -> dict[str, np.ndarray]:
+    """The signals of ``study.keep`` of a finished run, every ``keep_dt`` (default: every recorded row)."""
+    stride = 1 if study.keep_dt is None else round(study.keep_dt / result.settings.record_dt)
+    return {name: np.array(result[name][::stride], dtype=float) for name in study.keep}
 
 
 def row(study: Study, run: Run, result) -> dict:
@@ -131,6 +156,8 @@ def row(study: Study, run: Run, result) -> dict:
     out.update(metrics(result))
     if study.reduce is not None:
         out.update(study.reduce(result))
+    if study.keep:  # taken out by the command, which writes them apart from the table
+        out[KEPT] = kept(study, result)
     return out
 
 
@@ -138,4 +165,9 @@ def execute(study: Study, built: list[tuple[Run, Any, Any]]) -> list[dict]:
     """Simulate each ``(run, loop, settings)`` (the compiled loop releases the GIL, so threads run
     side by side) and return their rows; a run that fails is a row with its status."""
     rows = [row(study, r, simulate_run(loop, settings)) for r, loop, settings in built]
-    return json.loads(json.dumps(rows))  # as a chunk file holds them: a resumed table equals a whole one
+    signals = [r.pop(KEPT, None) for r in rows]
+    rows = json.loads(json.dumps(rows))  # as a chunk file holds them: a resumed table equals a whole one
+    if study.keep:
+        for r, kept_signals in zip(rows, signals):
+            r[KEPT] = kept_signals
+    return rows

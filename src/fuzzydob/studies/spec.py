@@ -85,6 +85,9 @@ class Study:
     seed: int = 0
     set: tuple[tuple[str, Any], ...] = ()
     vary: tuple[Vary, ...] = ()
+    #: names of the signals (or states) of every run kept in ``DIR/signals.zarr``, every ``keep_dt`` s
+    keep: tuple[str, ...] = ()
+    keep_dt: float | None = None
     source: Path | None = field(default=None, compare=False)
     #: ``result -> {column: value}``, more columns for each row (a picklable function, for Dask)
     reduce: Any = field(default=None, compare=False)
@@ -113,6 +116,10 @@ class Study:
         if self.set:
             out["set"] = {k: v for k, v in self.set}
         out["vary"] = vary
+        if self.keep:
+            out["keep"] = list(self.keep)
+            if self.keep_dt is not None:
+                out["keep_dt"] = self.keep_dt
         return out
 
     def fingerprint(self) -> str:
@@ -237,7 +244,7 @@ def from_dict(data: Any, source: Path | None = None, overrides: list[str] = ()) 
     s = data["study"]
     if not isinstance(s, dict):
         raise StudyError(f"study: must be a table, got {_fmt(s)}")
-    _check_keys("study", s, ("base", "design", "samples", "seed", "set", "vary"))
+    _check_keys("study", s, ("base", "design", "samples", "seed", "set", "vary", "keep", "keep_dt"))
     base = s.get("base")
     if not isinstance(base, str) or not base:
         raise StudyError(f"study.base: must be 'example-1', 'example-2' or an experiment file, got {_fmt(base)}")
@@ -277,8 +284,27 @@ def from_dict(data: Any, source: Path | None = None, overrides: list[str] = ()) 
     for i, k in enumerate(keys):
         if k in fixed_keys:
             raise StudyError(f"study.vary[{i}].key: {k!r} is also fixed by set")
+    keep, keep_dt = _keep(s)
     return Study(base=base, base_data=base_data(base, source.parent if source else None), design=design,
-                 samples=samples, seed=seed, set=tuple(sets), vary=vary, source=source)
+                 samples=samples, seed=seed, set=tuple(sets), vary=vary, keep=keep, keep_dt=keep_dt, source=source)
+
+
+def _keep(s: dict) -> tuple[tuple[str, ...], float | None]:
+    """``study.keep`` (distinct signal names) and ``study.keep_dt`` (> 0, only with ``keep``)."""
+    keep = s.get("keep", [])
+    if not (isinstance(keep, list) and all(isinstance(k, str) and k for k in keep)):
+        raise StudyError(f"study.keep: must list the names of signals or states (\"y\", \"u\", \"x2\"...), got {_fmt(keep)}")
+    for i, k in enumerate(keep):
+        if k in keep[:i]:
+            raise StudyError(f"study.keep: {k!r} is listed twice")
+    keep_dt = s.get("keep_dt")
+    if keep_dt is not None:
+        if not keep:
+            raise StudyError("study.keep_dt: only with study.keep (the signals to keep)")
+        keep_dt = _number("study.keep_dt", keep_dt)
+        if not keep_dt > 0:
+            raise StudyError(f"study.keep_dt: must be > 0, got {_fmt(s['keep_dt'])}")
+    return tuple(keep), keep_dt
 
 
 def read_tables(path: Path, what: str) -> dict:

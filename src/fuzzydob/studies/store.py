@@ -8,7 +8,11 @@ Layout of ``DIR``:
     the rows of each finished chunk, each file written whole and then renamed into place, so that
     a study killed at any moment leaves only complete chunks;
 ``runs.parquet``, ``runs.csv``
-    one row per run in design order, written (also atomically) once every run is done.
+    one row per run in design order, written (also atomically) once every run is done;
+``signals.zarr`` (with ``study.keep``)
+    the kept signals of every run, one array ``(run, t)`` per signal, in a Zarr store that
+    ``xarray.open_zarr`` opens; assembled at the end from ``chunks/*.npz`` (each chunk's signals,
+    written before its rows, so that a chunk on disk always has them), one chunk in memory at a time.
 
 A folder that holds the chunks of the same study is resumed: only its missing runs are run.  One
 that holds another study's is refused, or emptied with ``restart``.
@@ -16,13 +20,16 @@ that holds another study's is refused, or emptied with ``restart``.
 
 from __future__ import annotations
 
+import io
 import json
 import os
 import shutil
 import tomllib
 import uuid
+import warnings
 from pathlib import Path
 
+import numpy as np
 import tomli_w
 
 from .._version import __version__
@@ -90,6 +97,11 @@ class Folder:
             self.chunks.mkdir(parents=True, exist_ok=True)
             for stale in self.chunks.glob(".*.tmp-*"):  # a chunk being written when the process was killed
                 stale.unlink()
+            for orphan in self.chunks.glob("chunk-*.npz"):  # signals whose rows never reached the disk
+                if not orphan.with_suffix(".json").exists():
+                    orphan.unlink()
+            for stale in self.out.glob(".signals.zarr.tmp-*"):
+                shutil.rmtree(stale)
             doc = {"fuzzydob": {"version": __version__, "fingerprint": self.fingerprint}, **self.document}
             _atomic_write(self.out / self.marker, tomli_w.dumps(doc).encode())
         except OSError as exc:
@@ -105,16 +117,67 @@ class Folder:
                 rows.setdefault(int(r["run"]), r)
         return rows
 
-    def write_chunk(self, rows: list[dict]) -> None:
-        """Save one finished chunk (whole, or not at all)."""
+    def write_chunk(self, rows: list[dict], kept: dict[int, dict[str, np.ndarray]] | None = None) -> None:
+        """Save one finished chunk (whole, or not at all), and first its runs' kept signals."""
         first = min(r["run"] for r in rows)
-        name = f"chunk-{first:07d}-{uuid.uuid4().hex[:8]}.json"
-        _atomic_write(self.chunks / name, json.dumps(rows).encode())
+        name = f"chunk-{first:07d}-{uuid.uuid4().hex[:8]}"
+        if kept:
+            runs = sorted(kept)
+            names = list(kept[runs[0]])
+            length = max(len(kept[r][n]) for r in runs for n in names)
+            blocks = {n: np.full((len(runs), length), np.nan) for n in names}
+            for i, r in enumerate(runs):
+                for n in names:
+                    blocks[n][i, : len(kept[r][n])] = kept[r][n]
+            buf = io.BytesIO()
+            np.savez(buf, run=np.array(runs, dtype=np.int64), **{f"signal_{n}": b for n, b in blocks.items()})
+            _atomic_write(self.chunks / f"{name}.npz", buf.getvalue())
+        _atomic_write(self.chunks / f"{name}.json", json.dumps(rows).encode())
+
+    def write_signals(self, names: tuple[str, ...], dt: float, n_runs: int) -> Path:
+        """``signals.zarr`` from the kept signals of the chunks that :meth:`done` reads (a run in
+        two chunks counts once, from the first), NaN where a run has no sample (it stopped early,
+        or ends sooner than the longest run)."""
+        import zarr
+
+        seen: set[int] = set()
+        plan, length = [], 0
+        for path in sorted(self.chunks.glob("chunk-*.json")):
+            npz = path.with_suffix(".npz")
+            if not npz.exists():
+                raise StudyError(f"--out {self.out}: chunk {path.name} has no kept signals ({npz.name}); use --restart")
+            with np.load(npz) as z:
+                runs = z["run"]
+                take = [i for i, r in enumerate(runs) if int(r) not in seen]
+                seen.update(int(r) for r in runs)
+                length = max(length, z[f"signal_{names[0]}"].shape[1])
+            plan.append((npz, take))
+        final = self.out / "signals.zarr"
+        tmp = self.out / f".signals.zarr.tmp-{uuid.uuid4().hex[:8]}"
+        root = zarr.open_group(tmp, mode="w", attributes={"fuzzydob": __version__})
+        arrays = {n: root.create_array(n, shape=(n_runs, length), chunks=(min(n_runs, 64), max(1, length)), dtype="f8",
+                                       fill_value=np.nan, dimension_names=("run", "t")) for n in names}
+        root.create_array("run", shape=(n_runs,), dtype="i8", fill_value=-1, dimension_names=("run",))[:] = np.arange(n_runs)
+        t = root.create_array("t", shape=(length,), dtype="f8", fill_value=np.nan, dimension_names=("t",))
+        t[:] = np.arange(length) * dt
+        t.attrs["units"] = "s"
+        for npz, take in plan:
+            if take:
+                with np.load(npz) as z:
+                    rows = z["run"][take]
+                    for n in names:
+                        block = z[f"signal_{n}"][take]
+                        arrays[n].set_orthogonal_selection((rows, slice(0, block.shape[1])), block)
+        with warnings.catch_warnings():  # consolidated metadata is xarray's fast path, not yet in the Zarr 3 spec
+            warnings.simplefilter("ignore")
+            zarr.consolidate_metadata(tmp)
+        if final.exists():
+            shutil.rmtree(final)
+        os.replace(tmp, final)
+        return final
 
     def write_tables(self, table) -> None:
         """``runs.parquet`` and ``runs.csv`` from the finished table (a pandas DataFrame)."""
-        import io
-
         buf = io.BytesIO()
         table.to_parquet(buf, engine="pyarrow", index=False)
         _atomic_write(self.out / "runs.parquet", buf.getvalue())
