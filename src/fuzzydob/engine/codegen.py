@@ -93,14 +93,16 @@ def structure(loop) -> dict:
 
 
 def _import_line(role: str, kernel) -> str:
+    """``from module import name as role`` (a sized kernel: ``as _role_sized``, see :func:`_sized_role`)."""
     sized = isinstance(kernel, Sized)
-    fn = getattr(kernel.kernel if sized else kernel, "py_func", None)
+    dispatcher = kernel.kernel if sized else kernel
+    fn = getattr(dispatcher, "py_func", None)
     module, name = getattr(fn, "__module__", None), getattr(fn, "__name__", None)
-    if fn is None or getattr(sys.modules.get(module), name, None) is not (kernel.kernel if sized else kernel):
+    if fn is None or getattr(sys.modules.get(module), name, None) is not dispatcher:
         raise ValueError(f"{role}: the kernel {kernel!r} must be a numba function importable as module.name")
     if sized and list(inspect.signature(fn).parameters)[-1:] != ["shape"]:
         raise ValueError(f"{role}: a sized kernel's last parameter must be `shape`, got {name}")
-    return f"from {module} import {name} as {'_' + role + '_sized' if sized else role}"
+    return f"from {module} import {name} as {f'_{role}_sized' if sized else role}"
 
 
 def _sized_role(role: str, sized: Sized) -> str:
@@ -172,8 +174,8 @@ def _load_rhs(key, loop) -> ModuleType:
     kernels = structure(loop)
     imports = "\n".join(_import_line(r, k) for r, k in kernels.items())
     sized = "".join(_sized_role(r, k) for r, k in kernels.items() if isinstance(k, Sized))
-    body = re.sub(r"(?m)^    # @@UNPACK ?([\w ]*)@@$", lambda m: "    " + layout.unpack_params(names=tuple(m[1].split()) or None),
-                  _template("_rhs_template.py"))
+    body = re.sub(r"(?m)^    # @@UNPACK ?([\w ]*)@@$",  # the marker names the slices a function reads (none: all)
+                  lambda m: "    " + layout.unpack_params(names=tuple(m[1].split()) or None), _template("_rhs_template.py"))
     source = _header("The right-hand side of a closed loop", "_rhs_template.py", loop) + body.replace(
         "# @@STRUCTURE@@", f"{imports}\n{sized}\n{_constants(loop)}")
     _LOADED[key] = cache.write_and_import(_named("rhs", source), source)
