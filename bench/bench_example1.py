@@ -11,8 +11,9 @@ Example 1 of the paper (state-gain observer, diagonal rule base, 30 s, dt = 1e-3
 Every alternative must reach fuzzydob's final output to 1e-6.  fuzzydob and the hand-fused loop
 are timed in at least 30 interleaved repetitions (best, median and spread of each, and the ratio
 of the best times).  Then, as separate processes: the compile time of every structure that
-``fuzzydob reproduce`` uses, on an empty kernel cache; ``fuzzydob run --example 1`` on an empty
-cache against the same command warm; and ``fuzzydob reproduce``.
+``fuzzydob reproduce`` uses, on an empty kernel cache; numba's time in each compiler pass for the
+structure of ``fuzzydob run --example 1``; that command on an empty cache against the same
+command warm; and ``fuzzydob reproduce``.
 Run:  python bench/bench_example1.py [--t-final 30] [--repeat 30] [--skip-cli] [--json FILE]
 """
 
@@ -116,6 +117,32 @@ def compile_times() -> list[dict]:
     return [{"example": int(ex), "observer": obs, "seconds": float(sec)} for ex, obs, sec in (line.split() for line in out.splitlines())]
 
 
+_PASSES = """
+import json, fuzzydob
+from fuzzydob.engine import codegen
+from fuzzydob.io import config
+from fuzzydob.paper import experiment_file
+loop, _ = config.load(experiment_file(1))  # the structure of fuzzydob run --example 1
+fuzzydob.simulate(loop, t_final=0.1)
+out = {}
+for name, dispatcher in (("evaluate", codegen.load(loop).evaluate), ("integrate", codegen.load_solver(loop, "fixed").integrate)):
+    for sig in dispatcher.signatures:
+        times = dispatcher.get_metadata(sig)["pipeline_times"]["nopython"]
+        out[name] = {k.split("_", 1)[1]: v.run for k, v in times.items()}
+print(json.dumps(out))
+"""
+
+
+def compile_passes() -> dict:
+    """numba's time in each compiler pass for the structure of ``fuzzydob run --example 1``, on an
+    empty cache: ``{"evaluate": {pass: s}, "integrate": {pass: s}}`` (``integrate``'s type
+    inference includes compiling ``evaluate``, which it calls)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        out = subprocess.run([sys.executable, "-c", _PASSES], env={**os.environ, "FUZZYDOB_CACHE_DIR": tmp},
+                             check=True, capture_output=True, text=True).stdout
+    return json.loads(out.splitlines()[-1])
+
+
 def run_commands(t_final: float) -> list[dict]:
     exe = str(Path(sys.executable).with_name("fuzzydob"))
     rows = []
@@ -171,13 +198,21 @@ def main() -> int:
         print("\nCompile time per structure on an empty cache (first simulate minus a warm one):")
         for r in compiled:
             print(f"  example {r['example']} {r['observer']:<20} {r['seconds']:6.2f} s")
+    passes = {} if args.skip_cli else compile_passes()
+    if passes:
+        print("\nnumba's compiler passes for the structure of fuzzydob run --example 1, empty cache [s]:")
+        for name, times in passes.items():
+            top = sorted(times.items(), key=lambda kv: -kv[1])[:5]
+            print(f"  {name:<9} {sum(times.values()):5.2f} total: " + ", ".join(f"{k} {v:.2f}" for k, v in top))
+        print("  (integrate's type inference includes compiling evaluate, which it calls)")
     cli = [] if args.skip_cli else run_commands(args.t_final)
     for r in cli:
         print(f"{r['name']}: {r['seconds']:.2f} s (target < {r['target']:.3g} s)")
     if len(cli) >= 2:
         print(f"first run on an empty cache / warm run: {cli[0]['seconds'] / cli[1]['seconds']:.2f}x (target <= 2x)")
     if args.json:
-        Path(args.json).write_text(json.dumps({"library": rows, "spread": spread, "compile": compiled, "commands": cli}, indent=2) + "\n")
+        Path(args.json).write_text(json.dumps({"library": rows, "spread": spread, "compile": compiled, "passes": passes,
+                                               "commands": cli}, indent=2) + "\n")
     return 0 if ok else 1
 
 
