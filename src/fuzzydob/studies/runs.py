@@ -4,7 +4,8 @@
 by name and list elements ``key[i]``); :func:`build` checks and builds it with the memo of
 :func:`fuzzydob.io.config.from_dict` (components whose table repeats are built once); and
 :func:`execute` simulates a list of built runs and reduces each to the metrics of
-``metrics.json`` (:func:`fuzzydob.metrics.metrics`), so that no trajectory outlives its run.
+``metrics.json`` (:func:`fuzzydob.metrics.metrics`), so that no trajectory outlives its run
+(only the samples of ``study.keep``, when the study asks for them).
 """
 
 from __future__ import annotations
@@ -156,18 +157,19 @@ def row(study: Study, run: Run, result) -> dict:
     out.update(metrics(result))
     if study.reduce is not None:
         out.update(study.reduce(result))
-    if study.keep:  # taken out by the command, which writes them apart from the table
-        out[KEPT] = kept(study, result)
     return out
 
 
 def execute(study: Study, built: list[tuple[Run, Any, Any]]) -> list[dict]:
     """Simulate each ``(run, loop, settings)`` (the compiled loop releases the GIL, so threads run
     side by side) and return their rows; a run that fails is a row with its status."""
-    rows = [row(study, r, simulate_run(loop, settings)) for r, loop, settings in built]
-    signals = [r.pop(KEPT, None) for r in rows]
+    rows, signals = [], []
+    for r, loop, settings in built:
+        result = simulate_run(loop, settings)
+        rows.append(row(study, r, result))
+        signals.append(kept(study, result) if study.keep else None)
     rows = json.loads(json.dumps(rows))  # as a chunk file holds them: a resumed table equals a whole one
-    if study.keep:
+    if study.keep:  # taken out by the command, which writes them apart from the table
         for r, kept_signals in zip(rows, signals):
             r[KEPT] = kept_signals
     return rows
