@@ -73,6 +73,16 @@ def test_sized_kernels_run_with_their_shape_written_in_and_the_shape_is_structur
         codegen._import_line("plant_f", fuzzydob.system.base.Sized(kernels["plant_f"], (1,)))
 
 
+def test_the_template_unpacks_only_the_parameter_slices_a_helper_names():
+    assert layout.unpack_params(names=("dp", "op")) == "dp = P[off[1] : off[2]]\n    op = P[off[7] : off[8]]"
+    assert layout.unpack_params().count(" = P[off[") == len(layout.PARAMS)
+    with pytest.raises(ValueError, match="unpack_params: no parameter slice named qq"):
+        layout.unpack_params(names=("dp", "qq"))
+    source = Path(codegen.load(fuzzydob.paper_example(1)).__file__).read_text()
+    branch_at = source[source.index("def branch_at"):source.index("def guards")]
+    assert [line.split(" = ")[0].strip() for line in branch_at.splitlines() if " = P[off[" in line] == ["dp"]
+
+
 def test_generated_files_say_what_they_are():
     loop = fuzzydob.paper_example(2, observer="constant-gain")
     rhs = Path(codegen.load(loop).__file__).read_text().splitlines()
