@@ -293,3 +293,23 @@ def test_a_first_run_says_it_compiles_and_how_long_it_took(tmp_path):
     assert "compiling fuzzydob_fixed_" in first and "(the first run of this structure" in first
     assert "compiled fuzzydob_fixed_" in first and " s\n" in first
     assert "compil" not in second
+
+
+def test_the_solver_runs_evaluate_inlined_not_called(tmp_path):
+    # evaluate is forceinline: LLVM inlines it at the solver's four stages (a call cost 7% of
+    # Example 1's run).  Only machine code compiled in this process can be inspected, so an
+    # empty cache in a new process; a call would name evaluate's symbol, not only its NumbaEnv.
+    code = textwrap.dedent("""
+        import fuzzydob
+        from fuzzydob.engine import codegen
+        loop = fuzzydob.paper_example(2, observer="constant-gain")
+        fuzzydob.simulate(loop, t_final=0.01)
+        integrate = codegen.load_solver(loop, "fixed").integrate
+        lines = integrate.inspect_asm(integrate.signatures[0]).splitlines()
+        print(sum("8evaluate" in line for line in lines), sum("8evaluate" in line and "NumbaEnv" not in line for line in lines))
+    """)
+    env = {**os.environ, "FUZZYDOB_CACHE_DIR": str(tmp_path)}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True).stdout
+    mentions, calls = map(int, out.split())
+    assert mentions > 0  # the symbol's environment is there: the check looks at the right name
+    assert calls == 0
