@@ -28,9 +28,9 @@ def wk_size(n_basis_scratch):
 
 
 # forceinline: LLVM inlines evaluate at every call of a solver (the fixed solvers' four stages, the
-# adaptive solver's one), where the constant arguments prune its branches and its arrays are
-# known apart; a call instead cost 7% of Example 1's run.  numba's own inline="always" would
-# type and lower the body again at each call: 43 s of compile instead of 5 s in a probe.
+# adaptive solver's _eval), so no call passes its sixty-odd scalar arguments and LLVM optimises it
+# with the caller's code; a call instead cost 7% of Example 1's run.  numba's own inline="always"
+# would type and lower the body again at each call: 43 s of compile instead of 5 s in a probe.
 @njit(cache=True, _nrt=False, forceinline=True)
 def evaluate(t, s, P, off, wk, ds, sig, full, deriv, xm, tc, sees, u_held, g_min, mode, held):
     """State derivative into ds (and, when full, the signals into sig; u always) at (t, s).
