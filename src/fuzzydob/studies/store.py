@@ -130,7 +130,8 @@ class Folder:
                 for n in names:
                     blocks[n][i, : len(kept[r][n])] = kept[r][n]
             buf = io.BytesIO()
-            np.savez(buf, run=np.array(runs, dtype=np.int64), **{f"signal_{n}": b for n, b in blocks.items()})
+            np.savez(buf, run=np.array(runs, dtype=np.int64), length=np.int64(length),  # read alone when assembling
+                     **{f"signal_{n}": b for n, b in blocks.items()})
             _atomic_write(self.chunks / f"{name}.npz", buf.getvalue())
         _atomic_write(self.chunks / f"{name}.json", json.dumps(rows).encode())
 
@@ -150,7 +151,9 @@ class Folder:
                 runs = z["run"]
                 take = [i for i, r in enumerate(runs) if int(r) not in seen]
                 seen.update(int(r) for r in runs)
-                length = max(length, z[f"signal_{names[0]}"].shape[1])
+                # the length alone, not a signal: each is read once, when it is written (a chunk
+                # written before the length was saved has only its signals' shape)
+                length = max(length, int(z["length"]) if "length" in z.files else z[f"signal_{names[0]}"].shape[1])
             plan.append((npz, take))
         final = self.out / "signals.zarr"
         tmp = self.out / f".signals.zarr.tmp-{uuid.uuid4().hex[:8]}"
