@@ -30,8 +30,10 @@ def wk_size(n_basis_scratch):
 # forceinline: LLVM inlines evaluate at every call of a solver (the fixed solvers' four stages, the
 # adaptive solver's _eval), so no call passes its sixty-odd scalar arguments and LLVM optimises it
 # with the caller's code; a call instead cost 7% of Example 1's run.  numba's own inline="always"
-# would type and lower the body again at each call: 43 s of compile instead of 5 s in a probe.
-@njit(cache=True, _nrt=False, forceinline=True)
+# would type and lower the body again at each call: 43 s of compile instead of 5 s in a probe.  Only
+# compiled code calls it, so it has none of the wrappers that let Python call it (0.1 s of compile);
+# Python calls evaluate_at.
+@njit(cache=True, _nrt=False, forceinline=True, no_cpython_wrapper=True, no_cfunc_wrapper=True)
 def evaluate(t, s, P, off, wk, ds, sig, full, deriv, xm, tc, sees, u_held, g_min, mode, held):
     """State derivative into ds (and, when full, the signals into sig; u always) at (t, s).
     Without deriv, only the signals (for a recorded row between steps: ds is left alone).
@@ -49,25 +51,30 @@ def evaluate(t, s, P, off, wk, ds, sig, full, deriv, xm, tc, sees, u_held, g_min
     comparisons at (t, s), so that the right-hand side is smooth between located events.  The
     fixed-step solvers pass mode = None, which compiles a variant without any of it.
     """
-    # @@UNPACK@@
+    # @@UNPACK pp dp rp bp cp Gm fp op@@
+    # Structure constants (MEASURED, FUZZY, ...) stand alone in their conditions, never mixed with
+    # run-time values, and each slice is taken where it is used: numba then drops the branches
+    # and slices this structure does not have before it types anything, and its compile time
+    # grows with every statement it keeps.
     n = N_x
     x = s[B_x[0] : B_x[1]]
     eta = s[B_eta[0] : B_eta[1]]
     W = s[B_W_hat[0] : B_W_hat[1]]
     z = s[B_z[0] : B_z[1]]
-    x_hat = s[B_x_hat[0] : B_x_hat[1]]
-    yd_true = wk[0 : n + 1]
     yd = wk[n + 1 : 2 * n + 2]
-    ph = wk[2 * n + 2 : 2 * n + 2 + N_W_hat]
-    xs = wk[2 * n + 2 + N_W_hat : 3 * n + 2 + N_W_hat]
-    scratch = wk[3 * n + 2 + N_W_hat :]
-    if not MEASURED:  # a compile-time constant: the continuous loop carries no sampling branches
+    if MEASURED:  # what the controller sees
+        xc = x if sees == SEES_TRUE_STATE else xm
+        tcc = t if sees == SEES_TRUE_STATE else tc
+    else:  # a continuous loop carries no sampling branches
         sees = SEES_TRUE_STATE
-    xc = x if sees == SEES_TRUE_STATE else xm  # what the controller sees
-    tcc = t if sees == SEES_TRUE_STATE else tc
+        xc = x
+        tcc = t
     xo = xc  # the measurement, which an observer of the output reads
-    y = xc[0]
     if STATE_OBSERVER:  # output feedback: the state observer reads y, the controller sees its estimate
+        # @@UNPACK sp@@
+        x_hat = s[B_x_hat[0] : B_x_hat[1]]
+        xs = wk[2 * n + 2 + N_W_hat : 3 * n + 2 + N_W_hat]
+        y = xc[0]
         if mode is None:
             so_seen(x_hat, sp, xs)
         elif N_GUARD_S > 0 and held:  # the saturation's edges held: x_hat is a state, so they are exact
@@ -77,6 +84,7 @@ def evaluate(t, s, P, off, wk, ds, sig, full, deriv, xm, tc, sees, u_held, g_min
         xc = xs
         tcc = t
     if OBS_ESTIMATE:  # a disturbance observer that estimates the state too (the ESO)
+        xs = wk[2 * n + 2 + N_W_hat : 3 * n + 2 + N_W_hat]
         obs_seen(z, op, xs)
         xc = xs
         tcc = t
@@ -90,30 +98,35 @@ def evaluate(t, s, P, off, wk, ds, sig, full, deriv, xm, tc, sees, u_held, g_min
     e_f, Y_d = filtered_error(xc, yd, fp)
     W_phi = 0.0
     if FUZZY:  # off where the observer's D_hat is a total-disturbance estimate
-        basis(xc, bp, ph, scratch)
+        ph = wk[2 * n + 2 : 2 * n + 2 + N_W_hat]
+        basis(xc, bp, ph, wk[3 * n + 2 + N_W_hat :])
         for j in range(N_W_hat):
             W_phi += W[j] * ph[j]
-    # mode is None (the fixed-step solvers): numba prunes every held branch at compile time
-    seen_true = sees == SEES_TRUE_STATE and not ESTIMATED  # the guards watch the true state
-    kinks = N_GUARD_D > 0 and held and seen_true
+    # mode is None (the fixed-step solvers): numba prunes every held branch at compile time.  The
+    # held kinks apply where the guards watch what the controller sees: the true state.
     if mode is None:
         phi = dist_phi(xc, dp)
-    elif kinks:
+    elif N_GUARD_D > 0 and held and sees == SEES_TRUE_STATE and not ESTIMATED:
         phi = dist_phi_held(mode[:N_GUARD_D], xc, dp)
     else:
         phi = dist_phi(xc, dp)
     D_hat = obs_d_hat(z, xc, e_f, phi, op)
     if mode is None:
         g = plant_g(xc, pp)
-    elif N_GUARD_P > 0 and held and seen_true:
+    elif N_GUARD_P > 0 and held and sees == SEES_TRUE_STATE and not ESTIMATED:
         g = plant_g_held(mode[N_GUARD_D : N_GUARD_D + N_GUARD_P], xc, pp)
     else:
         g = plant_g(xc, pp)
     if not abs(g) >= g_min:
         return SINGULAR_GAIN
-    u = u_held if sees == SEES_HELD_SAMPLE and not ESTIMATED else control(e_f, W_phi, D_hat, Y_d, g, cp)
+    if MEASURED and not ESTIMATED and sees == SEES_HELD_SAMPLE:
+        u = u_held
+    else:
+        u = control(e_f, W_phi, D_hat, Y_d, g, cp)
     sig[SIG_u] = u  # always: a sampled-data controller holds it
-    if not (MEASURED or ESTIMATED) or seen_true:  # constants first: numba drops the rest for a continuous loop
+    if not (MEASURED or ESTIMATED):  # the plant's gain is the one the controller saw
+        g_plant = g
+    elif sees == SEES_TRUE_STATE and not ESTIMATED:
         g_plant = g
     elif mode is None:
         g_plant = plant_g(x, pp)
@@ -152,22 +165,25 @@ def evaluate(t, s, P, off, wk, ds, sig, full, deriv, xm, tc, sees, u_held, g_min
                 ds[B_W_hat[0] + j] = 0.0
     if mode is None:
         phi_dot = dist_phi_dot(xc, dp)
-    elif kinks:
+    elif N_GUARD_D > 0 and held and sees == SEES_TRUE_STATE and not ESTIMATED:
         phi_dot = dist_phi_dot_held(mode[:N_GUARD_D], xc, dp)
     else:
         phi_dot = dist_phi_dot(xc, dp)
     k_dot = obs_k_dot(z, phi_dot, op)
     if deriv:
-        obs_z_dot(z, xo if READS_OUTPUT else xc, e_f, phi, k_dot, W_phi, g * u, Y_d, op, ds[B_z[0] : B_z[1]])
+        if READS_OUTPUT:
+            obs_z_dot(z, xo, e_f, phi, k_dot, W_phi, g * u, Y_d, op, ds[B_z[0] : B_z[1]])
+        else:
+            obs_z_dot(z, xc, e_f, phi, k_dot, W_phi, g * u, Y_d, op, ds[B_z[0] : B_z[1]])
         if STATE_OBSERVER:
             so_dot(x_hat, y, g * u, W_phi + D_hat, sp, ds[B_x_hat[0] : B_x_hat[1]])
 
     if not full:  # the intermediate Runge-Kutta stages need no signals
         return OK
     if not MEASURED or ESTIMATED or sees == SEES_TRUE_STATE:
-        for i in range(n + 1):
-            yd_true[i] = yd[i]
+        yd_true = yd  # the controller's reference is the one at t
     else:
+        yd_true = wk[0 : n + 1]
         reference(t, rp, yd_true)
     w2 = 0.0
     for j in range(N_W_hat):
@@ -178,17 +194,27 @@ def evaluate(t, s, P, off, wk, ds, sig, full, deriv, xm, tc, sees, u_held, g_min
     sig[SIG_D] = dist_D(x, t, eta, dp)
     sig[SIG_d_hat] = D_hat
     sig[SIG_w_norm] = math.sqrt(w2)
-    sig[SIG_k] = obs_gain(phi, op) if STATE_GAIN else math.nan  # no state-dependent gain: empty
+    if STATE_GAIN:
+        sig[SIG_k] = obs_gain(phi, op)
+        sig[SIG_k_dot] = k_dot
+    else:  # no state-dependent gain: empty
+        sig[SIG_k] = math.nan
+        sig[SIG_k_dot] = math.nan
     if mode is None:
         sig[SIG_branch] = dist_branch(x, t, eta, dp)
     elif N_GUARD_D > 0 and held:
         sig[SIG_branch] = dist_regime(mode[:N_GUARD_D], dp)
     else:
         sig[SIG_branch] = dist_branch(x, t, eta, dp)
-    sig[SIG_k_dot] = k_dot if STATE_GAIN else math.nan
     for i in range(n):
         sig[N_SIG + i] = x[i] - yd_true[i]
     return OK
+
+
+@njit(cache=True, _nrt=False)
+def evaluate_at(t, s, P, off, wk, ds, sig, full, deriv, xm, tc, sees, u_held, g_min, mode, held):
+    """evaluate, callable from Python (fuzzydob.engine.codegen.evaluate)."""
+    return evaluate(t, s, P, off, wk, ds, sig, full, deriv, xm, tc, sees, u_held, g_min, mode, held)
 
 
 @njit(cache=True, _nrt=False, inline="always")

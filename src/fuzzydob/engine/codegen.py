@@ -174,8 +174,9 @@ def _load_rhs(key, loop) -> ModuleType:
     kernels = structure(loop)
     imports = "\n".join(_import_line(r, k) for r, k in kernels.items())
     sized = "".join(_sized_role(r, k) for r, k in kernels.items() if isinstance(k, Sized))
-    body = re.sub(r"(?m)^    # @@UNPACK ?([\w ]*)@@$",  # the marker names the slices a function reads (none: all)
-                  lambda m: "    " + layout.unpack_params(names=tuple(m[1].split()) or None), _template("_rhs_template.py"))
+    body = re.sub(r"(?m)^( +)# @@UNPACK ?([\w ]*)@@$",  # the marker names the slices read there (none: all)
+                  lambda m: m[1] + layout.unpack_params(indent=m[1], names=tuple(m[2].split()) or None),
+                  _template("_rhs_template.py"))
     source = _header("The right-hand side of a closed loop", "_rhs_template.py", loop) + body.replace(
         "# @@STRUCTURE@@", f"{imports}\n{sized}\n{_constants(loop)}")
     _LOADED[key] = cache.write_and_import(_named("rhs", source), source)
@@ -245,5 +246,5 @@ def evaluate(loop, t: float, s, g_min: float = 0.0, measured: tuple | None = Non
     if held and len(mode) != loop.n_guards:
         raise ValueError(f"mode: the loop has {loop.n_guards} guards, got {len(mode)} signs")
     mode = np.ascontiguousarray(mode, dtype=float) if held else np.ones(max(1, loop.n_guards))
-    status = module.evaluate(float(t), s, *pack(loop), wk, ds, sig, True, True, xm, tc, sees, u_held, float(g_min), mode, held)
+    status = module.evaluate_at(float(t), s, *pack(loop), wk, ds, sig, True, True, xm, tc, sees, u_held, float(g_min), mode, held)
     return int(status), ds, sig

@@ -19,12 +19,6 @@ def work_shape(wk_len):
 
 
 @njit(cache=True, _nrt=False, inline="always")
-def _copy(src, dst):
-    for i in range(src.size):
-        dst[i] = src[i]
-
-
-@njit(cache=True, _nrt=False, inline="always")
 def _stage(t, s, P, off, wk, ds, sig, full, xm, tc, sees, u_held, g_min, g_ref):
     """One evaluation of the right-hand side; GAIN_SIGN_CHANGE when g's sign differs from g_ref's
     (the gain vanished in between, though never below g_min at an evaluation).  The regimes are
@@ -63,12 +57,15 @@ def integrate(s0, t0, dt, n_steps, rec_every, method, bound, g_min, P, off, rec,
     sig = work[6, : N_SIG + n]
     wk = work[7, :]
     xm = work[8, :n]
-    _copy(s0, s)
+    for i in range(m):
+        s[i] = s0[i]
     measured = MEASURED and sample_every > 0
     # run-time values: a literal True, False or 0 passed to evaluate would compile one more
     # variant of it (numba specialises on literal arguments)
     signals_off = n_steps < 0
-    sees = SEES_TRUE_STATE if sample_every == 0 else SEES_HELD_SAMPLE
+    sees = SEES_TRUE_STATE
+    if MEASURED and sample_every != 0:
+        sees = SEES_HELD_SAMPLE
     u_held = 0.0
     tc = t0
     j = 0
@@ -79,6 +76,7 @@ def integrate(s0, t0, dt, n_steps, rec_every, method, bound, g_min, P, off, rec,
     g_prev = 0.0
     status = OK
     t_fail = t0
+    failed = s  # the state at which the loop stopped: s, or tmp at an intermediate stage
     for step in range(n_steps + 1):
         t = t0 + step * dt
         if MEASURED and measured:  # the constant first: numba drops the block for a continuous loop
@@ -97,12 +95,11 @@ def integrate(s0, t0, dt, n_steps, rec_every, method, bound, g_min, P, off, rec,
         record = step % rec_every == 0
         status = _stage(t, s, P, off, wk, k1, sig, record, xm, tc, sees, u_held, g_min, g_prev)
         g_prev = sig[SIG_g]
-        if sees == SEES_NEW_SAMPLE:
+        if MEASURED and sees == SEES_NEW_SAMPLE:
             u_held = sig[SIG_u]
             sees = SEES_HELD_SAMPLE
         if status != OK:
             t_fail = t
-            _copy(s, s_fail)
             break
         now = sig[SIG_branch] if record else branch_at(t, s, P, off)
         if step > 0 and now != branch:
@@ -134,7 +131,7 @@ def integrate(s0, t0, dt, n_steps, rec_every, method, bound, g_min, P, off, rec,
                 status = _stage(t + dt, tmp, P, off, wk, k4, sig, signals_off, xm, tc, sees, u_held, g_min, g_prev)
             if status != OK:
                 t_fail = t
-                _copy(tmp, s_fail)
+                failed = tmp
                 break
             h6 = dt / 6.0
             for i in range(m):
@@ -150,6 +147,8 @@ def integrate(s0, t0, dt, n_steps, rec_every, method, bound, g_min, P, off, rec,
                 break
         if status != OK:
             t_fail = t + dt
-            _copy(s, s_fail)
             break
+    if status != OK:
+        for i in range(m):
+            s_fail[i] = failed[i]
     return status, n_rec, switches, t_fail
