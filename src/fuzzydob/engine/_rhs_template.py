@@ -62,6 +62,8 @@ def evaluate(t, s, P, off, wk, ds, sig, full, deriv, xm, tc, sees, u_held, g_min
     W = s[B_W_hat[0] : B_W_hat[1]]
     z = s[B_z[0] : B_z[1]]
     yd = wk[n + 1 : 2 * n + 2]
+    ph = wk[2 * n + 2 : 2 * n + 2 + N_W_hat]  # varphi, and the basis' scratch
+    scratch = wk[3 * n + 2 + N_W_hat :]
     if MEASURED:  # what the controller sees
         xc = x if sees == SEES_TRUE_STATE else xm
         tcc = t if sees == SEES_TRUE_STATE else tc
@@ -98,8 +100,7 @@ def evaluate(t, s, P, off, wk, ds, sig, full, deriv, xm, tc, sees, u_held, g_min
     e_f, Y_d = filtered_error(xc, yd, fp)
     W_phi = 0.0
     if FUZZY:  # off where the observer's D_hat is a total-disturbance estimate
-        ph = wk[2 * n + 2 : 2 * n + 2 + N_W_hat]
-        basis(xc, bp, ph, wk[3 * n + 2 + N_W_hat :])
+        basis(xc, bp, ph, scratch)
         for j in range(N_W_hat):
             W_phi += W[j] * ph[j]
     # mode is None (the fixed-step solvers): numba prunes every held branch at compile time.  The
