@@ -132,8 +132,9 @@ class ScipyDriver:
         parameters packed once (:func:`check_evaluation` compares the two)."""
         self.calls += 1
         ds = np.empty(s.size)
-        status = self._module.evaluate(float(t), np.ascontiguousarray(s, dtype=float), self._P, self._off, self._wk, ds,
-                                       self._sig, True, self._xm, 0.0, layout.SEES["true-state"], 0.0, 0.0, mode, True)
+        status = self._module.evaluate_at(float(t), np.ascontiguousarray(s, dtype=float), self._P, self._off, self._wk,
+                                          ds, self._sig, True, True, self._xm, 0.0, layout.SEES["true-state"], 0.0, 0.0,
+                                          mode, True)
         if status != layout.STATUS["ok"]:
             raise RhsFailure(f"status {list(layout.STATUS)[status]} at t = {t:.6g}")
         return ds

@@ -52,17 +52,18 @@ def evaluate(t, s, P, off, wk, ds, sig, full, deriv, xm, tc, sees, u_held, g_min
     fixed-step solvers pass mode = None, which compiles a variant without any of it.
     """
     # @@UNPACK pp dp rp bp cp Gm fp op@@
-    # Structure constants (MEASURED, FUZZY, ...) stand alone in their conditions, never mixed with
-    # run-time values, and each slice is taken where it is used: numba then drops the branches
-    # and slices this structure does not have before it types anything, and its compile time
-    # grows with every statement it keeps.
+    # Structure constants (MEASURED, FUZZY, ...) are tested directly (`if MEASURED:`, or as a term
+    # of an `and`/`or`, which compiles to a jump of its own), never folded into a value first (as
+    # `seen = sees == SEES_TRUE_STATE and not ESTIMATED` would be), and the observers' slices are
+    # taken in their blocks: numba then drops the branches and slices this structure does not have
+    # before it types anything, and its compile time grows with every statement it keeps.
     n = N_x
     x = s[B_x[0] : B_x[1]]
     eta = s[B_eta[0] : B_eta[1]]
     W = s[B_W_hat[0] : B_W_hat[1]]
     z = s[B_z[0] : B_z[1]]
     yd = wk[n + 1 : 2 * n + 2]
-    ph = wk[2 * n + 2 : 2 * n + 2 + N_W_hat]  # varphi, and the basis' scratch
+    ph = wk[2 * n + 2 : 2 * n + 2 + N_W_hat]  # varphi (here rather than in the fuzzy block: 3% faster)
     scratch = wk[3 * n + 2 + N_W_hat :]
     if MEASURED:  # what the controller sees
         xc = x if sees == SEES_TRUE_STATE else xm
