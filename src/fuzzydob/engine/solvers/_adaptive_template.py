@@ -4,7 +4,9 @@
 # and the code DOPRI5), and event location on the loop's guards (its components' switches and kinks).
 # fuzzydob.engine.codegen writes one copy per loop structure, replacing the marker line below by
 # the import of that structure's generated right-hand side.  Like the fixed-step template it knows
-# no equation of the paper and allocates nothing (_nrt=False).
+# no equation of the paper and allocates nothing (_nrt=False).  Only `integrate` is called from
+# Python: the other compiled functions have no Python wrappers (no_cpython_wrapper,
+# no_cfunc_wrapper), which saved 1 s of the structure's 26 s compile.
 #
 # Events.  With `events`, the disturbance's regime and the sides of every kink are held fixed over
 # a step (the signs `mode` of the loop's guards, fuzzydob.ClosedLoop.guard_names), so the
@@ -82,7 +84,7 @@ def _copy(src, dst):
         dst[i] = src[i]
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, _nrt=False, no_cpython_wrapper=True, no_cfunc_wrapper=True)
 def _eval(t, y, out, sig, full, deriv, work, P, off, mode):
     """The right-hand side with the guard signs `mode`; GAIN_SIGN_CHANGE when g's sign differs
     from the one at the step's start.  No argument of these calls is ever a literal (numba would
@@ -96,7 +98,7 @@ def _eval(t, y, out, sig, full, deriv, work, P, off, mode):
     return status
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, _nrt=False, no_cpython_wrapper=True, no_cfunc_wrapper=True)
 def _gdot(t, y, f, k, work, P, off):
     """The time derivative of guard k along the flow f at (t, y): a central difference."""
     nf = 0.0
@@ -119,7 +121,7 @@ def _gdot(t, y, f, k, work, P, off):
     return (gp - g[k]) / (2.0 * dl)
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, _nrt=False, no_cpython_wrapper=True, no_cfunc_wrapper=True)
 def _rhs(t, y, out, sig, full, work, P, off):
     """What the solver integrates: the right-hand side in the held mode or, on a sliding surface,
     Filippov's convex combination of the two sides."""
@@ -147,7 +149,7 @@ def _rhs(t, y, out, sig, full, work, P, off):
     return OK
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, _nrt=False, no_cpython_wrapper=True, no_cfunc_wrapper=True)
 def _stages(t, h, work, P, off):
     """One Dormand-Prince step of size h from (t, y): y1, k2..k7 and the error's norm."""
     y, y1, tmp, sig = work[R_Y, :N_S], work[R_Y1, :N_S], work[R_TMP, :N_S], work[R_SIG, : N_SIG + N_x]
@@ -192,7 +194,7 @@ def _stages(t, h, work, P, off):
     return OK, math.sqrt(err / N_S)
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, _nrt=False, no_cpython_wrapper=True, no_cfunc_wrapper=True)
 def _dense_coefficients(h, work):
     """The continuous extension's coefficients (DOPRI5's CONTD5) of the accepted step."""
     y, y1 = work[R_Y, :N_S], work[R_Y1, :N_S]
@@ -249,7 +251,7 @@ def _values(t, theta, h, work, P, off, out):
         out[N_GUARD + 1] = ctx[C_GDB] * s_a  # side B pushes into the surface
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, _nrt=False, no_cpython_wrapper=True, no_cfunc_wrapper=True)
 def _bracket(t, h, i, a, b, fa, fb, work, P, off):
     """The right end of a bracket of width <= T_TOL around the root of value i in [a, b]
     (Illinois' modified regula falsi, with bisection when it stalls)."""
@@ -282,7 +284,7 @@ def _bracket(t, h, i, a, b, fa, fb, work, P, off):
     return b
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, _nrt=False, no_cpython_wrapper=True, no_cfunc_wrapper=True)
 def _locate(t, h, work, P, off):
     """The earliest event on the accepted step: (theta, value index), or (1, -1) when none."""
     va, vb = work[R_VA, :N_VAL], work[R_VB, :N_VAL]
@@ -306,7 +308,7 @@ def _locate(t, h, work, P, off):
     return 1.0, -1
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, _nrt=False, no_cpython_wrapper=True, no_cfunc_wrapper=True)
 def _log(ev, n_log, t, k, before, after, kind):
     if n_log < ev.shape[0]:
         ev[n_log, 0] = t
@@ -317,7 +319,7 @@ def _log(ev, n_log, t, k, before, after, kind):
     return n_log + 1
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, _nrt=False, no_cpython_wrapper=True, no_cfunc_wrapper=True)
 def _initial_mode(t, work, P, off):
     """The guards' signs at the start; a guard at exactly zero takes the side the flow moves to."""
     y = work[R_Y, :N_S]
@@ -337,7 +339,7 @@ def _initial_mode(t, work, P, off):
             work[R_MODE, k] = 1.0 if _gdot(t, y, f, k, work, P, off) >= 0.0 else -1.0
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, _nrt=False, no_cpython_wrapper=True, no_cfunc_wrapper=True)
 def _cross(t, idx, work, P, off, filippov):
     """At a located crossing of guard idx: flip every armed guard that crossed, or enter a sliding
     segment.  Returns (event kind, regime before, regime after, status)."""
@@ -383,7 +385,7 @@ def _cross(t, idx, work, P, off, filippov):
     return EV_CROSSING, before, after, OK
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, _nrt=False, no_cpython_wrapper=True, no_cfunc_wrapper=True)
 def _leave(idx, work, P, off):
     """The end of a sliding segment: onto side A (idx = N_GUARD) or B.  The surface's guards wait
     until the trajectory has left it before they are watched again."""
@@ -400,7 +402,7 @@ def _leave(idx, work, P, off):
     return before, regime_of(mode, P, off)
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, _nrt=False, no_cpython_wrapper=True, no_cfunc_wrapper=True)
 def _rearm(t, work, P, off):
     """Watch again the guards that have left their surface (after a sliding segment), and
     report a guard found on the wrong side at the start of a step (an event at the start).
@@ -426,7 +428,7 @@ def _rearm(t, work, P, off):
     return wrong
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, _nrt=False, no_cpython_wrapper=True, no_cfunc_wrapper=True)
 def _hinit(t, h_max, work, P, off):
     """Hairer's initial step (DOPRI5's HINIT): from the sizes of f and of its change."""
     y, f0, tmp, f1 = work[R_Y, :N_S], work[R_K1, :N_S], work[R_TMP, :N_S], work[R_FA, :N_S]
@@ -454,7 +456,7 @@ def _hinit(t, h_max, work, P, off):
     return min(100.0 * h, h1, h_max)
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, _nrt=False, no_cpython_wrapper=True, no_cfunc_wrapper=True)
 def _record(rec, row, t, y, sig):
     rec[row, 0] = t
     for i in range(N_S):
