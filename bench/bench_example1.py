@@ -124,19 +124,22 @@ from fuzzydob.io import config
 from fuzzydob.paper import experiment_file
 loop, _ = config.load(experiment_file(1))  # the structure of fuzzydob run --example 1
 fuzzydob.simulate(loop, t_final=0.1)
-out = {}
+out, statements = {}, {}
 for name, dispatcher in (("evaluate", codegen.load(loop).evaluate), ("integrate", codegen.load_solver(loop, "fixed").integrate)):
     for sig in dispatcher.signatures:
         times = dispatcher.get_metadata(sig)["pipeline_times"]["nopython"]
         out[name] = {k.split("_", 1)[1]: v.run for k, v in times.items()}
-print(json.dumps(out))
+        # the typed IR numba lowered, inlined kernels included: its compile time grows with it
+        statements[name] = sum(len(b.body) for b in dispatcher.overloads[sig].type_annotation.blocks.values())
+print(json.dumps({"passes": out, "statements": statements}))
 """
 
 
 def compile_passes() -> dict:
     """numba's time in each compiler pass for the structure of ``fuzzydob run --example 1``, on an
-    empty cache: ``{"evaluate": {pass: s}, "integrate": {pass: s}}`` (``integrate``'s type
-    inference includes compiling ``evaluate``, which it calls)."""
+    empty cache: ``{"passes": {"evaluate": {pass: s}, "integrate": {pass: s}}, "statements":
+    {"evaluate": n, "integrate": n}}`` (``integrate``'s type inference includes compiling
+    ``evaluate``, which it calls; its statements are its own, ``evaluate``'s inlined at LLVM level)."""
     with tempfile.TemporaryDirectory() as tmp:
         out = subprocess.run([sys.executable, "-c", _PASSES], env={**os.environ, "FUZZYDOB_CACHE_DIR": tmp},
                              check=True, capture_output=True, text=True).stdout
@@ -201,9 +204,10 @@ def main() -> int:
     passes = {} if args.skip_cli else compile_passes()
     if passes:
         print("\nnumba's compiler passes for the structure of fuzzydob run --example 1, empty cache [s]:")
-        for name, times in passes.items():
+        for name, times in passes["passes"].items():
             top = sorted(times.items(), key=lambda kv: -kv[1])[:5]
-            print(f"  {name:<9} {sum(times.values()):5.2f} total: " + ", ".join(f"{k} {v:.2f}" for k, v in top))
+            print(f"  {name:<9} {sum(times.values()):5.2f} total, {passes['statements'][name]} statements: "
+                  + ", ".join(f"{k} {v:.2f}" for k, v in top))
         print("  (integrate's type inference includes compiling evaluate, which it calls)")
     cli = [] if args.skip_cli else run_commands(args.t_final)
     for r in cli:
