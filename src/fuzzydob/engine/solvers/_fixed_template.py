@@ -118,17 +118,16 @@ def integrate(s0, t0, dt, n_steps, rec_every, method, bound, g_min, P, off, rec,
             phi_old = phi_sample(s[B_x[0] : B_x[1]], P, off)
         if method == RK4:
             h2 = 0.5 * dt
-            for i in range(m):
-                tmp[i] = s[i] + h2 * k1[i]
-            status = _stage(t + h2, tmp, P, off, wk, k2, sig, signals_off, xm, tc, sees, u_held, g_min, g_prev)
-            if status == OK:
+            # stages 2, 3, 4 (k_q from s + c k_(q-1)) at one call site: evaluate is inlined once
+            # for them instead of three times, 0.3 s less to compile for 2% more run time
+            for q in range(2, 5):
+                c = dt if q == 4 else h2
+                k_prev = work[q - 1, :m]
                 for i in range(m):
-                    tmp[i] = s[i] + h2 * k2[i]
-                status = _stage(t + h2, tmp, P, off, wk, k3, sig, signals_off, xm, tc, sees, u_held, g_min, g_prev)
-            if status == OK:
-                for i in range(m):
-                    tmp[i] = s[i] + dt * k3[i]
-                status = _stage(t + dt, tmp, P, off, wk, k4, sig, signals_off, xm, tc, sees, u_held, g_min, g_prev)
+                    tmp[i] = s[i] + c * k_prev[i]
+                status = _stage(t + c, tmp, P, off, wk, work[q, :m], sig, signals_off, xm, tc, sees, u_held, g_min, g_prev)
+                if status != OK:
+                    break
             if status != OK:
                 t_fail = t
                 failed = tmp
