@@ -268,3 +268,41 @@ def test_generated_kernels_bind_only_the_names_they_read():
         for i, line in enumerate(lines):
             if m := re.match(r"    (v_\w+) = ", line):
                 assert any(re.search(rf"\b{m[1]}\b", other) for other in lines[i + 1:]), (kernel, line)
+
+
+def test_a_reference_compiled_for_order_n_gives_y_d_to_its_nth_derivative_and_no_more():
+    """kernels_up_to(n): what a loop of order n reads, without a test of out.size per derivative."""
+    import inspect
+
+    ref = ExpressionReference("A*sin(w*t) + 0.1*t**2", parameters={"A": 2.0, "w": 3.0})
+    rp = ref.params()
+    for n in (1, 3, 6):
+        kernel = ref.kernels_up_to(n)["reference"]
+        assert "out.size" not in inspect.getsource(kernel.py_func)
+        out = np.full(8, -7.0)
+        kernel(0.7, rp, out)
+        assert out[: n + 1] == pytest.approx(ref.derivatives(0.7, n), rel=1e-12)
+        assert np.all(out[n + 1:] == -7.0)  # nothing beyond y_d^(n)
+    every = np.full(3, -7.0)
+    ref.kernels()["reference"](0.7, rp, every)  # any size: as many as out has room for
+    assert every == pytest.approx(ref.derivatives(0.7, 2), rel=1e-12)
+    with pytest.raises(ValueError, match="up to order 6, asked for 7"):
+        ref.kernels_up_to(7)
+
+
+def test_powers_of_a_symbol_are_printed_as_the_products_numba_computes_bit_for_bit():
+    """x**k (k = 2..4) is printed as products in numba's order of repeated squaring, which is
+    cheaper to compile: the numbers must stay the same, to the last bit."""
+    from numba import njit
+
+    x, y = sp.symbols("x y")
+    assert code(x**3 * y) == "(v_x*(v_x*v_x))*v_y" and code(x**5) == "v_x**5" and code(sp.sin(x)**2) == "math.sin(v_x)**2"
+    rng = np.random.default_rng(7)
+    values = np.concatenate([rng.normal(0.0, 1.0, 500), rng.normal(0.0, 1e30, 200), rng.uniform(-3, 3, 300), [0.0, -0.0, 1e-160, -1e102]])
+    for k in (2, 3, 4):
+        namespace = {}
+        exec(f"def printed(v_x):\n    return {code(x**k)}\ndef power(v_x):\n    return v_x**{k}\n", namespace)
+        printed, power = njit(namespace["printed"]), njit(namespace["power"])
+        a = np.array([printed(v) for v in values])
+        b = np.array([power(v) for v in values])
+        assert np.array_equal(a.view(np.int64), b.view(np.int64)), k

@@ -295,6 +295,10 @@ def _identically_zero(expr) -> bool:
 PREFIX = "v_"
 
 
+#: A symbol to an integer power up to this is printed as products (:meth:`_Printer._print_Pow`):
+#: beyond it the products (seven for the 8th power) cost more compile time than the one `**`.
+_MAX_PRODUCT_POWER = 4
+
 #: The name of the symbol that stands for the held sign of guard k in a held expression.
 _MODE = "@mode"
 
@@ -310,6 +314,22 @@ class _Printer(PythonCodePrinter):
 
     def _print_Heaviside(self, expr):
         return f"(0.0 if {self._print(expr.args[0])} < 0 else 1.0)"
+
+    def _print_Pow(self, expr, rational=False):
+        """A symbol to a small positive integer power as the products numba computes it by
+        (repeated squaring, the same multiplications in the same order, so the same numbers):
+        numba compiles each ``**`` with an integer exponent on its own, a sixtieth of a second."""
+        base, e = expr.args
+        if not (base.is_Symbol and e.is_Integer and 2 <= e <= _MAX_PRODUCT_POWER):
+            return super()._print_Pow(expr, rational=rational)
+        a, r, k = self._print(base), None, int(e)
+        while k:
+            if k & 1:
+                r = a if r is None else f"({r}*{a})"
+            k >>= 1
+            if k:
+                a = f"({a}*{a})"
+        return r
 
     # numba refuses integer literals beyond int64 (2**70, or a derivative's coefficient): floats
     def _print_Integer(self, expr):
@@ -344,8 +364,11 @@ def _kernel_module(functions: tuple[str, ...]) -> types.ModuleType:
     """The module of numba kernels with these sources, in the kernel cache."""
     from ..engine import cache
 
-    source = "import math\n\nfrom numba import njit\n\n" + "\n\n".join(
-        f'@njit(cache=True, inline="always")\n{_without_unused_names(f)}' for f in functions) + "\n"
+    body = "\n\n".join(f'@njit(cache=True, inline="always")\n{_without_unused_names(f)}' for f in functions)
+    # math's functions imported by name: a global read, where `math.sin` is one and an attribute
+    names = sorted(set(re.findall(r"\bmath\.(\w+)", body)))
+    body = re.sub(r"\bmath\.(\w+)", r"\1", body)
+    source = (f"from math import {', '.join(names)}\n\n" if names else "") + "from numba import njit\n\n" + body + "\n"
     return cache.write_and_import(f"fuzzydob_expr_{hashlib.sha256(source.encode()).hexdigest()[:16]}", source)
 
 
@@ -773,24 +796,43 @@ class ExpressionReference(_Picklable, AbstractReference):
         if n > self.max_order:
             raise ValueError(f"reference: its derivatives are available up to order {self.max_order}, n = {n} needs {n}")
 
-    @functools.cached_property
-    def _kernels(self) -> dict:
+    def _kernels(self, order: int | None) -> dict:
+        """The kernels for the derivatives up to ``order`` (``out`` has ``order + 1`` entries), or,
+        for ``None``, up to :attr:`max_order` for any ``out.size``; printed once per order."""
+        printed = self.__dict__.setdefault("_printed", {})  # a cache beside the frozen fields
+        if order not in printed:
+            printed[order] = self._print_kernels(order)
+        return printed[order]
+
+    def _print_kernels(self, order: int | None) -> dict:
         unpack = _unpack([("t", "t")] + [(p, f"rp[{j}]") for j, p in enumerate(self.parameters)])
-        lines = "".join(f"    if out.size > {k}:\n        out[{k}] = {code(e)}\n" for k, e in enumerate(self._sym))
-        kernels = {"reference": _kernel_module((f"def reference(t, rp, out):\n{unpack}{lines}",)).reference}
         held, guards = self._held
+
+        def lines(exprs) -> str:
+            if order is None:  # any size: each derivative behind a test of it
+                return "".join(f"    if out.size > {k}:\n        out[{k}] = {code(e)}\n" for k, e in enumerate(exprs))
+            return "".join(f"    out[{k}] = {code(e)}\n" for k, e in enumerate(exprs[: order + 1]))
+
+        kernels = {"reference": _kernel_module((f"def reference(t, rp, out):\n{unpack}{lines(self._sym)}",)).reference}
         if not guards:
             return kernels
-        held_lines = "".join(f"    if out.size > {k}:\n        out[{k}] = {code(e)}\n" for k, e in enumerate(held))
         guard_lines = "".join(f"    out[{k}] = {code(g)}\n" for k, g in enumerate(guards))
         module = _kernel_module((f"def reference_guards(t, rp, out):\n{unpack}{guard_lines}",
-                                 f"def reference_held(mode, t, rp, out):\n{unpack}{held_lines}"))
+                                 f"def reference_held(mode, t, rp, out):\n{unpack}{lines(held)}"))
         return {**kernels, "reference_guards": module.reference_guards, "reference_held": module.reference_held}
 
     def kernels(self) -> dict:
         """``y_d`` and its derivatives printed into a numba kernel (rendered once per component),
-        with their guards and held sides when they have kinks."""
-        return self._kernels
+        with their guards and held sides when they have kinks: every derivative up to
+        :attr:`max_order`, as many as ``out`` has room for."""
+        return self._kernels(None)
+
+    def kernels_up_to(self, order: int) -> dict:
+        """The kernels for a loop of order ``n = order``: the derivatives up to ``order`` only, with
+        no test of ``out.size`` (a fifth of a second less to compile for Example 1, n = 3)."""
+        if not 0 <= order <= self.max_order:
+            raise ValueError(f"reference: its derivatives are available up to order {self.max_order}, asked for {order}")
+        return self._kernels(int(order))
 
     def params(self) -> np.ndarray:
         return np.array(list(self.parameters.values()), dtype=float)

@@ -85,7 +85,10 @@ def structure(loop) -> dict:
         component = getattr(loop, slot)
         if component is not None and slot in ("observer", "disturbance", "plant", "reference", "state_observer"):
             kernels.update(component.default_kernels())
-        kernels.update(no_state_observer_kernels() if component is None else component.kernels())
+        if component is None:
+            kernels.update(no_state_observer_kernels())
+        else:  # the reference is asked for the derivatives the loop reads, up to y_d^(n)
+            kernels.update(component.kernels_up_to(loop.n) if slot == "reference" else component.kernels())
     missing = [r for r in ROLES if r not in kernels]
     if missing:
         raise ValueError(f"loop: components provide no kernel for {', '.join(missing)}")

@@ -235,6 +235,12 @@ class AbstractReference(AbstractComponent):
     def check(self, n: int) -> None:
         """Raise ``ValueError`` if the derivatives up to order ``n`` are not available."""
 
+    def kernels_up_to(self, order: int) -> dict:
+        """The kernels as a loop of order ``n = order`` calls them: ``out`` has ``order + 1``
+        entries (``y_d`` to ``y_d^(n)``, what (3), (4) and (7) read).  :meth:`kernels` by default;
+        a reference whose kernel can do with less to compile overrides it."""
+        return self.kernels()
+
     # --- guards: where y_d or a derivative is not smooth in t (the adaptive solver's events) ----
     #: Names of the guard functions of ``t`` (Assumption 2 wants none; an ``abs`` or ``sign`` in an
     #: expression reference makes them).  Roles: ``reference_guards(t, rp, out)`` and

@@ -154,7 +154,12 @@ def _normalize_log(v, m):
 def _input(x, bp, i, listed):
     """The i-th input of the fuzzy system, clipped."""
     v = x[int(bp[2 + i])] if listed else x[i]
-    return min(max(v, -X_CLIP), X_CLIP)
+    # np.clip's comparisons (NaN stays NaN); min and max would each be one more function to compile
+    if v < -X_CLIP:
+        return -X_CLIP
+    if v > X_CLIP:
+        return X_CLIP
+    return v
 
 
 @njit(cache=True, inline="always")
