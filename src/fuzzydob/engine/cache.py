@@ -19,7 +19,7 @@ import os
 import stat
 import sys
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from types import ModuleType
 
@@ -138,20 +138,27 @@ def function_fingerprint(fn) -> str:
     return _digest(own.encode(), whole.encode())
 
 
-def write_and_import(name: str, source: str) -> ModuleType:
+def write_and_import(name: str, source: str | Callable[[], str]) -> ModuleType:
     """Module ``name`` from ``sys.modules``, else from ``<cache>/<name>.py`` holding ``source``.
 
     The file is written unless it holds ``source`` already, atomically, so concurrent processes
-    are safe.  The module is in ``sys.modules`` before it runs, as numba's cache needs.
+    are safe.  The module is in ``sys.modules`` before it runs, as numba's cache needs.  A
+    callable ``source`` is called only when the file is missing: the name stands for what it
+    would return (the right-hand side, whose kernels take a tenth of a second to paste in).
     """
     module = sys.modules.get(name)
     if module is not None:
         return module
     path = cache_dir() / f"{name}.py"
-    try:
-        same = path.read_text(encoding="utf-8") == source
-    except OSError:
-        same = False
+    if callable(source):
+        same = path.is_file()
+        if not same:
+            source = source()
+    else:
+        try:
+            same = path.read_text(encoding="utf-8") == source
+        except OSError:
+            same = False
     if not same:
         fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{name}.", suffix=".tmp")
         try:

@@ -8,11 +8,13 @@ of the state's blocks (:data:`fuzzydob.layout.BLOCKS`) and whether the controlle
 structure this module renders two small modules into the kernel cache (:mod:`.cache`):
 
 * the right-hand side, from ``_rhs_template.py``: the imports of the kernels, the constants of
-  :mod:`fuzzydob.layout`, and ``evaluate``, ``branch_at``, ``phi_sample``, ``discrete_update``;
+  :mod:`fuzzydob.layout`, and ``evaluate``, ``branch_at``, ``phi_sample``, ``discrete_update``,
+  with the kernels' source pasted into them where they call them (:mod:`.inline`);
 * a solver, from a template in ``solvers/``, that imports that right-hand side.
 
-Both are named by a hash of their source and of every source file of the package
-(:func:`.cache.package_fingerprint`), so that an edited kernel never runs stale machine code.
+Both are named by a hash of their source (the right-hand side's before the kernels are pasted
+in) and of every source file of the package (:func:`.cache.package_fingerprint`), so that an
+edited kernel never runs stale machine code.
 Because they are real files, numba's ``cache=True`` stores the machine code beside them: a second
 process, or a sweep over gains, initial conditions, horizons and steps, loads it instead of
 compiling.
@@ -36,7 +38,7 @@ from .. import layout
 from .._version import __version__
 from ..system.base import Sized
 from ..system.sensing.base import no_state_observer_kernels
-from . import cache
+from . import cache, inline
 
 #: The kernels a loop needs, by role, and the slot of the loop that provides each.
 ROLES = {
@@ -173,6 +175,20 @@ def load(loop) -> ModuleType:
         return _LOADED[key] if key in _LOADED else _load_rhs(key, loop)
 
 
+#: The functions of the right-hand side whose kernel calls are pasted in as source (:mod:`.inline`).
+_INLINED_INTO = ("evaluate", "branch_at", "guards", "regime_of", "phi_sample", "discrete_update")
+
+
+def _callees(kernels: dict) -> dict:
+    """The roles that :func:`.inline.expand` may paste in: those numba would inline."""
+    out = {}
+    for role, k in kernels.items():
+        kernel, shape = (k.kernel, k.shape) if isinstance(k, Sized) else (k, None)
+        if inline.inlinable(kernel) is not None:
+            out[role] = inline.Callee(kernel, shape)
+    return out
+
+
 def _load_rhs(key, loop) -> ModuleType:
     kernels = structure(loop)
     imports = "\n".join(_import_line(r, k) for r, k in kernels.items())
@@ -182,7 +198,10 @@ def _load_rhs(key, loop) -> ModuleType:
                   _template("_rhs_template.py"))
     source = _header("The right-hand side of a closed loop", "_rhs_template.py", loop) + body.replace(
         "# @@STRUCTURE@@", f"{imports}\n{sized}\n{_constants(loop)}")
-    _LOADED[key] = cache.write_and_import(_named("rhs", source), source)
+    # named by the source before the kernels are pasted in: the pasting follows from it, from the
+    # package (in the name, engine/inline.py too) and from the kernels' modules (the expression
+    # and function ones are named by their content), so a later process need not paste again
+    _LOADED[key] = cache.write_and_import(_named("rhs", source), lambda: inline.expand(source, _INLINED_INTO, _callees(kernels)))
     return _LOADED[key]
 
 

@@ -1,0 +1,294 @@
+"""Inline the components' kernels into the generated right-hand side, as source.
+
+numba inlines a kernel marked ``inline="always"`` by translating it on its own and copying its
+intermediate code into the caller, twice over for each call (a kernel that calls a helper is
+copied with the helper in it, at every level): for Example 1 that was a ninth of its structure's
+compile.  Pasting the kernels' source into ``evaluate`` instead gives numba one function to
+translate, with the same operations in the same order, so the same numbers.
+
+:func:`expand` rewrites the calls that are a whole statement (``v = k(...)``, ``a, b = k(...)``,
+``s[i] = k(...)``, ``v += k(...)``, ``k(...)``) of the functions it is given; the kernel's
+arguments are bound once, in order, to names of its own (a plain name or constant is used as it
+is unless the kernel assigns to it), its locals are renamed apart, its module's globals are
+imported under names of their own, and each ``return`` becomes an assignment to the call's
+target, the code after an ``if`` that returns moving into its ``else``.  A kernel is left as a
+call (numba inlines it as before) when it has a return inside a loop, or other arguments
+than plain ones (defaults, ``*args``, keywords), or would grow more than :data:`MAX_GROWTH`
+times when its returns are unfolded.
+"""
+
+from __future__ import annotations
+
+import ast
+import copy
+import functools
+import inspect
+import itertools
+import sys
+import textwrap
+import types
+from dataclasses import dataclass
+from typing import Any
+
+#: A kernel whose returns, unfolded into if/else, would make it this many times longer stays a call.
+MAX_GROWTH = 3
+
+
+@dataclass(frozen=True)
+class Callee:
+    """What a name called in the generated code stands for: a numba kernel, and for a
+    :class:`~fuzzydob.system.base.Sized` one its shape (the last argument, a constant)."""
+
+    kernel: Any
+    shape: tuple[int, ...] | None = None
+
+
+#: Modules whose names the generated code imports from where they are defined (``math.sin``
+#: read by two kernels is one ``_math_sin``); any other global comes from the kernel's module.
+_LIBRARIES = {"math", "numpy", "cmath"}
+
+#: The target of a ``return k(...)``: each of the kernel's returns stays a return.
+RETURN = object()
+
+
+def expand(source: str, functions: tuple[str, ...], callees: dict[str, Callee]) -> str:
+    """``source`` with the calls to ``callees`` in ``functions`` replaced by the kernels' code.
+
+    Only those functions are rewritten (printed again from their syntax tree, so without their
+    comments); every other line of ``source``, its header included, stays as it is."""
+    tree = ast.parse(source)
+    lines = source.split("\n")
+    imports: dict[tuple[str, str], str] = {}
+    expander = _Expander(callees, imports, itertools.count())
+    edits = []
+    for node in tree.body:
+        if isinstance(node, ast.FunctionDef) and node.name in functions:
+            start = min([node.lineno] + [d.lineno for d in node.decorator_list]) - 1
+            node.body = expander.block(node.body)
+            edits.append((start, node.end_lineno, ast.unparse(node).split("\n")))
+    for start, end, new in reversed(edits):
+        lines[start:end] = new
+    if imports:
+        first = next(min([n.lineno] + [d.lineno for d in n.decorator_list]) - 1 for n in tree.body if isinstance(n, ast.FunctionDef))
+        lines[first:first] = [f"import {module} as {alias}" if name is None else f"from {module} import {name} as {alias}"
+                              for (module, name), alias in imports.items()] + ["", ""]
+    return "\n".join(lines)
+
+
+@functools.cache
+def _parsed(fn) -> ast.FunctionDef | None:
+    """The definition of ``fn``, or None when it cannot be inlined as source."""
+    try:
+        node = ast.parse(textwrap.dedent(inspect.getsource(fn))).body[0]
+    except (OSError, TypeError, SyntaxError, IndexError):
+        return None
+    a = node.args if isinstance(node, ast.FunctionDef) else None
+    if (a is None or a.vararg or a.kwarg or a.kwonlyargs or a.posonlyargs or a.defaults or fn.__code__.co_freevars
+            or any(isinstance(n, (ast.Global, ast.Nonlocal, ast.Lambda, ast.FunctionDef, ast.ListComp, ast.GeneratorExp,
+                                  ast.DictComp, ast.SetComp, ast.Yield, ast.YieldFrom, ast.Try, ast.With))
+                   for n in ast.walk(ast.Module(body=node.body, type_ignores=[])))
+            or _returns_in_loops(node.body)):
+        return None
+    body = node.body
+    if body and isinstance(body[0], ast.Expr) and isinstance(body[0].value, ast.Constant) and isinstance(body[0].value.value, str):
+        body = body[1:]  # the docstring
+    node.body = body or [ast.Pass()]
+    return node
+
+
+def _returns_in_loops(body, in_loop: bool = False) -> bool:
+    for stmt in body:
+        if isinstance(stmt, ast.Return) and in_loop:
+            return True
+        inner = in_loop or isinstance(stmt, (ast.For, ast.While))
+        for field in ("body", "orelse"):
+            if _returns_in_loops(getattr(stmt, field, []), inner):
+                return True
+    return False
+
+
+def _has_return(body) -> bool:
+    return any(isinstance(n, ast.Return) for stmt in body for n in ast.walk(stmt))
+
+
+def _stored(body) -> set[str]:
+    """Names a function body assigns (its locals, with the arguments it rebinds)."""
+    return {n.id for stmt in body for n in ast.walk(stmt) if isinstance(n, ast.Name) and isinstance(n.ctx, (ast.Store, ast.Del))}
+
+
+def inlinable(value) -> Any:
+    """The numba kernel that ``value`` is, if numba would inline it (``inline="always"``) and it
+    can be imported by its name (a function of a script, or one kept in this process only, as
+    :mod:`fuzzydob.authoring.functions` keeps a user's lambda, stays a call)."""
+    options = getattr(value, "targetoptions", None)
+    fn = getattr(value, "py_func", None)
+    if options is None or options.get("inline") != "always" or fn is None or fn.__module__ == "__main__":
+        return None
+    return value if getattr(sys.modules.get(fn.__module__), fn.__name__, None) is value else None
+
+
+class _Expander:
+    def __init__(self, callees: dict[str, Callee], imports: dict, counter):
+        self.callees, self.imports, self.counter = callees, imports, counter
+
+    # --- the statements of a block, with the whole-statement calls expanded ---------------------
+    def block(self, body, scope: dict[str, Callee] | None = None) -> list:
+        out = []
+        for stmt in body:
+            if isinstance(stmt, (ast.If, ast.For, ast.While)):
+                stmt.body = self.block(stmt.body, scope) or [ast.Pass()]
+                stmt.orelse = self.block(stmt.orelse, scope)
+            expanded = self.statement(stmt, scope)
+            out.extend(expanded if expanded is not None else [stmt])
+        return out
+
+    def statement(self, stmt, scope):
+        call, target, aug = None, None, None
+        if isinstance(stmt, ast.Expr) and isinstance(stmt.value, ast.Call):
+            call = stmt.value
+        elif isinstance(stmt, ast.Return) and isinstance(stmt.value, ast.Call):
+            call, target = stmt.value, RETURN
+        elif isinstance(stmt, ast.Assign) and len(stmt.targets) == 1 and isinstance(stmt.value, ast.Call):
+            call, target = stmt.value, stmt.targets[0]
+        elif isinstance(stmt, ast.AugAssign) and isinstance(stmt.value, ast.Call):
+            call, target, aug = stmt.value, stmt.target, stmt.op
+        if call is None or not isinstance(call.func, ast.Name) or call.keywords or any(isinstance(a, ast.Starred) for a in call.args):
+            return None
+        callee = (scope if scope is not None else self.callees).get(call.func.id)
+        if callee is None:
+            return None
+        return self.inline(callee, call.args, target, aug)
+
+    # --- one call -----------------------------------------------------------------------------
+    def inline(self, callee: Callee, args, target, aug):
+        fn = callee.kernel.py_func
+        node = _parsed(fn)
+        params = [a.arg for a in node.args.args] if node is not None else []
+        given = list(args) + ([ast.Constant(callee.shape)] if callee.shape is not None else [])
+        if node is None or len(given) != len(params) or (target is not None and not _has_return(node.body)):
+            return None
+        k = next(self.counter)
+        prefix = f"_{fn.__name__.lstrip('_')}{k}_"
+        body = copy.deepcopy(node.body)
+        stored = _stored(body)
+        read = {n.id for stmt in body for n in ast.walk(stmt) if isinstance(n, ast.Name) and isinstance(n.ctx, ast.Load)}
+        rename: dict[str, ast.expr] = {}
+        bind = []
+        for p, a in zip(params, given):
+            if p not in read and p not in stored and not any(isinstance(n, ast.Call) for n in ast.walk(a)):
+                continue  # an argument the kernel never reads, and computing it does nothing else
+            if isinstance(a, (ast.Name, ast.Constant)) and p not in stored:
+                rename[p] = a  # used as it is
+            else:
+                rename[p] = ast.Name(prefix + p, ast.Load())
+                bind.append(ast.Assign([ast.Name(prefix + p, ast.Store())], a, lineno=0))
+        body = _fold_constant_unpacking(body, rename)
+        stored = _stored(body)
+        local = stored | set(params)
+        scope: dict[str, Callee] = {}
+        for n in ast.walk(ast.Module(body=body, type_ignores=[])):
+            if isinstance(n, ast.Name) and n.id not in local and n.id not in rename and n.id in fn.__globals__:
+                alias = self.alias(fn, n.id)
+                if (kernel := inlinable(fn.__globals__[n.id])) is not None:
+                    scope[alias] = Callee(kernel)
+                rename[n.id] = ast.Name(alias, ast.Load())
+        for n in local - set(rename):
+            rename[n] = ast.Name(prefix + n, ast.Load())
+        body = [_Rename(rename).visit(s) for s in body]
+        unfolded = self.returns(body, target, aug, prefix)
+        if unfolded is None:
+            return None
+        return bind + self.block(unfolded, scope)
+
+    def alias(self, fn, name: str) -> str:
+        """The generated module's name for the global ``name`` of ``fn``'s module: imported from
+        where it is defined (``math.sin``, whichever kernel module imported it, is ``_math_sin``)."""
+        value = fn.__globals__[name]
+        home, own = fn.__module__, name  # the kernel's module, importable (see inlinable)
+        module = value if isinstance(value, types.ModuleType) else sys.modules.get(getattr(value, "__module__", None) or "")
+        if module is not None and module.__name__.split(".")[0] in _LIBRARIES:
+            if module is value:
+                home, own = value.__name__, None
+            elif getattr(module, getattr(value, "__name__", ""), None) is value:
+                home, own = module.__name__, value.__name__
+        key = (home, own)
+        if key not in self.imports:
+            self.imports[key] = "_" + "_".join(p.lstrip("_") for p in (home.rsplit(".", 1)[-1], own) if p)
+        return self.imports[key]
+
+    def returns(self, body, target, aug, prefix):
+        """``body`` with each ``return v`` an assignment of ``v`` to the call's target; None when
+        a path that the call's value needs ends without a return, or the body would grow too much."""
+        size = sum(1 for _ in ast.walk(ast.Module(body=body, type_ignores=[])))
+        out, falls_off = self._unfold(body, target, aug, prefix)
+        if (falls_off and target is not None) or sum(1 for _ in ast.walk(ast.Module(body=out, type_ignores=[]))) > MAX_GROWTH * size + 10:
+            return None
+        return out
+
+    def _unfold(self, body, target, aug, prefix) -> tuple[list, bool]:
+        """(the statements, whether a path reaches their end without a return)."""
+        out = []
+        for i, stmt in enumerate(body):
+            if isinstance(stmt, ast.Return):
+                out.extend(self._assign(stmt.value, target, aug, prefix))
+                return out, False
+            if isinstance(stmt, ast.If) and _has_return([stmt]):
+                rest = body[i + 1:]
+                then, a = self._unfold(stmt.body + copy.deepcopy(rest), target, aug, prefix)
+                other, b = self._unfold(stmt.orelse + copy.deepcopy(rest), target, aug, prefix)
+                out.append(ast.If(stmt.test, then or [ast.Pass()], other))
+                return out, a or b
+            out.append(stmt)
+        return out, True
+
+    @staticmethod
+    def _assign(value, target, aug, prefix):
+        if target is RETURN:
+            return [ast.Return(value)]
+        if value is None:
+            return []
+        if target is None:  # the value is not used: numba would type it all the same
+            return [ast.Assign([ast.Name(prefix + "unused", ast.Store())], value, lineno=0)]
+        target = copy.deepcopy(target)
+        if aug is not None:
+            return [ast.AugAssign(target, aug, value)]
+        if isinstance(target, ast.Tuple) and isinstance(value, ast.Tuple) and len(target.elts) == len(value.elts):
+            if not {n.id for e in target.elts for n in ast.walk(e) if isinstance(n, ast.Name)} & {
+                    n.id for e in value.elts for n in ast.walk(e) if isinstance(n, ast.Name)}:
+                return [ast.Assign([t], v, lineno=0) for t, v in zip(target.elts, value.elts)]
+        return [ast.Assign([target], value, lineno=0)]
+
+
+def _fold_constant_unpacking(body, rename: dict) -> list:
+    """``a, b = (0, 5)`` at the top of ``body`` (a sized kernel's shape), with ``a`` and ``b``
+    assigned nowhere else: the names become the constants, so that numba drops ``if a:``."""
+    out = []
+    for stmt in body:
+        if (isinstance(stmt, ast.Assign) and len(stmt.targets) == 1 and isinstance(stmt.targets[0], ast.Tuple)
+                and isinstance(stmt.value, ast.Name) and isinstance(rename.get(stmt.value.id), ast.Constant)
+                and isinstance(rename[stmt.value.id].value, tuple)
+                and all(isinstance(e, ast.Name) for e in stmt.targets[0].elts)
+                and len(stmt.targets[0].elts) == len(rename[stmt.value.id].value)):
+            names = [e.id for e in stmt.targets[0].elts]
+            others = _stored([s for s in body if s is not stmt])
+            if not set(names) & others:
+                rename.update({n: ast.Constant(v) for n, v in zip(names, rename[stmt.value.id].value)})
+                continue
+        out.append(stmt)
+    return out
+
+
+class _Rename(ast.NodeTransformer):
+    """Names replaced by expressions (a parameter by its argument) or by other names."""
+
+    def __init__(self, rename: dict[str, ast.expr]):
+        self.rename = rename
+
+    def visit_Name(self, node):
+        new = self.rename.get(node.id)
+        if new is None:
+            return node
+        if isinstance(node.ctx, ast.Load):
+            return copy.deepcopy(new)
+        assert isinstance(new, ast.Name), node.id  # only locals are stored to, and they are renamed apart
+        return ast.Name(new.id, node.ctx)
