@@ -35,7 +35,7 @@ def wk_size(n_basis_scratch):
 # Python calls evaluate_at.
 @njit(cache=True, _nrt=False, forceinline=True, no_cpython_wrapper=True, no_cfunc_wrapper=True)
 def evaluate(t, s, P, off, wk, ds, sig, full, deriv, xm, tc, sees, u_held, g_min, mode, held):
-    """State derivative into ds (and, when full, the signals into sig; u always) at (t, s).
+    """State derivative into ds (and, when full, the signals into sig; u, g and the regime always) at (t, s).
     Without deriv, only the signals (for a recorded row between steps: ds is left alone).
 
     sees (fuzzydob.layout.SEES): the controller sees the true state at t, or the sample xm
@@ -180,7 +180,15 @@ def evaluate(t, s, P, off, wk, ds, sig, full, deriv, xm, tc, sees, u_held, g_min
         if STATE_OBSERVER:
             so_dot(x_hat, y, g * u, W_phi + D_hat, sp, ds[B_x_hat[0] : B_x_hat[1]])
 
-    if not full:  # the intermediate Runge-Kutta stages need no signals
+    # the regime at every evaluation: the fixed solvers count its changes from step to step
+    # (a comparison or two, where calling branch_at between recorded steps cost 0.1 s of compile)
+    if mode is None:
+        sig[SIG_branch] = dist_branch(x, t, eta, dp)
+    elif N_GUARD_D > 0 and held:
+        sig[SIG_branch] = dist_regime(mode[:N_GUARD_D], dp)
+    else:
+        sig[SIG_branch] = dist_branch(x, t, eta, dp)
+    if not full:  # the intermediate Runge-Kutta stages need no other signals
         return OK
     if not MEASURED or ESTIMATED or sees == SEES_TRUE_STATE:
         yd_true = yd  # the controller's reference is the one at t
@@ -202,12 +210,6 @@ def evaluate(t, s, P, off, wk, ds, sig, full, deriv, xm, tc, sees, u_held, g_min
     else:  # no state-dependent gain: empty
         sig[SIG_k] = math.nan
         sig[SIG_k_dot] = math.nan
-    if mode is None:
-        sig[SIG_branch] = dist_branch(x, t, eta, dp)
-    elif N_GUARD_D > 0 and held:
-        sig[SIG_branch] = dist_regime(mode[:N_GUARD_D], dp)
-    else:
-        sig[SIG_branch] = dist_branch(x, t, eta, dp)
     for i in range(n):
         sig[N_SIG + i] = x[i] - yd_true[i]
     return OK

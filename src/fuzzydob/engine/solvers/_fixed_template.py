@@ -101,7 +101,7 @@ def integrate(s0, t0, dt, n_steps, rec_every, method, bound, g_min, P, off, rec,
         if status != OK:
             t_fail = t
             break
-        now = sig[SIG_branch] if record else branch_at(t, s, P, off)
+        now = sig[SIG_branch]  # the regime at (t, s), as evaluate found it
         if step > 0 and now != branch:
             switches += 1
         branch = now
