@@ -3,9 +3,12 @@
 # kernels (one per role, see codegen.ROLES) and the constants of fuzzydob.layout (block sizes and
 # bounds, signal indices, status codes), and imports it.  It holds only the assembly: every
 # equation is a kernel that lives beside its numpy twin in fuzzydob/system, citing the same
-# number.  Solvers (fuzzydob/engine/solvers) import `evaluate`, `branch_at`, `guards`,
-# `regime_of`, `phi_sample` and `discrete_update` from the generated module; they know nothing of
-# the maths.
+# number.  In the copy, the kernels' source is pasted where they are called (engine/inline.py)
+# and the structure's constants are folded in (engine/specialise.py), which leaves two variants
+# of evaluate: `evaluate` for mode = None (the fixed-step solvers) and `evaluate_held` for the
+# guards' signs (the adaptive solver, evaluate_at).  Solvers (fuzzydob/engine/solvers) import
+# them, `branch_at`, `guards`, `regime_of`, `phi_sample` and `discrete_update` from the generated
+# module; they know nothing of the maths.
 #
 # Every number (gains, initial conditions, horizon, step) is run-time data in the flat array P,
 # sliced at the offsets off (the order: fuzzydob.layout.PARAMS; an UNPACK marker followed by short names
@@ -27,7 +30,7 @@ def wk_size(n_basis_scratch):
     return 3 * N_x + 2 + N_W_hat + n_basis_scratch
 
 
-# forceinline: LLVM inlines evaluate at every call of a solver (the fixed solvers' four stages, the
+# forceinline: LLVM inlines evaluate at every call of a solver (the fixed solvers' two, the
 # adaptive solver's _eval), so no call passes its sixty-odd scalar arguments and LLVM optimises it
 # with the caller's code; a call instead cost 7% of Example 1's run.  numba's own inline="always"
 # would type and lower the body again at each call: 43 s of compile instead of 5 s in a probe.  Only
@@ -53,10 +56,10 @@ def evaluate(t, s, P, off, wk, ds, sig, full, deriv, xm, tc, sees, u_held, g_min
     """
     # @@UNPACK pp dp rp bp cp Gm fp op@@
     # Structure constants (MEASURED, FUZZY, ...) are tested directly (`if MEASURED:`, or as a term
-    # of an `and`/`or`, which compiles to a jump of its own), never folded into a value first (as
-    # `seen = sees == SEES_TRUE_STATE and not ESTIMATED` would be), and the observers' slices are
-    # taken in their blocks: numba then drops the branches and slices this structure does not have
-    # before it types anything, and its compile time grows with every statement it keeps.
+    # of an `and`/`or`), never folded into a run-time value first (as `seen = sees ==
+    # SEES_TRUE_STATE and not ESTIMATED` would be), and the observers' slices are taken in their
+    # blocks: engine/specialise.py then removes the branches and slices this structure does not
+    # have from the generated copy, and numba's compile time grows with every statement it keeps.
     n = N_x
     x = s[B_x[0] : B_x[1]]
     eta = s[B_eta[0] : B_eta[1]]
@@ -217,8 +220,9 @@ def evaluate(t, s, P, off, wk, ds, sig, full, deriv, xm, tc, sees, u_held, g_min
 
 @njit(cache=True, _nrt=False)
 def evaluate_at(t, s, P, off, wk, ds, sig, full, deriv, xm, tc, sees, u_held, g_min, mode, held):
-    """evaluate, callable from Python (fuzzydob.engine.codegen.evaluate)."""
-    return evaluate(t, s, P, off, wk, ds, sig, full, deriv, xm, tc, sees, u_held, g_min, mode, held)
+    """evaluate_held (the variant of evaluate for a mode that is an array, which codegen writes),
+    callable from Python (fuzzydob.engine.codegen.evaluate)."""
+    return evaluate_held(t, s, P, off, wk, ds, sig, full, deriv, xm, tc, sees, u_held, g_min, mode, held)
 
 
 @njit(cache=True, _nrt=False, inline="always")

@@ -38,7 +38,7 @@ from .. import layout
 from .._version import __version__
 from ..system.base import Sized
 from ..system.sensing.base import no_state_observer_kernels
-from . import cache, inline
+from . import cache, inline, specialise
 
 #: The kernels a loop needs, by role, and the slot of the loop that provides each.
 ROLES = {
@@ -189,6 +189,16 @@ def _callees(kernels: dict) -> dict:
     return out
 
 
+def _pasted_and_folded(source: str, kernels: dict) -> str:
+    """The right-hand side with the kernels pasted in (:mod:`.inline`) and the structure's
+    constants folded (:mod:`.specialise`), in two variants of ``evaluate``: for ``mode = None``
+    (``evaluate``, the fixed-step solvers) and for the guards' signs (``evaluate_held``, the
+    adaptive solver and ``evaluate_at``); each has none of the other's branches."""
+    source = inline.expand(source, _INLINED_INTO, _callees(kernels))
+    source = specialise.variant(source, "evaluate", "evaluate_held", {"mode": "not None"})
+    return specialise.fold(source, _INLINED_INTO, known={"evaluate": {"mode": None}})
+
+
 def _load_rhs(key, loop) -> ModuleType:
     kernels = structure(loop)
     imports = "\n".join(_import_line(r, k) for r, k in kernels.items())
@@ -201,7 +211,7 @@ def _load_rhs(key, loop) -> ModuleType:
     # named by the source before the kernels are pasted in: the pasting follows from it, from the
     # package (in the name, engine/inline.py too) and from the kernels' modules (the expression
     # and function ones are named by their content), so a later process need not paste again
-    _LOADED[key] = cache.write_and_import(_named("rhs", source), lambda: inline.expand(source, _INLINED_INTO, _callees(kernels)))
+    _LOADED[key] = cache.write_and_import(_named("rhs", source), lambda: _pasted_and_folded(source, kernels))
     return _LOADED[key]
 
 
@@ -215,10 +225,11 @@ def load_solver(loop, family: str) -> ModuleType:
 
 def _load_solver(key, loop, family: str) -> ModuleType:
     template = f"_{family}_template.py"
-    line = (f"from {load(loop).__name__} import branch_at, discrete_update, evaluate, guards, phi_sample, regime_of, wk_size"
+    line = (f"from {load(loop).__name__} import branch_at, discrete_update, evaluate, evaluate_held, guards, phi_sample, regime_of, wk_size"
             f"\n\n{_constants(loop)}")
     source = _header(f"The {family} solver of a closed loop", f"solvers/{template}", loop) + _template(
         "solvers", template).replace("# @@RHS@@", line)
+    source = specialise.fold(source)  # the structure's constants, as in the right-hand side
     _LOADED[key] = cache.write_and_import(_named(family, source), source)
     return _LOADED[key]
 

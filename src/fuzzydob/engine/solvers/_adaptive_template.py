@@ -91,7 +91,7 @@ def _eval(t, y, out, sig, full, deriv, work, P, off, mode):
     compile one variant of evaluate per literal value): `full` and `deriv` come from _yes()/_no()."""
     ctx = work[R_CTX]
     ctx[C_NRHS] += 1.0  # every evaluation counts: stages, both sides of a sliding surface, records, events
-    status = evaluate(t, y, P, off, work[R_WK], out, sig, full, deriv, work[R_XM, :N_x], ctx[C_TC], int(ctx[C_SEES]),
+    status = evaluate_held(t, y, P, off, work[R_WK], out, sig, full, deriv, work[R_XM, :N_x], ctx[C_TC], int(ctx[C_SEES]),
                       ctx[C_UH], ctx[C_GMIN], mode, ctx[C_HELD] > 0.0)
     if status == OK and sig[SIG_g] * ctx[C_GREF] < 0.0:
         return GAIN_SIGN_CHANGE
