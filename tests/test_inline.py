@@ -98,7 +98,9 @@ def caller(x, p, out):
     out[0] = regimes(x[2], p)
     S += rebinds(x, v)
     k = searches(x)
-    return S, a, b, v, k, _tail(x, p)
+    S = S + 2.0 * regimes(x[1], p)  # inside an expression: computed first, then pasted
+    w = regimes(x[3], p) if v > 0 else -1.0  # may be skipped: stays a call
+    return S, a, b, v, k, _tail(x, p), w
 
 
 @njit
@@ -120,9 +122,11 @@ def test_pasted_kernels_compute_what_numba_inlining_computes(tmp_path):
     expanded = inline.expand(SOURCE, ("caller", "_tail"), CALLEES)
     assert expanded.startswith("# generated for a test; this header stays\n")
     caller = expanded[expanded.index("def caller"):expanded.index("def _tail")]
-    for name in ("clip_sum(", "pair(", "fill(", "rebinds(", "regimes(", "_clip("):
+    for name in ("clip_sum(", "pair(", "fill(", "rebinds(", "_clip("):
         assert name not in caller, name  # pasted in
+    assert caller.count("regimes(") == 1  # the call that may be skipped
     assert "searches(x)" in caller  # a return inside a loop: still a call
+    assert "S = S + 2.0 * _call" in caller and "w = regimes(x[3], p) if v > 0" in caller
     assert "_clip_sum_sized" not in caller and "(0, 3)" not in caller  # the shape folded into constants
     assert "unused" not in caller and "p[5 - 4]" not in caller  # an argument never read is not computed
     assert "from math import sin as _math_sin" in expanded or "import math as _math" in expanded

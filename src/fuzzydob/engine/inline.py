@@ -7,7 +7,9 @@ compile.  Pasting the kernels' source into ``evaluate`` instead gives numba one 
 translate, with the same operations in the same order, so the same numbers.
 
 :func:`expand` rewrites the calls that are a whole statement (``v = k(...)``, ``a, b = k(...)``,
-``s[i] = k(...)``, ``v += k(...)``, ``k(...)``) of the functions it is given; the kernel's
+``s[i] = k(...)``, ``v += k(...)``, ``return k(...)``, ``k(...)``) of the functions it is given,
+after moving a call from inside an expression into a statement of its own before it (not from
+where Python may skip it: ``a if c else b``, ``and``, ``or``, a chained comparison); the kernel's
 arguments are bound once, in order, to names of its own (a plain name or constant is used as it
 is unless the kernel assigns to it), its locals are renamed apart, its module's globals are
 imported under names of their own, and each ``return`` becomes an assignment to the call's
@@ -138,8 +140,47 @@ class _Expander:
             if isinstance(stmt, (ast.If, ast.For, ast.While)):
                 stmt.body = self.block(stmt.body, scope) or [ast.Pass()]
                 stmt.orelse = self.block(stmt.orelse, scope)
+            for hoisted in self.hoist(stmt, scope):
+                expanded = self.statement(hoisted, scope)
+                out.extend(expanded if expanded is not None else [hoisted])
             expanded = self.statement(stmt, scope)
             out.extend(expanded if expanded is not None else [stmt])
+        return out
+
+    def hoist(self, stmt, scope) -> list:
+        """Assignments ``_callN = k(...)`` for the kernel calls inside ``stmt``'s expressions, in
+        the order Python evaluates them, with each call in ``stmt`` replaced by its name; not
+        from where an expression may be skipped (``a if c else b``, ``and``, ``or``, a chained
+        comparison) or evaluated again (a loop's condition)."""
+        if isinstance(stmt, (ast.Assign, ast.AugAssign, ast.Return, ast.Expr)) and isinstance(stmt.value, ast.Call):
+            holder, field = stmt.value, "args"  # the call itself is inlined whole: hoist from its arguments
+        elif isinstance(stmt, (ast.Assign, ast.AugAssign, ast.Return, ast.Expr)) and stmt.value is not None:
+            holder, field = stmt, "value"
+        elif isinstance(stmt, ast.If):
+            holder, field = stmt, "test"
+        else:
+            return []
+        callees = scope if scope is not None else self.callees
+        out = []
+
+        def visit(node):
+            if isinstance(node, (ast.IfExp, ast.BoolOp, ast.Lambda, ast.ListComp, ast.SetComp, ast.DictComp,
+                                 ast.GeneratorExp, ast.NamedExpr)) or (isinstance(node, ast.Compare) and len(node.ops) > 1):
+                return node
+            for name, value in ast.iter_fields(node):
+                if isinstance(value, ast.AST):
+                    setattr(node, name, visit(value))
+                elif isinstance(value, list):
+                    setattr(node, name, [visit(v) if isinstance(v, ast.AST) else v for v in value])
+            if (isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id in callees
+                    and not node.keywords and _parsed(callees[node.func.id].kernel.py_func) is not None):
+                name = f"_call{next(self.counter)}"
+                out.append(ast.Assign([ast.Name(name, ast.Store())], node, lineno=0))
+                return ast.Name(name, ast.Load())
+            return node
+
+        value = getattr(holder, field)
+        setattr(holder, field, [visit(v) for v in value] if isinstance(value, list) else visit(value))
         return out
 
     def statement(self, stmt, scope):
