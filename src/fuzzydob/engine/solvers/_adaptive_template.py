@@ -3,7 +3,8 @@
 # step (Hairer, Norsett and Wanner, Solving Ordinary Differential Equations I, 2nd ed., II.4-II.6
 # and the code DOPRI5), and event location on the loop's guards (its components' switches and kinks).
 # fuzzydob.engine.codegen writes one copy per loop structure, replacing the marker line below by
-# the import of that structure's generated right-hand side.  Like the fixed-step template it knows
+# the import of that structure's generated right-hand side, whose `evaluate_held` (the variant of
+# evaluate for the guards' signs) it calls.  Like the fixed-step template it knows
 # no equation of the paper and allocates nothing (_nrt=False).  Only `integrate` is called from
 # Python: the other compiled functions have no Python wrappers (no_cpython_wrapper,
 # no_cfunc_wrapper), which saved 1 s of the structure's 26 s compile.
@@ -88,7 +89,7 @@ def _copy(src, dst):
 def _eval(t, y, out, sig, full, deriv, work, P, off, mode):
     """The right-hand side with the guard signs `mode`; GAIN_SIGN_CHANGE when g's sign differs
     from the one at the step's start.  No argument of these calls is ever a literal (numba would
-    compile one variant of evaluate per literal value): `full` and `deriv` come from _yes()/_no()."""
+    compile one variant of evaluate_held per literal value): `full` and `deriv` come from _yes()/_no()."""
     ctx = work[R_CTX]
     ctx[C_NRHS] += 1.0  # every evaluation counts: stages, both sides of a sliding surface, records, events
     status = evaluate_held(t, y, P, off, work[R_WK], out, sig, full, deriv, work[R_XM, :N_x], ctx[C_TC], int(ctx[C_SEES]),
