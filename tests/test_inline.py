@@ -100,6 +100,7 @@ def caller(x, p, out):
     k = searches(x)
     S = S + 2.0 * regimes(x[1], p)  # inside an expression: computed first, then pasted
     w = regimes(x[3], p) if v > 0 else -1.0  # may be skipped: stays a call
+    out[3] += regimes(x[0], p)  # out[3] is read before the call: stays a call
     return S, a, b, v, k, _tail(x, p), w
 
 
@@ -124,7 +125,8 @@ def test_pasted_kernels_compute_what_numba_inlining_computes(tmp_path):
     caller = expanded[expanded.index("def caller"):expanded.index("def _tail")]
     for name in ("clip_sum(", "pair(", "fill(", "rebinds(", "_clip("):
         assert name not in caller, name  # pasted in
-    assert caller.count("regimes(") == 1  # the call that may be skipped
+    assert caller.count("regimes(") == 2  # the call that may be skipped, the one after out[3] is read
+    assert re.search(r"_sum_clipped_\d+_S\b", caller)  # a paste's locals: _<kernel>_<k>_<name>
     assert "searches(x)" in caller  # a return inside a loop: still a call
     assert "S = S + 2.0 * _call" in caller and "w = regimes(x[3], p) if v > 0" in caller
     assert "_clip_sum_sized" not in caller and "(0, 3)" not in caller  # the shape folded into constants

@@ -95,3 +95,11 @@ def test_example_1s_evaluate_has_no_structure_constant_and_no_held_branch():
     for name in ("MEASURED", "FUZZY", "STATE_OBSERVER", "B_x", "N_W_hat", "mode"):
         assert not re.search(rf"\b{name}\b", body), name
     assert "mode[" in held
+
+
+def test_negative_rebound_and_unfoldable_constants_keep_their_meaning():
+    source = ("NEG = -3\nA = 1\nA += 1\nB, C = 5, 6\nB = 2\nT = (0, -1)\n\n\n"
+              "def f(x):\n    return NEG ** 2, (-A) ** 2, B, 0 in T, T[1] * x, -NEG, NEG.bit_length()\n")
+    folded = specialise.fold(source)
+    assert _namespace(folded)["f"](2) == _namespace(source)["f"](2) == (9, 4, 2, True, -2, 3, 2)
+    assert "NEG" not in folded.split("def f", 1)[1] and "A" in folded.split("def f", 1)[1]

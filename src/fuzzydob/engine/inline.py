@@ -8,8 +8,9 @@ translate, with the same operations in the same order, so the same numbers.
 
 :func:`expand` rewrites the calls that are a whole statement (``v = k(...)``, ``a, b = k(...)``,
 ``s[i] = k(...)``, ``v += k(...)``, ``return k(...)``, ``k(...)``) of the functions it is given,
-after moving a call from inside an expression into a statement of its own before it (not from
-where Python may skip it: ``a if c else b``, ``and``, ``or``, a chained comparison); the kernel's
+after moving a call of a kernel that writes to no array from inside an expression into a
+statement of its own before it (not from where Python may skip it: ``a if c else b``, ``and``,
+``or``, a chained comparison; ``s[i] += k(...)``, which reads ``s[i]`` first, stays a call); the kernel's
 arguments are bound once, in order, to names of its own (a plain name or constant is used as it
 is unless the kernel assigns to it), its locals are renamed apart, its module's globals are
 imported under names of their own, and each ``return`` becomes an assignment to the call's
@@ -87,7 +88,7 @@ def _parsed(fn) -> ast.FunctionDef | None:
     a = node.args if isinstance(node, ast.FunctionDef) else None
     if (a is None or a.vararg or a.kwarg or a.kwonlyargs or a.posonlyargs or a.defaults or fn.__code__.co_freevars
             or any(isinstance(n, (ast.Global, ast.Nonlocal, ast.Lambda, ast.FunctionDef, ast.ListComp, ast.GeneratorExp,
-                                  ast.DictComp, ast.SetComp, ast.Yield, ast.YieldFrom, ast.Try, ast.With))
+                                  ast.DictComp, ast.SetComp, ast.Yield, ast.YieldFrom, ast.Try, ast.With, ast.Match))
                    for n in ast.walk(ast.Module(body=node.body, type_ignores=[])))
             or _returns_in_loops(node.body)):
         return None
@@ -96,6 +97,23 @@ def _parsed(fn) -> ast.FunctionDef | None:
         body = body[1:]  # the docstring
     node.body = body or [ast.Pass()]
     return node
+
+
+def _pure(fn, seen: frozenset = frozenset()) -> bool:
+    """Whether the kernel ``fn`` writes to no array (no subscript or attribute is assigned) and
+    calls no kernel that does: moving a call to it ahead of the rest of an expression cannot
+    change what the rest reads."""
+    node = _parsed(fn)
+    if node is None or fn in seen:
+        return False
+    for n in ast.walk(ast.Module(body=node.body, type_ignores=[])):
+        if isinstance(n, (ast.Subscript, ast.Attribute)) and isinstance(n.ctx, ast.Store):
+            return False
+        if isinstance(n, ast.Call):
+            callee = fn.__globals__.get(n.func.id) if isinstance(n.func, ast.Name) else None
+            if hasattr(callee, "py_func") and not _pure(callee.py_func, seen | {fn}):
+                return False
+    return True
 
 
 def _returns_in_loops(body, in_loop: bool = False) -> bool:
@@ -132,6 +150,7 @@ def inlinable(value) -> Any:
 class _Expander:
     def __init__(self, callees: dict[str, Callee], imports: dict, counter):
         self.callees, self.imports, self.counter = callees, imports, counter
+        self.active: list = []  # the kernels being pasted, outermost first
 
     # --- the statements of a block, with the whole-statement calls expanded ---------------------
     def block(self, body, scope: dict[str, Callee] | None = None) -> list:
@@ -148,10 +167,13 @@ class _Expander:
         return out
 
     def hoist(self, stmt, scope) -> list:
-        """Assignments ``_callN = k(...)`` for the kernel calls inside ``stmt``'s expressions, in
-        the order Python evaluates them, with each call in ``stmt`` replaced by its name; not
-        from where an expression may be skipped (``a if c else b``, ``and``, ``or``, a chained
-        comparison) or evaluated again (a loop's condition)."""
+        """Assignments ``_callN = k(...)`` for the calls inside ``stmt``'s expressions of kernels
+        that write to no array (:func:`_pure`: so computing them first cannot change what the
+        rest of the expression reads), inner calls first, with each call in ``stmt`` replaced by
+        its name; not from where an expression may be skipped (``a if c else b``, ``and``,
+        ``or``, a chained comparison) or evaluated again (a loop's condition)."""
+        if isinstance(stmt, ast.AugAssign) and not isinstance(stmt.target, ast.Name):
+            return []  # the target is read before the value: a call moved ahead could change it
         if isinstance(stmt, (ast.Assign, ast.AugAssign, ast.Return, ast.Expr)) and isinstance(stmt.value, ast.Call):
             holder, field = stmt.value, "args"  # the call itself is inlined whole: hoist from its arguments
         elif isinstance(stmt, (ast.Assign, ast.AugAssign, ast.Return, ast.Expr)) and stmt.value is not None:
@@ -173,7 +195,7 @@ class _Expander:
                 elif isinstance(value, list):
                     setattr(node, name, [visit(v) if isinstance(v, ast.AST) else v for v in value])
             if (isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id in callees
-                    and not node.keywords and _parsed(callees[node.func.id].kernel.py_func) is not None):
+                    and not node.keywords and _pure(callees[node.func.id].kernel.py_func)):
                 name = f"_call{next(self.counter)}"
                 out.append(ast.Assign([ast.Name(name, ast.Store())], node, lineno=0))
                 return ast.Name(name, ast.Load())
@@ -191,8 +213,8 @@ class _Expander:
             call, target = stmt.value, RETURN
         elif isinstance(stmt, ast.Assign) and len(stmt.targets) == 1 and isinstance(stmt.value, ast.Call):
             call, target = stmt.value, stmt.targets[0]
-        elif isinstance(stmt, ast.AugAssign) and isinstance(stmt.value, ast.Call):
-            call, target, aug = stmt.value, stmt.target, stmt.op
+        elif isinstance(stmt, ast.AugAssign) and isinstance(stmt.value, ast.Call) and isinstance(stmt.target, ast.Name):
+            call, target, aug = stmt.value, stmt.target, stmt.op  # (s[i] += k(): s[i] is read first, stays a call)
         if call is None or not isinstance(call.func, ast.Name) or call.keywords or any(isinstance(a, ast.Starred) for a in call.args):
             return None
         callee = (scope if scope is not None else self.callees).get(call.func.id)
@@ -208,8 +230,10 @@ class _Expander:
         given = list(args) + ([ast.Constant(callee.shape)] if callee.shape is not None else [])
         if node is None or len(given) != len(params) or (target is not None and not _has_return(node.body)):
             return None
+        if fn in self.active:
+            return None  # a kernel that calls itself
         k = next(self.counter)
-        prefix = f"_{fn.__name__.lstrip('_')}{k}_"
+        prefix = f"_{fn.__name__.lstrip('_')}_{k}_"  # the last _k_ is unique: no two pastes share a prefix
         body = copy.deepcopy(node.body)
         stored = _stored(body)
         read = {n.id for stmt in body for n in ast.walk(stmt) if isinstance(n, ast.Name) and isinstance(n.ctx, ast.Load)}
@@ -239,7 +263,11 @@ class _Expander:
         unfolded = self.returns(body, target, aug, prefix)
         if unfolded is None:
             return None
-        return bind + self.block(unfolded, scope)
+        self.active.append(fn)
+        try:
+            return bind + self.block(unfolded, scope)
+        finally:
+            self.active.pop()
 
     def alias(self, fn, name: str) -> str:
         """The generated module's name for the global ``name`` of ``fn``'s module: imported from
@@ -254,7 +282,10 @@ class _Expander:
                 home, own = module.__name__, value.__name__
         key = (home, own)
         if key not in self.imports:
-            self.imports[key] = "_" + "_".join(p.lstrip("_") for p in (home.rsplit(".", 1)[-1], own) if p)
+            alias = "_" + "_".join(p.lstrip("_") for p in (home.rsplit(".", 1)[-1], own) if p)
+            while alias in self.imports.values():  # another module's name of the same form
+                alias += "_"
+            self.imports[key] = alias
         return self.imports[key]
 
     def returns(self, body, target, aug, prefix):
@@ -272,7 +303,7 @@ class _Expander:
         for i, stmt in enumerate(body):
             if isinstance(stmt, ast.Return):
                 out.extend(self._assign(stmt.value, target, aug, prefix))
-                return out, False
+                return out, stmt.value is None and target is not RETURN  # a bare return gives no value
             if isinstance(stmt, ast.If) and _has_return([stmt]):
                 rest = body[i + 1:]
                 then, a = self._unfold(stmt.body + copy.deepcopy(rest), target, aug, prefix)
@@ -293,7 +324,8 @@ class _Expander:
         target = copy.deepcopy(target)
         if aug is not None:
             return [ast.AugAssign(target, aug, value)]
-        if isinstance(target, ast.Tuple) and isinstance(value, ast.Tuple) and len(target.elts) == len(value.elts):
+        if (isinstance(target, ast.Tuple) and isinstance(value, ast.Tuple) and len(target.elts) == len(value.elts)
+                and all(isinstance(e, ast.Name) for e in target.elts)):
             if not {n.id for e in target.elts for n in ast.walk(e) if isinstance(n, ast.Name)} & {
                     n.id for e in value.elts for n in ast.walk(e) if isinstance(n, ast.Name)}:
                 return [ast.Assign([t], v, lineno=0) for t, v in zip(target.elts, value.elts)]

@@ -5,7 +5,8 @@ The generated modules test their structure constants (``MEASURED``, ``FUZZY``, t
 after it has translated and analysed them, and it computes ``wk[2 * n + 2 : ...]`` at run time
 from the constants each time.  :func:`fold` rewrites chosen functions of a module with every
 such constant replaced by its value, integer arithmetic on constants done, and the branches
-that a constant condition rules out removed; :func:`variant` does the same for a copy of a
+whose condition the constants decide removed (a constant after a run-time term of an ``and``
+stays, for numba to prune); :func:`variant` does the same for a copy of a
 function in which an argument is known to be ``None`` or not (``evaluate``'s ``mode``: the
 fixed-step solvers pass none, the adaptive one always passes the guards' signs).
 
@@ -22,7 +23,7 @@ import operator
 _BINARY = {ast.Add: operator.add, ast.Sub: operator.sub, ast.Mult: operator.mul, ast.FloorDiv: operator.floordiv,
            ast.Mod: operator.mod}
 _COMPARE = {ast.Eq: operator.eq, ast.NotEq: operator.ne, ast.Lt: operator.lt, ast.LtE: operator.le,
-            ast.Gt: operator.gt, ast.GtE: operator.ge, ast.Is: operator.is_, ast.IsNot: operator.is_not}
+            ast.Gt: operator.gt, ast.GtE: operator.ge}
 
 
 def _foldable(value) -> bool:
@@ -31,24 +32,54 @@ def _foldable(value) -> bool:
     return value is None or (isinstance(value, (int, bool)))
 
 
+def _bound(node) -> list[str]:
+    """The names a module-level statement binds, however it binds them."""
+    if isinstance(node, (ast.Import, ast.ImportFrom)):
+        return [(a.asname or a.name).split(".")[0] for a in node.names]
+    if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+        return [node.name]
+    return [n.id for n in ast.walk(node) if isinstance(n, ast.Name) and isinstance(n.ctx, (ast.Store, ast.Del))]
+
+
 def module_constants(tree: ast.Module) -> dict:
-    """The module-level names bound once to a foldable literal (``N_x = 3``, ``B_x = (0, 3)``)."""
-    found, seen = {}, set()
+    """The module-level names bound exactly once, to a foldable literal (``N_x = 3``,
+    ``B_x = (0, 3)``), and declared ``global`` by no function."""
+    counts: dict[str, int] = {}
     for node in tree.body:
-        targets = node.targets if isinstance(node, ast.Assign) else []
-        names = [t.id for t in targets if isinstance(t, ast.Name)]
-        for name in names:
-            if name in seen:
-                found.pop(name, None)
-            seen.add(name)
-        if len(names) == 1 and len(targets) == 1:
+        for name in _bound(node):
+            counts[name] = counts.get(name, 0) + 1
+    declared = {name for n in ast.walk(tree) if isinstance(n, ast.Global) for name in n.names}
+    found = {}
+    for node in tree.body:
+        if (isinstance(node, ast.Assign) and len(node.targets) == 1 and isinstance(node.targets[0], ast.Name)
+                and counts[node.targets[0].id] == 1 and node.targets[0].id not in declared):
             try:
                 value = ast.literal_eval(node.value)
             except (ValueError, TypeError, SyntaxError, MemoryError, RecursionError):
                 continue
             if _foldable(value):
-                found[names[0]] = value
+                found[node.targets[0].id] = value
     return found
+
+
+def _literal(value, like=None):
+    """A node for ``value``: a negative number as ``-(n)``, which prints with the parentheses it
+    needs (``(-3) ** 2``), where a constant ``-3`` would print as ``-3 ** 2``."""
+    if isinstance(value, int) and not isinstance(value, bool) and value < 0:
+        node = ast.UnaryOp(ast.USub(), ast.Constant(-value))
+    else:
+        node = ast.Constant(value)
+    return ast.copy_location(node, like) if like is not None else node
+
+
+def _value(node):
+    """``(True, value)`` for a folded constant (see :func:`_literal`), else ``(False, None)``."""
+    if isinstance(node, ast.Constant) and _foldable(node.value):
+        return True, node.value
+    if (isinstance(node, ast.UnaryOp) and isinstance(node.op, ast.USub) and isinstance(node.operand, ast.Constant)
+            and isinstance(node.operand.value, int) and not isinstance(node.operand.value, bool)):
+        return True, -node.operand.value
+    return False, None
 
 
 def fold(source: str, functions: tuple[str, ...] | None = None, known: dict[str, dict] | None = None) -> str:
@@ -97,8 +128,9 @@ def _fold_function(node: ast.FunctionDef, constants: dict, known: dict) -> None:
         if (isinstance(stmt, ast.Assign) and len(stmt.targets) == 1 and isinstance(stmt.targets[0], ast.Name)
                 and counts.get(stmt.targets[0].id) == 1 and stmt.targets[0].id not in args):
             value = folder.visit(stmt.value)
-            if isinstance(value, ast.Constant) and _foldable(value.value):
-                folder.values[stmt.targets[0].id] = value.value
+            known_, v = _value(value)
+            if known_:
+                folder.values[stmt.targets[0].id] = v
                 continue
             stmt.value = value
             body.append(stmt)
@@ -116,8 +148,9 @@ class _Folder(ast.NodeTransformer):
         for stmt in body:
             if isinstance(stmt, ast.If):
                 test = self.visit(stmt.test)
-                if isinstance(test, ast.Constant):
-                    out.extend(self.statements(stmt.body if test.value else stmt.orelse))
+                known_, v = _value(test)
+                if known_:
+                    out.extend(self.statements(stmt.body if v else stmt.orelse))
                     continue
                 stmt.test = test
                 stmt.body = self.statements(stmt.body) or [ast.Pass()]
@@ -128,7 +161,8 @@ class _Folder(ast.NodeTransformer):
                     stmt.iter = self.visit(stmt.iter)
                 else:
                     stmt.test = self.visit(stmt.test)
-                    if isinstance(stmt.test, ast.Constant) and not stmt.test.value:
+                    known_, v = _value(stmt.test)
+                    if known_ and not v:
                         out.extend(self.statements(stmt.orelse))
                         continue
                 stmt.body = self.statements(stmt.body) or [ast.Pass()]
@@ -140,31 +174,32 @@ class _Folder(ast.NodeTransformer):
 
     def visit_Name(self, node):
         if isinstance(node.ctx, ast.Load) and node.id in self.values:
-            return ast.copy_location(ast.Constant(self.values[node.id]), node)
+            return _literal(self.values[node.id], node)
         return node
 
     def visit_BinOp(self, node):
         self.generic_visit(node)
         op = _BINARY.get(type(node.op))
-        if op and _is_int(node.left) and _is_int(node.right) and not (
-                isinstance(node.op, (ast.FloorDiv, ast.Mod)) and node.right.value == 0):
-            return ast.copy_location(ast.Constant(op(node.left.value, node.right.value)), node)
+        (a, x), (b, y) = _value(node.left), _value(node.right)
+        if op and a and b and _int(x) and _int(y) and not (isinstance(node.op, (ast.FloorDiv, ast.Mod)) and y == 0):
+            return _literal(op(x, y), node)
         return node
 
     def visit_UnaryOp(self, node):
         self.generic_visit(node)
-        if isinstance(node.operand, ast.Constant) and _foldable(node.operand.value):
+        known_, v = _value(node.operand)
+        if known_:
             if isinstance(node.op, ast.Not):
-                return ast.copy_location(ast.Constant(not node.operand.value), node)
-            if isinstance(node.op, ast.USub) and _is_int(node.operand):
-                return ast.copy_location(ast.Constant(-node.operand.value), node)
+                return _literal(not v, node)
+            if isinstance(node.op, ast.USub) and _int(v):
+                return _literal(-v, node)
         return node
 
     def visit_Subscript(self, node):
         self.generic_visit(node)
-        if (isinstance(node.value, ast.Constant) and isinstance(node.value.value, tuple) and _is_int(node.slice)
-                and -len(node.value.value) <= node.slice.value < len(node.value.value)):
-            return ast.copy_location(ast.Constant(node.value.value[node.slice.value]), node)
+        (a, seq), (b, i) = _value(node.value), _value(node.slice)
+        if a and b and isinstance(seq, tuple) and _int(i) and -len(seq) <= i < len(seq):
+            return _literal(seq[i], node)
         return node
 
     def visit_Compare(self, node):
@@ -174,17 +209,21 @@ class _Folder(ast.NodeTransformer):
                 and node.comparators[0].value is None:
             is_none = self.known[node.left.id] is None
             return ast.copy_location(ast.Constant(is_none == isinstance(node.ops[0], ast.Is)), node)
-        if len(node.ops) == 1 and isinstance(node.left, ast.Constant) and isinstance(node.comparators[0], ast.Constant) \
-                and _foldable(node.left.value) and _foldable(node.comparators[0].value):
-            return ast.copy_location(ast.Constant(_COMPARE[type(node.ops[0])](node.left.value, node.comparators[0].value)), node)
+        (a, x), (b, y) = _value(node.left), _value(node.comparators[0])
+        if len(node.ops) == 1 and a and b:
+            if isinstance(node.ops[0], (ast.Is, ast.IsNot)) and (x is None or y is None):  # identity with None only
+                return _literal((x is y) == isinstance(node.ops[0], ast.Is), node)
+            op = _COMPARE.get(type(node.ops[0]))
+            if op is not None and not isinstance(x, tuple) and not isinstance(y, tuple) and None not in (x, y):
+                return _literal(op(x, y), node)
         return node
 
     def visit_BoolOp(self, node):
         self.generic_visit(node)
         values = list(node.values)
         stop = isinstance(node.op, ast.Or)  # the value that decides: True for or, False for and
-        while len(values) > 1 and isinstance(values[0], ast.Constant) and _foldable(values[0].value):
-            if bool(values[0].value) == stop:
+        while len(values) > 1 and _value(values[0])[0]:
+            if bool(_value(values[0])[1]) == stop:
                 return values[0]
             values.pop(0)
         if len(values) == 1:
@@ -194,10 +233,11 @@ class _Folder(ast.NodeTransformer):
 
     def visit_IfExp(self, node):
         self.generic_visit(node)
-        if isinstance(node.test, ast.Constant) and _foldable(node.test.value):
-            return node.body if node.test.value else node.orelse
+        known_, v = _value(node.test)
+        if known_:
+            return node.body if v else node.orelse
         return node
 
 
-def _is_int(node) -> bool:
-    return isinstance(node, ast.Constant) and isinstance(node.value, int) and not isinstance(node.value, bool)
+def _int(value) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
