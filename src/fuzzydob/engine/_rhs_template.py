@@ -55,11 +55,12 @@ def evaluate(t, s, P, off, wk, ds, sig, full, deriv, xm, tc, sees, u_held, g_min
     fixed-step solvers pass mode = None, which compiles a variant without any of it.
     """
     # @@UNPACK pp dp rp bp cp Gm fp op@@
-    # Structure constants (MEASURED, FUZZY, ...) are tested directly (`if MEASURED:`, or as a term
-    # of an `and`/`or`), never folded into a run-time value first (as `seen = sees ==
+    # Structure constants (MEASURED, FUZZY, ...) are tested directly (`if MEASURED:`, or as the
+    # first terms of an `and`/`or`), never folded into a run-time value first (as `seen = sees ==
     # SEES_TRUE_STATE and not ESTIMATED` would be), and the observers' slices are taken in their
-    # blocks: engine/specialise.py then removes the branches and slices this structure does not
-    # have from the generated copy, and numba's compile time grows with every statement it keeps.
+    # blocks: engine/specialise.py then removes from the generated copy the branches a constant
+    # decides and the slices this structure does not have (numba prunes what is left, such as a
+    # constant after a run-time term), and numba's compile time grows with every statement it keeps.
     n = N_x
     x = s[B_x[0] : B_x[1]]
     eta = s[B_eta[0] : B_eta[1]]
@@ -107,7 +108,7 @@ def evaluate(t, s, P, off, wk, ds, sig, full, deriv, xm, tc, sees, u_held, g_min
         basis(xc, bp, ph, scratch)
         for j in range(N_W_hat):
             W_phi += W[j] * ph[j]
-    # mode is None (the fixed-step solvers): numba prunes every held branch at compile time.  The
+    # mode is None (the fixed-step solvers): their variant, `evaluate`, has no held branch.  The
     # held kinks apply where the guards watch what the controller sees: the true state.
     if mode is None:
         phi = dist_phi(xc, dp)
@@ -223,6 +224,13 @@ def evaluate_at(t, s, P, off, wk, ds, sig, full, deriv, xm, tc, sees, u_held, g_
     """evaluate_held (the variant of evaluate for a mode that is an array, which codegen writes),
     callable from Python (fuzzydob.engine.codegen.evaluate)."""
     return evaluate_held(t, s, P, off, wk, ds, sig, full, deriv, xm, tc, sees, u_held, g_min, mode, held)
+
+
+@njit(cache=True, _nrt=False)
+def evaluate_fixed_at(t, s, P, off, wk, ds, sig, full, deriv, xm, tc, sees, u_held, g_min):
+    """evaluate for mode = None, as the fixed-step solvers call it, callable from Python
+    (fuzzydob.engine.codegen.evaluate without a mode: the cross-checks compare both variants)."""
+    return evaluate(t, s, P, off, wk, ds, sig, full, deriv, xm, tc, sees, u_held, g_min, None, g_min < 0.0)
 
 
 @njit(cache=True, _nrt=False, inline="always")

@@ -8,8 +8,9 @@ of the state's blocks (:data:`fuzzydob.layout.BLOCKS`) and whether the controlle
 structure this module renders two small modules into the kernel cache (:mod:`.cache`):
 
 * the right-hand side, from ``_rhs_template.py``: the imports of the kernels, the constants of
-  :mod:`fuzzydob.layout`, and ``evaluate``, ``branch_at``, ``phi_sample``, ``discrete_update``,
-  with the kernels' source pasted into them where they call them (:mod:`.inline`);
+  :mod:`fuzzydob.layout`, and ``evaluate`` (and ``evaluate_held``), ``branch_at``, ``guards``,
+  ``regime_of``, ``phi_sample``, ``discrete_update``, with the kernels' source pasted into them
+  where they call them (:mod:`.inline`) and the structure's constants folded (:mod:`.specialise`);
 * a solver, from a template in ``solvers/``, that imports that right-hand side.
 
 Both are named by a hash of their source (the right-hand side's before the kernels are pasted
@@ -169,7 +170,7 @@ _LOCK = threading.RLock()  # threads of one process (a study's) never import one
 
 
 def load(loop) -> ModuleType:
-    """The compiled right-hand side (``evaluate``, ``branch_at``, ``phi_sample``, ``discrete_update``) of ``loop``."""
+    """The compiled right-hand side (``evaluate``, ``evaluate_held``, ``branch_at``, ``guards``, ...) of ``loop``."""
     key = (structure_key(loop), "rhs")
     with _LOCK:
         return _LOADED[key] if key in _LOADED else _load_rhs(key, loop)
@@ -275,7 +276,10 @@ def evaluate(loop, t: float, s, g_min: float = 0.0, measured: tuple | None = Non
     else:
         xm, tc, u_held = np.ascontiguousarray(measured[0], dtype=float), float(measured[1]), measured[2]
         sees, u_held = (layout.SEES["new-sample"], 0.0) if u_held is None else (layout.SEES["held-sample"], float(u_held))
-    held = mode is not None and loop.n_guards > 0
+    if mode is None:  # the variant the fixed-step solvers run
+        status = module.evaluate_fixed_at(float(t), s, *pack(loop), wk, ds, sig, True, True, xm, tc, sees, u_held, float(g_min))
+        return int(status), ds, sig
+    held = loop.n_guards > 0  # the adaptive solver's variant, evaluate_held
     if held and len(mode) != loop.n_guards:
         raise ValueError(f"mode: the loop has {loop.n_guards} guards, got {len(mode)} signs")
     mode = np.ascontiguousarray(mode, dtype=float) if held else np.ones(max(1, loop.n_guards))

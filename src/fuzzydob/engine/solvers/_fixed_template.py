@@ -79,7 +79,7 @@ def integrate(s0, t0, dt, n_steps, rec_every, method, bound, g_min, P, off, rec,
     failed = s  # the state at which the loop stopped: s, or tmp at an intermediate stage
     for step in range(n_steps + 1):
         t = t0 + step * dt
-        if MEASURED and measured:  # the constant first: numba drops the block for a continuous loop
+        if MEASURED and measured:  # the constant first: the block goes for a continuous loop
             sees = SEES_HELD_SAMPLE
             if step % sample_every == 0:  # a new sample
                 for i in range(n):
@@ -119,7 +119,7 @@ def integrate(s0, t0, dt, n_steps, rec_every, method, bound, g_min, P, off, rec,
         if method == RK4:
             h2 = 0.5 * dt
             # stages 2, 3, 4 (k_q from s + c k_(q-1)) at one call site: evaluate is inlined once
-            # for them instead of three times, 0.3 s less to compile for 2% more run time
+            # for them instead of three times, 0.3 s less to compile for 3.5% more run time
             for q in range(2, 5):
                 c = dt if q == 4 else h2
                 k_prev = work[q - 1, :m]
