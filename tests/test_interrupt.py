@@ -35,10 +35,19 @@ def _wait_for(condition, timeout: float = 120.0) -> None:
         time.sleep(0.05)
 
 
+def _as_from_a_terminal() -> None:
+    """In the child before it runs the command: SIGINT handled as a shell starts a foreground job
+    (default action, not blocked), whatever the test process inherited; a process started with
+    SIGINT ignored (nohup, a background job) keeps ignoring it, as it should."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+
+
 def _interrupt(argv, started) -> subprocess.CompletedProcess:
     """Start ``fuzzydob argv`` in its own process group, wait until ``started(pgid)``, send SIGINT
     to the group (as a terminal does) and collect the outcome."""
-    proc = subprocess.Popen([EXE, *argv], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    proc = subprocess.Popen([EXE, *argv], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+                            preexec_fn=_as_from_a_terminal)
     try:
         _wait_for(lambda: proc.poll() is not None or started(proc.pid))
         assert proc.poll() is None, "the command ended before it could be interrupted"
