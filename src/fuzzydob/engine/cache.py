@@ -144,7 +144,7 @@ def write_and_import(name: str, source: str | Callable[[], str]) -> ModuleType:
     The file is written unless it holds ``source`` already, atomically, so concurrent processes
     are safe.  The module is in ``sys.modules`` before it runs, as numba's cache needs.  A
     callable ``source`` is called only when the file is missing: the name stands for what it
-    would return (the right-hand side, whose kernels take a tenth of a second to paste in).
+    would return (a generated module whose rewriting takes a tenth of a second, see codegen).
     """
     module = sys.modules.get(name)
     if module is not None:

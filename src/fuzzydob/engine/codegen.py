@@ -230,8 +230,9 @@ def _load_solver(key, loop, family: str) -> ModuleType:
             f"\n\n{_constants(loop)}")
     source = _header(f"The {family} solver of a closed loop", f"solvers/{template}", loop) + _template(
         "solvers", template).replace("# @@RHS@@", line)
-    source = specialise.fold(source)  # the structure's constants, as in the right-hand side
-    _LOADED[key] = cache.write_and_import(_named(family, source), source)
+    # the structure's constants folded, as in the right-hand side; named by the source before,
+    # so a later process loads the file without folding again (40 to 80 ms of every start)
+    _LOADED[key] = cache.write_and_import(_named(family, source), lambda: specialise.fold(source))
     return _LOADED[key]
 
 
