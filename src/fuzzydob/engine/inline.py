@@ -60,22 +60,36 @@ def expand(source: str, functions: tuple[str, ...], callees: dict[str, Callee]) 
     Only those functions are rewritten (printed again from their syntax tree, so without their
     comments); every other line of ``source``, its header included, stays as it is."""
     tree = ast.parse(source)
-    lines = source.split("\n")
     imports: dict[tuple[str, str], str] = {}
     expander = _Expander(callees, imports, itertools.count())
-    edits = []
-    for node in tree.body:
-        if isinstance(node, ast.FunctionDef) and node.name in functions:
-            start = min([node.lineno] + [d.lineno for d in node.decorator_list]) - 1
-            node.body = expander.block(node.body)
-            edits.append((start, node.end_lineno, ast.unparse(node).split("\n")))
-    for start, end, new in reversed(edits):
-        lines[start:end] = new
+    changed = [node for node in tree.body if isinstance(node, ast.FunctionDef) and node.name in functions]
+    for node in changed:
+        node.body = expander.block(node.body)
+    lines = splice(source, changed).split("\n")
     if imports:
-        first = next(min([n.lineno] + [d.lineno for d in n.decorator_list]) - 1 for n in tree.body if isinstance(n, ast.FunctionDef))
+        first = next(_start(n) for n in tree.body if isinstance(n, ast.FunctionDef))
         lines[first:first] = [f"import {module} as {alias}" if name is None else f"from {module} import {name} as {alias}"
                               for (module, name), alias in imports.items()] + ["", ""]
     return "\n".join(lines)
+
+
+def _start(node: ast.FunctionDef) -> int:
+    """The index of a function's first line (its first decorator's) in its source's lines."""
+    return min([node.lineno] + [d.lineno for d in node.decorator_list]) - 1
+
+
+def splice(source: str, functions: list) -> str:
+    """``source`` with each of ``functions`` (top-level definitions parsed from it, then changed)
+    printed again in place of its lines (so without its comments); every other line stays."""
+    lines = source.split("\n")
+    for node in sorted(functions, key=lambda n: n.lineno, reverse=True):
+        lines[_start(node):node.end_lineno] = ast.unparse(node).split("\n")
+    return "\n".join(lines)
+
+
+def _nodes(body):
+    """Every node of a list of statements."""
+    return ast.walk(ast.Module(body=body, type_ignores=[]))
 
 
 @functools.cache
@@ -89,7 +103,7 @@ def _parsed(fn) -> ast.FunctionDef | None:
     if (a is None or a.vararg or a.kwarg or a.kwonlyargs or a.posonlyargs or a.defaults or fn.__code__.co_freevars
             or any(isinstance(n, (ast.Global, ast.Nonlocal, ast.Lambda, ast.FunctionDef, ast.ListComp, ast.GeneratorExp,
                                   ast.DictComp, ast.SetComp, ast.Yield, ast.YieldFrom, ast.Try, ast.With, ast.Match))
-                   for n in ast.walk(ast.Module(body=node.body, type_ignores=[])))
+                   for n in _nodes(node.body))
             or _returns_in_loops(node.body)):
         return None
     body = node.body
@@ -106,7 +120,7 @@ def _pure(fn, seen: frozenset = frozenset()) -> bool:
     node = _parsed(fn)
     if node is None or fn in seen:
         return False
-    for n in ast.walk(ast.Module(body=node.body, type_ignores=[])):
+    for n in _nodes(node.body):
         if isinstance(n, (ast.Subscript, ast.Attribute)) and isinstance(n.ctx, ast.Store):
             return False
         if isinstance(n, ast.Call):
@@ -131,7 +145,7 @@ def _has_return(body) -> bool:
     return any(isinstance(n, ast.Return) for stmt in body for n in ast.walk(stmt))
 
 
-def _stored(body) -> set[str]:
+def assigned(body) -> set[str]:
     """Names a function body assigns (its locals, with the arguments it rebinds)."""
     return {n.id for stmt in body for n in ast.walk(stmt) if isinstance(n, ast.Name) and isinstance(n.ctx, (ast.Store, ast.Del))}
 
@@ -235,7 +249,7 @@ class _Expander:
         k = next(self.counter)
         prefix = f"_{fn.__name__.lstrip('_')}_{k}_"  # the last _k_ is unique: no two pastes share a prefix
         body = copy.deepcopy(node.body)
-        stored = _stored(body)
+        stored = assigned(body)
         read = {n.id for stmt in body for n in ast.walk(stmt) if isinstance(n, ast.Name) and isinstance(n.ctx, ast.Load)}
         rename: dict[str, ast.expr] = {}
         bind = []
@@ -248,10 +262,10 @@ class _Expander:
                 rename[p] = ast.Name(prefix + p, ast.Load())
                 bind.append(ast.Assign([ast.Name(prefix + p, ast.Store())], a, lineno=0))
         body = _fold_constant_unpacking(body, rename)
-        stored = _stored(body)
+        stored = assigned(body)
         local = stored | set(params)
         scope: dict[str, Callee] = {}
-        for n in ast.walk(ast.Module(body=body, type_ignores=[])):
+        for n in _nodes(body):
             if isinstance(n, ast.Name) and n.id not in local and n.id not in rename and n.id in fn.__globals__:
                 alias = self.alias(fn, n.id)
                 if (kernel := inlinable(fn.__globals__[n.id])) is not None:
@@ -291,9 +305,9 @@ class _Expander:
     def returns(self, body, target, aug, prefix):
         """``body`` with each ``return v`` an assignment of ``v`` to the call's target; None when
         a path that the call's value needs ends without a return, or the body would grow too much."""
-        size = sum(1 for _ in ast.walk(ast.Module(body=body, type_ignores=[])))
+        size = sum(1 for _ in _nodes(body))
         out, falls_off = self._unfold(body, target, aug, prefix)
-        if (falls_off and target is not None) or sum(1 for _ in ast.walk(ast.Module(body=out, type_ignores=[]))) > MAX_GROWTH * size + 10:
+        if (falls_off and target is not None) or sum(1 for _ in _nodes(out)) > MAX_GROWTH * size + 10:
             return None
         return out
 
@@ -343,7 +357,7 @@ def _fold_constant_unpacking(body, rename: dict) -> list:
                 and all(isinstance(e, ast.Name) for e in stmt.targets[0].elts)
                 and len(stmt.targets[0].elts) == len(rename[stmt.value.id].value)):
             names = [e.id for e in stmt.targets[0].elts]
-            others = _stored([s for s in body if s is not stmt])
+            others = assigned([s for s in body if s is not stmt])
             if not set(names) & others:
                 rename.update({n: ast.Constant(v) for n, v in zip(names, rename[stmt.value.id].value)})
                 continue

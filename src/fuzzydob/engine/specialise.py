@@ -20,6 +20,8 @@ import ast
 import copy
 import operator
 
+from .inline import assigned, splice
+
 _BINARY = {ast.Add: operator.add, ast.Sub: operator.sub, ast.Mult: operator.mul, ast.FloorDiv: operator.floordiv,
            ast.Mod: operator.mod}
 _COMPARE = {ast.Eq: operator.eq, ast.NotEq: operator.ne, ast.Lt: operator.lt, ast.LtE: operator.le,
@@ -88,16 +90,10 @@ def fold(source: str, functions: tuple[str, ...] | None = None, known: dict[str,
     ``{"mode": "not None"}``: it is not)."""
     tree = ast.parse(source)
     constants = module_constants(tree)
-    lines = source.split("\n")
-    edits = []
-    for node in tree.body:
-        if isinstance(node, ast.FunctionDef) and (functions is None or node.name in functions):
-            start = min([node.lineno] + [d.lineno for d in node.decorator_list]) - 1
-            _fold_function(node, constants, (known or {}).get(node.name, {}))
-            edits.append((start, node.end_lineno, ast.unparse(node).split("\n")))
-    for start, end, new in reversed(edits):
-        lines[start:end] = new
-    return "\n".join(lines)
+    changed = [node for node in tree.body if isinstance(node, ast.FunctionDef) and (functions is None or node.name in functions)]
+    for node in changed:
+        _fold_function(node, constants, (known or {}).get(node.name, {}))
+    return splice(source, changed)
 
 
 def variant(source: str, function: str, name: str, known: dict) -> str:
@@ -114,7 +110,7 @@ def variant(source: str, function: str, name: str, known: dict) -> str:
 
 
 def _fold_function(node: ast.FunctionDef, constants: dict, known: dict) -> None:
-    stored = {n.id for n in ast.walk(node) if isinstance(n, ast.Name) and isinstance(n.ctx, (ast.Store, ast.Del))}
+    stored = assigned(node.body)
     args = {a.arg for a in node.args.args}
     values = {k: v for k, v in constants.items() if k not in stored and k not in args}
     # locals bound once, at the top of the function, to a constant expression (n = N_x)
