@@ -35,7 +35,7 @@ def wk_size(n_basis_scratch):
 # with the caller's code; a call instead cost 7% of Example 1's run.  numba's own inline="always"
 # would type and lower the body again at each call: 43 s of compile instead of 5 s in a probe.  Only
 # compiled code calls it, so it has none of the wrappers that let Python call it (0.1 s of compile);
-# Python calls evaluate_at.
+# Python calls evaluate_fixed_at (this variant) and evaluate_at (evaluate_held).
 @njit(cache=True, _nrt=False, forceinline=True, no_cpython_wrapper=True, no_cfunc_wrapper=True)
 def evaluate(t, s, P, off, wk, ds, sig, full, deriv, xm, tc, sees, u_held, g_min, mode, held):
     """State derivative into ds (and, when full, the signals into sig; u, g and the regime always) at (t, s).
