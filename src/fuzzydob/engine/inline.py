@@ -27,6 +27,7 @@ import copy
 import functools
 import inspect
 import itertools
+import logging
 import sys
 import textwrap
 import types
@@ -35,6 +36,13 @@ from typing import Any
 
 #: A kernel whose returns, unfolded into if/else, would make it this many times longer stays a call.
 MAX_GROWTH = 3
+
+#: Every call this module declines to paste, or to move out of an expression, is logged here at
+#: debug level with the reason (``logging.getLogger("fuzzydob.engine.inline").setLevel("DEBUG")``).
+log = logging.getLogger(__name__)
+
+#: Functions of numpy that write into an array they are given (any call with ``out=`` does too).
+_NUMPY_WRITERS = {"copyto", "put", "place", "putmask", "fill_diagonal", "put_along_axis"}
 
 
 @dataclass(frozen=True)
@@ -92,42 +100,73 @@ def _nodes(body):
     return ast.walk(ast.Module(body=body, type_ignores=[]))
 
 
-@functools.cache
 def _parsed(fn) -> ast.FunctionDef | None:
-    """The definition of ``fn``, or None when it cannot be inlined as source."""
+    """The definition of ``fn``, or None when it cannot be inlined as source (:func:`_definition` says why)."""
+    return _definition(fn)[0]
+
+
+@functools.cache
+def _definition(fn) -> tuple[ast.FunctionDef | None, str | None]:
+    """``(the definition of fn, None)``, or ``(None, why it cannot be inlined as source)``."""
     try:
         node = ast.parse(textwrap.dedent(inspect.getsource(fn))).body[0]
-    except (OSError, TypeError, SyntaxError, IndexError):
-        return None
+    except (OSError, TypeError, SyntaxError, IndexError) as exc:
+        return None, f"its source cannot be read ({exc})"
     a = node.args if isinstance(node, ast.FunctionDef) else None
-    if (a is None or a.vararg or a.kwarg or a.kwonlyargs or a.posonlyargs or a.defaults or fn.__code__.co_freevars
-            or any(isinstance(n, (ast.Global, ast.Nonlocal, ast.Lambda, ast.FunctionDef, ast.ListComp, ast.GeneratorExp,
-                                  ast.DictComp, ast.SetComp, ast.Yield, ast.YieldFrom, ast.Try, ast.With, ast.Match))
-                   for n in _nodes(node.body))
-            or _returns_in_loops(node.body)):
-        return None
+    why = ("it is not a plain function definition" if a is None
+           else "it has other arguments than plain ones" if a.vararg or a.kwarg or a.kwonlyargs or a.posonlyargs or a.defaults
+           else "it is a closure" if fn.__code__.co_freevars
+           else next((f"it uses {type(n).__name__}" for n in _nodes(node.body)
+                      if isinstance(n, (ast.Global, ast.Nonlocal, ast.Lambda, ast.FunctionDef, ast.ListComp, ast.GeneratorExp,
+                                        ast.DictComp, ast.SetComp, ast.Yield, ast.YieldFrom, ast.Try, ast.With, ast.Match))),
+                     "it returns from inside a loop" if _returns_in_loops(node.body) else None))
+    if why is not None:
+        return None, why
     body = node.body
     if body and isinstance(body[0], ast.Expr) and isinstance(body[0].value, ast.Constant) and isinstance(body[0].value.value, str):
         body = body[1:]  # the docstring
     node.body = body or [ast.Pass()]
-    return node
+    return node, None
+
+
+def _name(fn) -> str:
+    return f"{getattr(fn, '__module__', '?')}.{getattr(fn, '__name__', fn)}"
 
 
 def _pure(fn, seen: frozenset = frozenset()) -> bool:
-    """Whether the kernel ``fn`` writes to no array (no subscript or attribute is assigned) and
-    calls no kernel that does: moving a call to it ahead of the rest of an expression cannot
-    change what the rest reads."""
+    """Whether the kernel ``fn`` writes to no array and calls no kernel that does: moving a call to
+    it ahead of the rest of an expression cannot change what the rest reads.
+
+    A write is an assignment to a subscript or an attribute, a method call on a value
+    (``x.fill(0.0)``, ``x.sort()``: the method may write to ``x``), a call with ``out=``, a numpy
+    function that writes into its argument (:data:`_NUMPY_WRITERS`), or a call of a kernel that is
+    not pure itself; calls of ``math``'s and numpy's other functions and of builtins are pure."""
     node = _parsed(fn)
     if node is None or fn in seen:
         return False
     for n in _nodes(node.body):
         if isinstance(n, (ast.Subscript, ast.Attribute)) and isinstance(n.ctx, ast.Store):
             return False
-        if isinstance(n, ast.Call):
-            callee = fn.__globals__.get(n.func.id) if isinstance(n.func, ast.Name) else None
-            if hasattr(callee, "py_func") and not _pure(callee.py_func, seen | {fn}):
-                return False
+        if isinstance(n, ast.Call) and not _pure_call(fn, n, seen):
+            return False
     return True
+
+
+def _pure_call(fn, call: ast.Call, seen: frozenset) -> bool:
+    if any(k.arg == "out" for k in call.keywords):
+        return False
+    if isinstance(call.func, ast.Name):
+        callee = fn.__globals__.get(call.func.id)
+        if hasattr(callee, "py_func"):
+            return _pure(callee.py_func, seen | {fn})
+        return getattr(callee, "__name__", None) not in _NUMPY_WRITERS or getattr(callee, "__module__", "") != "numpy"
+    if isinstance(call.func, ast.Attribute):  # module.function(...) is pure, value.method(...) may write
+        base = call.func.value
+        while isinstance(base, ast.Attribute):
+            base = base.value
+        module = fn.__globals__.get(base.id) if isinstance(base, ast.Name) else None
+        return isinstance(module, types.ModuleType) and call.func.attr not in _NUMPY_WRITERS
+    return False
 
 
 def _returns_in_loops(body, in_loop: bool = False) -> bool:
@@ -156,9 +195,13 @@ def inlinable(value) -> Any:
     :mod:`fuzzydob.authoring.functions` keeps a user's lambda, stays a call)."""
     options = getattr(value, "targetoptions", None)
     fn = getattr(value, "py_func", None)
-    if options is None or options.get("inline") != "always" or fn is None or fn.__module__ == "__main__":
+    if options is None or options.get("inline") != "always" or fn is None:
         return None
-    return value if getattr(sys.modules.get(fn.__module__), fn.__name__, None) is value else None
+    if fn.__module__ == "__main__" or getattr(sys.modules.get(fn.__module__), fn.__name__, None) is not value:
+        log.debug("%s stays a call: it cannot be imported by its name (a function of a script, or of this process only)",
+                  _name(fn))
+        return None
+    return value
 
 
 class _Expander:
@@ -187,6 +230,7 @@ class _Expander:
         its name; not from where an expression may be skipped (``a if c else b``, ``and``,
         ``or``, a chained comparison) or evaluated again (a loop's condition)."""
         if isinstance(stmt, ast.AugAssign) and not isinstance(stmt.target, ast.Name):
+            self._declined(stmt, "its target is read before its value, so no call moves ahead of it")
             return []  # the target is read before the value: a call moved ahead could change it
         if isinstance(stmt, (ast.Assign, ast.AugAssign, ast.Return, ast.Expr)) and isinstance(stmt.value, ast.Call):
             holder, field = stmt.value, "args"  # the call itself is inlined whole: hoist from its arguments
@@ -202,14 +246,18 @@ class _Expander:
         def visit(node):
             if isinstance(node, (ast.IfExp, ast.BoolOp, ast.Lambda, ast.ListComp, ast.SetComp, ast.DictComp,
                                  ast.GeneratorExp, ast.NamedExpr)) or (isinstance(node, ast.Compare) and len(node.ops) > 1):
+                self._declined(node, f"Python may skip or repeat parts of it ({type(node).__name__})", callees, stmt)
                 return node
             for name, value in ast.iter_fields(node):
                 if isinstance(value, ast.AST):
                     setattr(node, name, visit(value))
                 elif isinstance(value, list):
                     setattr(node, name, [visit(v) if isinstance(v, ast.AST) else v for v in value])
-            if (isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id in callees
-                    and not node.keywords and _pure(callees[node.func.id].kernel.py_func)):
+            if isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id in callees:
+                if node.keywords or not _pure(callees[node.func.id].kernel.py_func):
+                    log.debug("%s stays a call inside `%s`: %s", node.func.id, ast.unparse(stmt).split("\n")[0],
+                              "it has keywords" if node.keywords else "it may write to an array, so it is not moved ahead")
+                    return node
                 name = f"_call{next(self.counter)}"
                 out.append(ast.Assign([ast.Name(name, ast.Store())], node, lineno=0))
                 return ast.Name(name, ast.Load())
@@ -229,12 +277,24 @@ class _Expander:
             call, target = stmt.value, stmt.targets[0]
         elif isinstance(stmt, ast.AugAssign) and isinstance(stmt.value, ast.Call) and isinstance(stmt.target, ast.Name):
             call, target, aug = stmt.value, stmt.target, stmt.op  # (s[i] += k(): s[i] is read first, stays a call)
-        if call is None or not isinstance(call.func, ast.Name) or call.keywords or any(isinstance(a, ast.Starred) for a in call.args):
+        if call is None or not isinstance(call.func, ast.Name):
             return None
         callee = (scope if scope is not None else self.callees).get(call.func.id)
         if callee is None:
             return None
+        if call.keywords or any(isinstance(a, ast.Starred) for a in call.args):
+            log.debug("%s stays a call: called with keywords or *args", call.func.id)
+            return None
         return self.inline(callee, call.args, target, aug)
+
+    def _declined(self, node, why: str, callees: dict | None = None, where=None) -> None:
+        """Log that the calls of kernels inside ``node`` (of the statement ``where``) are not moved out of it, and why."""
+        callees = self.callees if callees is None else callees
+        names = sorted({n.func.id for n in ast.walk(node) if isinstance(n, ast.Call) and isinstance(n.func, ast.Name)
+                        and n.func.id in callees})
+        if names:
+            log.debug("%s stay%s a call inside `%s`: %s", ", ".join(names), "s" if len(names) == 1 else "",
+                      ast.unparse(node if where is None else where).split("\n")[0], why)
 
     # --- one call -----------------------------------------------------------------------------
     def inline(self, callee: Callee, args, target, aug):
@@ -242,10 +302,16 @@ class _Expander:
         node = _parsed(fn)
         params = [a.arg for a in node.args.args] if node is not None else []
         given = list(args) + ([ast.Constant(callee.shape)] if callee.shape is not None else [])
-        if node is None or len(given) != len(params) or (target is not None and not _has_return(node.body)):
+        if node is None:
+            log.debug("%s stays a call: %s", _name(fn), _definition(fn)[1])
+            return None
+        if len(given) != len(params) or (target is not None and not _has_return(node.body)):
+            log.debug("%s stays a call: %s", _name(fn), f"given {len(given)} arguments for {len(params)} parameters"
+                      if len(given) != len(params) else "its value is used but it has no return")
             return None
         if fn in self.active:
-            return None  # a kernel that calls itself
+            log.debug("%s stays a call: it calls itself", _name(fn))
+            return None
         k = next(self.counter)
         prefix = f"_{fn.__name__.lstrip('_')}_{k}_"  # the last _k_ is unique: no two pastes share a prefix
         body = copy.deepcopy(node.body)
@@ -276,6 +342,8 @@ class _Expander:
         body = [_Rename(rename).visit(s) for s in body]
         unfolded = self.returns(body, target, aug, prefix)
         if unfolded is None:
+            log.debug("%s stays a call: a path that its value needs ends without a return, or unfolding its "
+                      "returns would make it more than %d times longer", _name(fn), MAX_GROWTH)
             return None
         self.active.append(fn)
         try:
