@@ -99,7 +99,7 @@ def run_library_side_by_side(t_final: float, dt: float, repeat: int) -> tuple[li
 _COMPILE = """
 import sys, time, fuzzydob
 from fuzzydob import config, paper
-from fuzzydob.front.report import example_data
+from fuzzydob.io.examples import example_data
 for ex in paper.EXAMPLES:
     for obs, kdot in [("state-gain", "exact"), ("set-invariance", "exact"), ("constant-gain", "exact"), ("none", "exact"), ("state-gain", "levant")]:
         loop = config.from_dict(example_data(ex, obs, kdot))[0]  # as reproduce builds them

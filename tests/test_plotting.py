@@ -13,7 +13,7 @@ import pytest
 from matplotlib.figure import Figure
 
 import fuzzydob
-from fuzzydob.front import plotting
+from fuzzydob.report import plotting
 
 
 def test_importing_and_plotting_leave_the_backend_and_rcparams_alone(tmp_path):
@@ -24,7 +24,7 @@ def test_importing_and_plotting_leave_the_backend_and_rcparams_alone(tmp_path):
         matplotlib.use("svg")
         backend, before = matplotlib.get_backend(), copy.deepcopy(dict(matplotlib.rcParams))
         import fuzzydob
-        from fuzzydob.front import plotting
+        from fuzzydob.report import plotting
         result = fuzzydob.simulate(fuzzydob.paper_example(1), t_final=1.0)
         plotting.save(plotting.figure_run(result, "t"), {str(png.with_suffix(""))!r})
         after = dict(matplotlib.rcParams)

@@ -9,7 +9,7 @@ import pytest
 from matplotlib.figure import Figure
 
 import fuzzydob
-from fuzzydob.front.plotting import Labels
+from fuzzydob.report.labels import Labels
 
 
 @pytest.fixture(scope="module")

@@ -145,7 +145,8 @@ def test_staged_moves_a_folder_into_place_only_when_complete(tmp_path):
 
 
 def test_tables_write_a_missing_measure_as_an_empty_cell(tmp_path):
-    from fuzzydob.front.report import TABLE_COLUMNS, _write_tables
+    from fuzzydob.front.report import _write_tables
+    from fuzzydob.report.labels import TABLE_COLUMNS
 
     row = {c: float("nan") for c in TABLE_COLUMNS} | {"example": 1, "observer": "none", "status": "singular-gain",
                                                       "tracking": False, "switch_events": 0}

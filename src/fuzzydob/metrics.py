@@ -6,9 +6,12 @@ All are computed on the record grid (``record_dt``), integrals by the trapezoida
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
-from .result import Result
+if TYPE_CHECKING:
+    from .result import Result
 
 
 def _trapz(y: np.ndarray, t: np.ndarray) -> float:

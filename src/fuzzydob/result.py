@@ -133,19 +133,19 @@ class Result:
         ----------
         kind : {"summary", "outputs"}
             ``"summary"``: the one-page summary that ``fuzzydob run`` saves
-            (:func:`~fuzzydob.front.plotting.figure_run`); ``"outputs"``: the output against the
-            reference, and ``|e_1|`` (:func:`~fuzzydob.front.plotting.figure_outputs`).
+            (:func:`~fuzzydob.report.plotting.figure_run`); ``"outputs"``: the output against the
+            reference, and ``|e_1|`` (:func:`~fuzzydob.report.plotting.figure_outputs`).
         title : str, optional
             The figure's title; by default the observer's name.
         **kw
-            Passed on to the figure function: ``labels``, a :class:`~fuzzydob.front.plotting.Labels`.
+            Passed on to the figure function: ``labels``, a :class:`~fuzzydob.report.labels.Labels`.
 
         Returns
         -------
         matplotlib.figure.Figure
-            A figure outside pyplot: write it with ``savefig`` or :func:`~fuzzydob.front.plotting.save`.
+            A figure outside pyplot: write it with ``savefig`` or :func:`~fuzzydob.report.plotting.save`.
         """
-        from .front import plotting  # here, so that importing fuzzydob does not import matplotlib
+        from .report import plotting  # here, so that importing fuzzydob does not import matplotlib
 
         title = f"{self.loop.observer.kind} observer" if title is None else title
         if kind == "summary":

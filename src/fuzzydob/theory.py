@@ -310,7 +310,7 @@ def write(out, loop: ClosedLoop, result, doc: dict) -> list[str]:
     import matplotlib
     from matplotlib.figure import Figure
 
-    from .front import plotting
+    from .report import plotting
 
     out = Path(out)
     (out / "theory.json").write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n")
@@ -508,7 +508,7 @@ def figure_remark7(table, keys: list[str], out) -> None:
     import matplotlib
     from matplotlib.figure import Figure
 
-    from .front import plotting
+    from .report import plotting
 
     with matplotlib.rc_context(plotting.STYLE):
         fig = Figure(figsize=(7.5, 5), layout="constrained")

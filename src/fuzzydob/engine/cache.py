@@ -26,7 +26,6 @@ from types import ModuleType
 import numba
 import numpy as np
 
-import fuzzydob
 
 from .._version import __version__
 
@@ -109,13 +108,16 @@ def _digest(*parts: bytes) -> str:
 #: are never imported by generated code, so editing them keeps the compiled loops.
 KERNEL_SOURCES = ("system", "authoring", "engine", "layout.py", "_version.py")
 
+#: The package's folder (``fuzzydob/``), read without importing the package's face.
+PACKAGE_ROOT = Path(__file__).parent.parent
+
 
 @functools.cache
 def package_fingerprint() -> str:
     """16 hex digits over the path and bytes of every ``.py`` file of the package that generated
     code can depend on (:data:`KERNEL_SOURCES`) and the versions of fuzzydob, numba, numpy and
     Python: an edit to any kernel, or to anything a kernel imports, changes them."""
-    root = Path(fuzzydob.__file__).parent
+    root = PACKAGE_ROOT
     parts = []
     for rel in sorted(p.relative_to(root).as_posix() for p in root.rglob("*.py")):
         if "__pycache__" not in rel.split("/") and rel.split("/")[0] in KERNEL_SOURCES:

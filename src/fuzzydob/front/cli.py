@@ -130,8 +130,9 @@ def _simulation_flags(args) -> dict:
 
 def _cmd_run(args) -> int:
     from ..io import config
-    from .plotting import Labels
-    from .report import LABELS, OutputError, example_data, staged, write_run
+    from ..io.examples import example_data
+    from ..report.labels import LABELS, Labels
+    from .report import OutputError, staged, write_run
     from ..simulate import run
 
     try:
@@ -249,7 +250,8 @@ def _cmd_theory(args) -> int:
     from ..studies import StudyError
     from ..io import config
     from .. import theory
-    from .report import OutputError, example_data, staged
+    from ..io.examples import example_data
+    from .report import OutputError, staged
     from ..simulate import run
 
     try:

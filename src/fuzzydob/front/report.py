@@ -29,50 +29,16 @@ from typing import Callable, Iterator
 
 from .. import studies
 from ..io import config
-from . import plotting
+from ..report import plotting
 from ..closed_loop import ClosedLoop
 from ..metrics import TRACKING_FRACTION, metrics
 from ..system.dob import OBSERVERS
 from .. import paper
 from ..paper import EXAMPLES
-from .plotting import Labels
+from ..io.examples import example_data
+from ..report.labels import LABELS, TABLE_COLUMNS, UNITS, Labels, units
 from ..result import Result
 from ..simulate import Settings, run
-
-LABELS = {
-    1: Labels(eta="$g(x_1,t)$"),
-    2: Labels(states=(r"pitch $\theta$", "pitch rate $q$"), units=("rad", "rad/s"), input_unit="rad", eta=r"$\mu(\theta)$"),
-}
-
-TABLE_COLUMNS = (
-    "example", "observer", "status", "tracking", "t_end", "rms_e1_last10s", "max_abs_e1_last10s", "iae_e1",
-    "max_abs_u", "control_energy", "switch_events", "final_D_error",
-)
-
-
-#: Units of the metrics: ``[y]``, ``[u]`` and ``[d]`` stand for those of the output, the input and
-#: the disturbance (``[x_n]/s``) where a system does not name them.
-UNITS = {
-    "t_end": "s", "window": "s", "rms_e1_last10s": "[y]", "max_abs_e1_last10s": "[y]", "iae_e1": "[y] s",
-    "max_abs_u": "[u]", "control_energy": "[u]^2 s", "switch_events": "count", "final_D_error": "[d]",
-}
-
-
-def units(labels: Labels, n: int) -> dict[str, str]:
-    """:data:`UNITS` with the concrete units of ``labels`` where it gives them (``n``: the order)."""
-    x_n = labels.units[n - 1] if len(labels.units) >= n else ""
-    known = {
-        "[y]": labels.units[0] if labels.units else "",
-        "[u]": labels.input_unit,
-        "[d]": (x_n[:-2] + "/s^2" if x_n.endswith("/s") else x_n + "/s") if x_n else "",
-    }
-    out = {}
-    for key, unit in UNITS.items():
-        for generic, concrete in known.items():
-            if concrete:
-                unit = unit.replace(generic, concrete)
-        out[key] = unit
-    return out
 
 
 def _json_value(v):
@@ -183,19 +149,6 @@ def staged(out: str | Path) -> Iterator[Path]:
 
 
 LEVANT = "state-gain-levant"
-
-
-def example_data(example: int, observer: str | None = None, kdot: str | None = None) -> dict:
-    """The shipped experiment file of Example ``example`` as data, with another observer if asked.
-
-    ``run --example`` and :func:`reproduce` both build the paper's loops from it, so they share
-    their compiled structures (the built-in :func:`~fuzzydob.paper.paper_example` agrees with it
-    to rounding: ``docs/experiments.md``).
-    """
-    data = config.read(paper.experiment_file(example))
-    if observer is not None or kdot is not None:
-        data["observer"] = config.component_to_dict(paper.observer_for(example, observer or "state-gain", kdot or "exact"))
-    return data
 
 
 def _case(example: int, name: str, basis: str) -> ClosedLoop:

@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Iterable, Iterator
 
 from .._version import __version__
-from ..engine.cache import KERNEL_SOURCES
+from ..engine.cache import KERNEL_SOURCES, PACKAGE_ROOT
 from ..engine.codegen import structure_key
 from ..simulate import run as simulate_run
 from . import runs as runs_mod
@@ -76,9 +76,7 @@ def _identity() -> tuple[tuple[str, str], ...]:
     compiles and evaluates them with."""
     from importlib.metadata import version
 
-    import fuzzydob
-
-    root = Path(fuzzydob.__file__).parent
+    root = PACKAGE_ROOT
     h = hashlib.sha256()
     for path in sorted(root.rglob("*.py")):
         rel = path.relative_to(root).as_posix()

@@ -4,7 +4,7 @@ The figures follow the study's shape.  A varied key is a *numeric axis* when it 
 or a list of numbers, and *categorical* otherwise (names, booleans, lists varied as a whole,
 compared by their text); a key that takes a single value in the table is no axis at all.  Runs
 are split into *groups* by the values of the categorical keys (one colour each; an observer keeps
-the colour of :data:`fuzzydob.front.plotting.OBSERVER_STYLE`).
+the colour of :data:`fuzzydob.report.plotting.OBSERVER_STYLE`).
 
 no numeric axis
     the metrics of each group, one point a run (``metrics_by_group``);
@@ -46,9 +46,8 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Patch, Rectangle
 from matplotlib.ticker import FuncFormatter
 
-from ..front import plotting
-from ..front import report as front
-from ..front.plotting import OBSERVER_STYLE, STYLE
+from ..report import labels, plotting
+from ..report.plotting import OBSERVER_STYLE, STYLE
 
 #: The metrics drawn against the axes (``switch_events`` only when some run switched).
 METRICS = ("rms_e1_last10s", "max_abs_u", "switch_events")
@@ -165,10 +164,10 @@ def _combination_names(table: pd.DataFrame, keys: list[str]) -> np.ndarray:
 def _units(study) -> dict[str, str]:
     """The metrics' units: concrete for a paper example that names them, else ``[y]``, ``[u]``."""
     m = re.fullmatch(r"example-(\d+)", study.base)
-    if m and int(m.group(1)) in front.LABELS:
+    if m and int(m.group(1)) in labels.LABELS:
         x0 = study.base_data.get("initial", {}).get("x0", [0.0])
-        return front.units(front.LABELS[int(m.group(1))], max(1, len(x0) if isinstance(x0, list) else 1))
-    return dict(front.UNITS)
+        return labels.units(labels.LABELS[int(m.group(1))], max(1, len(x0) if isinstance(x0, list) else 1))
+    return dict(labels.UNITS)
 
 
 def _metric_label(metric: str, table: pd.DataFrame, units: dict[str, str]) -> str:

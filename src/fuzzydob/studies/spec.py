@@ -216,7 +216,7 @@ def _check_keys(path: str, table: dict, allowed) -> None:
 
 def base_data(base: str, relative_to: Path | None = None) -> dict:
     """The raw tables of a study's base: ``example-N`` or an experiment file."""
-    from ..front.report import example_data
+    from ..io.examples import example_data
 
     m = re.fullmatch(r"example-(\d+)", base)
     if m:

@@ -11,7 +11,7 @@ import matplotlib
 import numpy as np
 from matplotlib.figure import Figure
 
-from ..front import plotting
+from ..report import plotting
 
 
 def _fmt(v) -> str:

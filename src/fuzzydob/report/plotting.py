@@ -11,8 +11,8 @@ Importing this module leaves matplotlib's backend and ``rcParams`` alone: figure
 from __future__ import annotations
 
 import textwrap
-from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import matplotlib
 import numpy as np
@@ -20,7 +20,10 @@ from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
 from ..metrics import TRACKING_FRACTION, metrics
-from ..result import Result
+from .labels import Labels
+
+if TYPE_CHECKING:
+    from ..result import Result
 
 OBSERVER_STYLE = {
     "state-gain": ("tab:blue", "-", "state-gain observer (Sec. III)"),
@@ -42,39 +45,6 @@ STYLE = {
     "legend.framealpha": 0.85,
     "font.size": 9,
 }
-
-
-@dataclass(frozen=True)
-class Labels:
-    """Display names and units of a system's states and input."""
-
-    states: tuple[str, ...] = ()
-    units: tuple[str, ...] = ()
-    input_unit: str = ""
-    eta: str = ""
-
-    def state(self, i: int) -> str:
-        name = self.states[i] if i < len(self.states) else f"$x_{{{i + 1}}}$"
-        unit = self.units[i] if i < len(self.units) else ""
-        return f"{name} [{unit}]" if unit else name
-
-    def error(self, i: int) -> str:
-        unit = self.units[i] if i < len(self.units) else ""
-        return f"$e_{{{i + 1}}}$ [{unit}]" if unit else f"$e_{{{i + 1}}}$"
-
-    @property
-    def input(self) -> str:
-        return f"$u$ [{self.input_unit}]" if self.input_unit else "$u$"
-
-    @property
-    def reference(self) -> str:
-        """The reference's name: the output's symbol with a subscript d (``$\\theta_d$`` for
-        ``pitch $\\theta$``), ``$y_d$`` without a named output."""
-        parts = self.states[0].split("$") if self.states else []
-        symbol = parts[-2].strip() if len(parts) >= 3 else ""
-        if not symbol:
-            return "$y_d$"
-        return f"${{{symbol}}}_d$" if any(c in symbol for c in "_^") else f"${symbol}_d$"
 
 
 def _label(result: Result, fallback: str) -> str:
