@@ -136,3 +136,15 @@ def test_the_reader_sees_lazy_imports_and_skips_annotations():
     assert "fuzzydob.report.plotting" in imports("fuzzydob.result")
     assert "fuzzydob.result" not in imports("fuzzydob.metrics")
     assert "fuzzydob.io.config" in imports("fuzzydob.studies.spec")
+
+
+def test_every_slot_of_a_loop_with_an_interface_names_an_abstract_class():
+    import inspect
+
+    from fuzzydob.closed_loop import INTERFACES
+
+    from fuzzydob.system.base import AbstractController
+
+    assert INTERFACES["controller"] is AbstractController
+    for slot in ("plant", "disturbance", "observer", "controller", "reference"):
+        assert inspect.isabstract(INTERFACES[slot]), slot

@@ -14,11 +14,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .system.controller import AdaptiveFuzzyController
 from .system.filtered_error import FilteredError
 from .system.fuzzy import FuzzyBasis
 from .layout import BLOCKS, SIGNALS, block_slices
-from .system.base import AbstractDisturbance, AbstractPlant, AbstractReference
+from .system.base import AbstractController, AbstractDisturbance, AbstractPlant, AbstractReference
 from .system.dob.base import AbstractDisturbanceObserver
 from .system.references import SinusoidReference
 from .system.sensing.base import AbstractSensor, AbstractStateObserver
@@ -28,7 +27,7 @@ INTERFACES = {
     "plant": AbstractPlant,
     "disturbance": AbstractDisturbance,
     "observer": AbstractDisturbanceObserver,
-    "controller": AdaptiveFuzzyController,
+    "controller": AbstractController,
     "filtered_error": FilteredError,
     "reference": AbstractReference,
     "basis": FuzzyBasis,
@@ -57,7 +56,7 @@ class ClosedLoop:
     disturbance: AbstractDisturbance
     observer: AbstractDisturbanceObserver
     x0: tuple[float, ...]
-    controller: AdaptiveFuzzyController
+    controller: AbstractController
     filtered_error: FilteredError
     reference: AbstractReference = field(default_factory=SinusoidReference)
     basis: FuzzyBasis = field(default_factory=FuzzyBasis)

@@ -268,3 +268,31 @@ def _no_reference_guards(t, rp, out):
 @njit(cache=True, inline="always")
 def _no_reference_held(mode, t, rp, out):
     pass
+
+
+class AbstractController(AbstractComponent):
+    """The control side of the loop: a control law for ``u`` and the adaptation of the fuzzy
+    weights ``W_hat`` (the block ``W`` of the state vector), as (8) and (9) are.
+
+    Roles of its kernels: ``control(e_f, W_phi, D_hat, Y_d, g, cp)``, returning ``u``, and
+    ``adaptation(e_f, varphi, W_hat, cp, Gm, out)``, writing ``W_hat'``; ``cp`` is
+    :meth:`params`, ``Gm`` is :meth:`Gamma_param` row by row.
+    """
+
+    @abc.abstractmethod
+    def u(self, e_f: float, W_phi: float, D_hat: float, Y_d: float, g: float) -> float:
+        """The control input from the filtered error, ``W_hat^T varphi``, the estimate ``D_hat``,
+        the reference term ``Y_d`` and the known gain ``g(x)``."""
+
+    @abc.abstractmethod
+    def W_hat_dot(self, e_f: float, phi, W_hat) -> np.ndarray:
+        """The weights' rate ``W_hat'``."""
+
+    @property
+    @abc.abstractmethod
+    def Gamma_matrix(self) -> np.ndarray | None:
+        """The adaptation gain as a matrix, or ``None`` when it is a scalar times identity."""
+
+    @abc.abstractmethod
+    def Gamma_param(self) -> np.ndarray:
+        """The matrix adaptation gain as its kernels read it (``0 x 0`` when there is none)."""

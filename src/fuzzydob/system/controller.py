@@ -9,6 +9,8 @@ from typing import ClassVar
 import numpy as np
 from numba import njit
 
+from .base import AbstractController
+
 
 def _as_gamma(value) -> float | tuple[tuple[float, ...], ...]:
     if np.ndim(value) == 0:
@@ -17,7 +19,7 @@ def _as_gamma(value) -> float | tuple[tuple[float, ...], ...]:
 
 
 @dataclass(frozen=True)
-class AdaptiveFuzzyController:
+class AdaptiveFuzzyController(AbstractController):
     """``u = (-c1 e_f - W_hat^T varphi - D_hat - Y_d) / g(x)`` (8) and
     ``W_hat' = Gamma (e_f varphi - gamma W_hat)`` (9).
 
