@@ -189,6 +189,24 @@ def test_crossings_are_located_to_1e_10_seconds():
     assert r.switch_events == 3 == r.stats["n_events"]
 
 
+def test_a_run_folder_names_the_guards_in_their_documented_order(tmp_path, capsys):
+    """Three comparisons in one condition and a max in a d: guard_names and the events.csv of a
+    run folder follow the written order (docs/experiments.md), never a set's."""
+    loop, settings = _with_disturbance({"D": "0", "phi": "0", "regimes": [
+        {"when": "abs(x1) < 5 and t < 0.855 and t > 0.355", "d": "0.5"},
+        {"when": "otherwise", "d": "max(t - 0.9, 0.255)"}]}, t_final=1.5, rtol=1e-10, atol=1e-12)
+    assert loop.disturbance.guard_names == ("5 - Abs(x1)", "0.855 - t", "t - 0.355", "t - 1.155")
+    config.dump(tmp_path / "guards.toml", loop, settings)
+    assert main(["run", "--config", str(tmp_path / "guards.toml"), "--out", str(tmp_path / "out")]) == 0
+    capsys.readouterr()
+    rows = (tmp_path / "out" / "events.csv").read_text().splitlines()
+    assert rows[0] == "t,guard,regime_before,regime_after,kind"
+    events = [row.split(",") for row in rows[1:]]
+    assert [(g, int(a), int(b), k) for _, g, a, b, k in events] == [
+        ("t - 0.355", 1, 0, "crossing"), ("0.855 - t", 0, 1, "crossing"), ("t - 1.155", 1, 1, "crossing")]
+    np.testing.assert_allclose([float(e[0]) for e in events], [0.355, 0.855, 1.155], rtol=0, atol=1e-9)
+
+
 def test_two_crossings_inside_one_step_are_both_found():
     """Steps of up to 0.3 s: the 0.089 s excursion of c above 0.999 starts and ends inside one of
     them, and the checks between a step's ends find it."""

@@ -2,6 +2,7 @@
 
 import pickle
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -306,3 +307,79 @@ def test_powers_of_a_symbol_are_printed_as_the_products_numba_computes_bit_for_b
         a = np.array([printed(v) for v in values])
         b = np.array([power(v) for v in values])
         assert np.array_equal(a.view(np.int64), b.view(np.int64)), k
+
+
+#: A disturbance whose conditions hold several comparisons each (SymPy keeps the terms of `and`
+#: and `or`, and the arguments of `max`, as sets), with kinks in its d's and phi.
+MANY_GUARDS = [
+    {"when": "abs(x1) < 0.1 and t < 8 and x2 < 0.7 and abs(x2) < 0.9", "d": "1"},
+    {"when": "x1 > 0.5 or x2 > 0.2 and t > 3", "d": "max(x2, x1) + 2"},
+    {"when": "not (t < 2) and sign(x1 - x2) > 0", "d": "min(x1, 0.3)"},
+    {"when": "otherwise", "d": "abs(x1 + x2)"},
+]
+#: Their documented order (docs/experiments.md): regime by regime, its when then its d, then phi;
+#: within each, left to right as written.
+MANY_GUARD_NAMES = ("0.1 - Abs(x1)", "8 - t", "0.7 - x2", "0.9 - Abs(x2)", "x1 - 0.5", "x2 - 0.2", "t - 3",
+                    "-x1 + x2", "t - 2", "sign(x1 - x2)", "x1 - 0.3", "x1 + x2", "x1")
+
+
+def test_guards_are_numbered_in_the_documented_order():
+    d = ExpressionDisturbance(n=2, regimes=MANY_GUARDS, D_expr="0", phi_expr="abs(x1)")
+    assert d.guard_names == MANY_GUARD_NAMES
+    # the example of docs/experiments.md
+    doc = ExpressionDisturbance(n=2, D_expr="0", phi_expr="0", regimes=[
+        {"when": "abs(x1) < 0.1 and t < 8 and x2 < 0.7", "d": "max(x1, x2)"}, {"when": "otherwise", "d": "0"}])
+    assert doc.guard_names == ("0.1 - Abs(x1)", "8 - t", "0.7 - x2", "x1 - x2")
+    # a guard met again (or its negative) keeps its number; f before g in a plant
+    plant = ExpressionPlant(n=2, f_expr="max(x2, 0) - abs(x1)*sign(x2)", g_expr="2 + abs(x1 - x2) + min(0, x2)")
+    assert plant.guard_names == ("x2", "x1", "x1 - x2")
+    # the held side on each side of every guard is the live expression
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        x, t = rng.uniform(-1.0, 1.0, 2), float(rng.uniform(0.0, 10.0))
+        g = d.guards(x, t, ())
+        if np.all(np.abs(g) > 1e-9):
+            assert d.regime(np.where(g > 0, 1.0, -1.0)) == d.branch(x, t, ())
+
+
+_GENERATE = """
+import json, sys
+from fuzzydob import config
+from fuzzydob.engine import codegen
+data = config.read(sys.argv[1])
+data["plant"]["f"] = "-(k*x1 + c*x2)/mass - 0.6*sign(x2)/mass + max(x1, x2, 0.1)*min(x2, 0)"
+data["disturbance"] = {"type": "expression", "D": "0", "phi": "abs(x1)", "regimes": json.loads(sys.argv[2])}
+data["reference"] = {"type": "expression", "y_d": "0.3*abs(sin(0.8*t)) + 0.1*max(sin(t), cos(t))"}
+data["observer"] = {"type": "set-invariance", "c2": 4.0}
+loop, _ = config.from_dict(data)
+codegen.load(loop), codegen.load_solver(loop, "adaptive"), codegen.load_solver(loop, "fixed")
+print(json.dumps(loop.guard_names))
+"""
+
+
+def test_generated_sources_are_the_same_under_any_hash_seed(tmp_path):
+    """Two processes with different hash seeds write byte-identical kernel, right-hand-side and
+    solver modules (names and contents), so the second finds the first's compiled code."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    friction = Path(__file__).resolve().parents[1] / "examples" / "friction_mass.toml"
+    procs = {}
+    for seed in ("1", "2"):
+        env = {**os.environ, "PYTHONHASHSEED": seed, "FUZZYDOB_CACHE_DIR": str(tmp_path / seed)}
+        procs[seed] = subprocess.Popen([sys.executable, "-c", _GENERATE, str(friction), json.dumps(MANY_GUARDS)],
+                                       env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    outputs = {seed: p.communicate() for seed, p in procs.items()}
+    for seed, p in procs.items():
+        assert p.returncode == 0, outputs[seed][1]
+    names = [tuple(json.loads(outputs[seed][0])) for seed in procs]
+    assert names[0] == names[1] and names[0][: len(MANY_GUARD_NAMES)] == MANY_GUARD_NAMES
+
+    def sources(folder):
+        return {p.name: p.read_bytes() for p in sorted(folder.glob("*.py"))}
+
+    one, two = sources(tmp_path / "1"), sources(tmp_path / "2")
+    assert {n.split("_")[1] for n in one} >= {"expr", "rhs", "adaptive", "fixed"}
+    assert one == two

@@ -47,6 +47,9 @@ _CHAINS = {ast.Add: sp.Add, ast.Sub: sp.Add, ast.Mult: sp.Mul, ast.Div: sp.Mul}
 _OPERAND = {ast.Add: lambda v: v, ast.Sub: lambda v: -v, ast.Mult: lambda v: v, ast.Div: lambda v: sp.Pow(v, -1)}
 _CONDITIONS = (sp.core.relational.Relational, sp.logic.boolalg.BooleanFunction, sp.logic.boolalg.BooleanAtom)
 OTHERWISE = ("otherwise", "true", "")
+#: Where an expression is not smooth, or a condition changes (see :class:`_Guards`).
+_KINKS = (sp.Abs, sp.sign, sp.Heaviside, sp.Max, sp.Min, sp.StrictLessThan, sp.LessThan, sp.StrictGreaterThan,
+          sp.GreaterThan)
 
 #: The longest expression (in characters) and the deepest nesting (a run of ``+ -`` or of ``* /``
 #: is one level) that are parsed: beyond them Python's parser and SymPy's recursive algorithms
@@ -104,8 +107,26 @@ def _finite_real(value: sp.Expr) -> bool:
     return bool(v.is_real and v.is_finite)
 
 
-def parse(text: Any, names: dict[str, sp.Symbol], path: str, condition: bool = False) -> sp.Basic:
-    """SymPy expression of ``text``; ``names`` are the symbols it may use, ``path`` names the field.
+#: The functions whose calls are kinks (see :class:`_Guards`), as written in an expression.
+_KINK_FUNCTIONS = ("abs", "Abs", "sign", "min", "max")
+
+
+@dataclass
+class Written:
+    """What :func:`parse` saw as written, left to right: the names read, and the comparisons and
+    kinks (``abs``, ``sign``, ``min``, ``max``) in the order they appear (an enclosing one before
+    those inside it), with the arguments of each ``min`` and ``max`` in their written order.
+    SymPy keeps neither order (the terms of ``and`` and of ``max`` are sets); the guards follow it."""
+
+    names: set[str] = field(default_factory=set)
+    kinks: list = field(default_factory=list)
+    arguments: dict = field(default_factory=dict)
+
+
+def parse(text: Any, names: dict[str, sp.Symbol], path: str, condition: bool = False,
+          written: Written | None = None) -> sp.Basic:
+    """SymPy expression of ``text``; ``names`` are the symbols it may use, ``path`` names the field;
+    ``written`` (when given) collects what was written, in order (:class:`Written`).
 
     Raises ``ValueError`` naming ``path`` for anything outside the whitelist, an expression longer
     than :data:`MAX_LENGTH` characters or nested deeper than :data:`MAX_DEPTH`, a number beyond
@@ -173,6 +194,21 @@ def parse(text: Any, names: dict[str, sp.Symbol], path: str, condition: bool = F
             if isinstance(sub, sp.Expr) and sub.is_number and not _finite_real(sub):
                 raise ValueError(f"{path}: the expression is undefined or not finite ({sub} reduces to {sub.evalf(6)})")
 
+    def reserve() -> int | None:
+        """A place in ``written.kinks`` for a node, taken before its arguments are walked."""
+        if written is None:
+            return None
+        written.kinks.append(None)
+        return len(written.kinks) - 1
+
+    def record(slot: int | None, value, args=None):
+        """``value`` into its reserved place (when it is still a kink once SymPy has built it)."""
+        if slot is not None and isinstance(value, _KINKS):
+            written.kinks[slot] = value
+            if args is not None and isinstance(value, (sp.Max, sp.Min)):
+                written.arguments.setdefault(value, tuple(args))
+        return value
+
     def walk(node, cond: bool):
         if isinstance(node, ast.Constant) and isinstance(node.value, (int, float)) and not isinstance(node.value, bool):
             if isinstance(node.value, float) and not math.isfinite(node.value):  # a literal beyond the float range
@@ -181,6 +217,8 @@ def parse(text: Any, names: dict[str, sp.Symbol], path: str, condition: bool = F
             return constant(node, value, "number")
         if isinstance(node, ast.Name):
             if node.id in names:
+                if written is not None:
+                    written.names.add(node.id)
                 return names[node.id]
             if node.id in CONSTANTS:
                 return CONSTANTS[node.id]
@@ -208,19 +246,24 @@ def parse(text: Any, names: dict[str, sp.Symbol], path: str, condition: bool = F
             if isinstance(node.op, ast.UAdd):
                 return walk(node.operand, False)
             if isinstance(node.op, ast.Not) and cond:
-                return sp.Not(condition_of(node.operand))
+                slot = reserve()  # SymPy turns `not a < b` into `a >= b`: a comparison here
+                return record(slot, sp.Not(condition_of(node.operand)))
             bad(node, f"operator {type(node.op).__name__} is not allowed here")
         if isinstance(node, ast.Call):
             fn = node.func.id if isinstance(node.func, ast.Name) else None
             if fn not in FUNCTIONS or node.keywords:
                 bad(node, f"unknown function {fn or ast.unparse(node.func)!r}; allowed: {', '.join(sorted(FUNCTIONS))}")
+            slot = reserve() if fn in _KINK_FUNCTIONS else None
             args = [walk(a, False) for a in node.args]
             try:
                 value = FUNCTIONS[fn](*args)
             except (TypeError, ValueError) as exc:  # e.g. sin(): "sin takes exactly 1 argument (0 given)"
                 bad(node, str(exc))
+            if slot is not None:
+                record(slot, value, args)
             return constant(node, value)
         if cond and isinstance(node, ast.Compare):
+            slots = [reserve() for _ in node.ops]  # the comparisons before the kinks inside them
             parts, left = [], walk(node.left, False)
             defined(segment(node.left), left)
             for op, comp in zip(node.ops, node.comparators):
@@ -228,7 +271,7 @@ def parse(text: Any, names: dict[str, sp.Symbol], path: str, condition: bool = F
                     bad(node, f"comparison {type(op).__name__} is not allowed (use < <= > >=)")
                 right = walk(comp, False)
                 defined(segment(comp), right)
-                parts.append(_COMPARE[type(op)](left, right))
+                parts.append(record(slots[len(parts)], _COMPARE[type(op)](left, right)))
                 left = right
             return sp.And(*parts)
         if cond and isinstance(node, ast.BoolOp):
@@ -243,6 +286,8 @@ def parse(text: Any, names: dict[str, sp.Symbol], path: str, condition: bool = F
         return value
 
     expr = walk(tree.body, condition)
+    if written is not None:
+        written.kinks[:] = [k for k in written.kinks if k is not None]
     if condition and not isinstance(expr, _CONDITIONS):
         raise ValueError(f"{path}: must be a condition such as 'eta < 0.5', got {text!r}")
     if not condition and not isinstance(expr, sp.Expr):
@@ -379,10 +424,25 @@ class _Guards:
     ``abs(a)``, ``sign(a)`` and ``Heaviside(a)`` the guard ``a``; ``max(a, b)`` and ``min(a, b)``
     the guard ``a - b``.  A guard and its negative are one guard (``x2 > 0`` and ``x2 < 0`` share
     the surface ``x2 = 0``).  :meth:`held` rewrites an expression with each guard's sign a symbol
-    ``mode[k]``, so that on one side of every guard it is smooth."""
+    ``mode[k]``, so that on one side of every guard it is smooth.
+
+    The guards are numbered in the order :meth:`held` meets them, and it meets the places of an
+    expression in the order they are written (:class:`Written`), an enclosing one before those
+    inside it; places SymPy made (a derivative's) come after the written ones, in SymPy's sort
+    order.  Never in the order of a set: the numbering, the guards' names and the generated
+    code are the same under any hash seed."""
 
     def __init__(self):
         self.exprs: list[sp.Expr] = []
+        self._rank: dict = {}  # a written place -> its position
+        self._arguments: dict = {}  # a written max or min -> its arguments as written
+
+    def write(self, written: Written) -> None:
+        """Take the order of the places of ``written`` (those seen before keep theirs)."""
+        for kink in written.kinks:
+            self._rank.setdefault(kink, len(self._rank))
+        for kink, args in written.arguments.items():
+            self._arguments.setdefault(kink, args)
 
     def index(self, g: sp.Expr) -> tuple[int, int]:
         """(k, sign): ``g = sign * guard_k``, registering a new guard."""
@@ -409,21 +469,38 @@ class _Guards:
             return self.sign(atom.args[0])
         if isinstance(atom, sp.Heaviside):
             return (1 + self.sign(atom.args[0])) / 2
-        a, b = atom.args[0], atom.func(*atom.args[1:]) if len(atom.args) > 2 else atom.args[1]
+        args = self._arguments.get(atom, ())
+        args = args if len(args) == len(atom.args) and set(args) == set(atom.args) else atom.args
+        a, b = args[0], atom.func(*args[1:]) if len(args) > 2 else args[1]
         s = self.sign(a - b)
         first, second = (a, b) if isinstance(atom, sp.Max) else (b, a)
         return (1 + s) / 2 * first + (1 - s) / 2 * second
 
-    def held(self, expr):
-        """``expr`` with every non-smooth place replaced by its held side (outermost first)."""
-        kinds = (sp.Abs, sp.sign, sp.Heaviside, sp.Max, sp.Min, sp.StrictLessThan, sp.LessThan,
-                 sp.StrictGreaterThan, sp.GreaterThan)
+    def held(self, expr, written: Written | None = None):
+        """``expr`` with every non-smooth place replaced by its held side: of the outermost
+        places, the first written first (see the class)."""
+        if written is not None:
+            self.write(written)
+        last = len(self._rank)
         for _ in range(MAX_DEPTH + 1):
-            atoms = [a for a in sp.preorder_traversal(expr) if isinstance(a, kinds) and not _is_held(a)]
+            atoms = _outermost(expr)
             if not atoms:
                 return expr
-            expr = expr.xreplace({atoms[0]: self._held_atom(atoms[0])})
+            atom = min(atoms, key=lambda a: (self._rank.get(a, last), sp.default_sort_key(a)))
+            expr = expr.xreplace({atom: self._held_atom(atom)})
         return expr
+
+
+def _outermost(expr) -> list:
+    """The places of ``expr`` not yet held (:data:`_KINKS`) that are inside no other one."""
+    found, todo = [], [expr]
+    while todo:
+        node = todo.pop()
+        if isinstance(node, _KINKS) and not _is_held(node):
+            found.append(node)
+        else:
+            todo.extend(node.args)
+    return found
 
 
 def _is_held(atom) -> bool:
@@ -474,14 +551,15 @@ class ExpressionPlant(_Picklable, AbstractPlant):
         params = _check_parameters("plant", self.parameters, set(xs))
         object.__setattr__(self, "parameters", params)
         names = {**xs, **{p: _symbol(p) for p in params}}
-        f = parse(self.f_expr, names, "plant.f")
-        g = parse(self.g_expr, names, "plant.g")
+        seen_f, seen_g = Written(), Written()
+        f = parse(self.f_expr, names, "plant.f", written=seen_f)
+        g = parse(self.g_expr, names, "plant.g", written=seen_g)
         if _identically_zero(g):
             raise ValueError(f"plant.g: the control gain must not be identically zero, got {self.g_expr!r}")
         object.__setattr__(self, "_lam_args", [*xs.values(), *(names[p] for p in params)])
         object.__setattr__(self, "_sym", (f, g))
         gs = _Guards()  # the kinks of f and g: the adaptive solver's events
-        object.__setattr__(self, "_held", (gs.held(f), gs.held(g), tuple(gs.exprs)))
+        object.__setattr__(self, "_held", (gs.held(f, seen_f), gs.held(g, seen_g), tuple(gs.exprs)))
 
     @functools.cached_property
     def _num(self):  # the plain evaluation, built on first use (the compiled path never needs it)
@@ -579,9 +657,11 @@ class ExpressionDisturbance(_Picklable, AbstractDisturbance):
         etas = {name: _symbol(name) for name in self.states}
         ps = {p: _symbol(p) for p in params}
         every = {**xs, "t": t, **etas, **ps}
-        rates = [parse(r, every, f"disturbance.rates[{i}]") for i, r in enumerate(self.rates)]
-        D = parse(self.D_expr, every, "disturbance.D")
-        phi = parse(self.phi_expr, {**xs, **ps}, "disturbance.phi")
+        seen = {}  # what each expression's text holds, as written
+        rates = [parse(r, every, f"disturbance.rates[{i}]", written=seen.setdefault(f"rates[{i}]", Written()))
+                 for i, r in enumerate(self.rates)]
+        D = parse(self.D_expr, every, "disturbance.D", written=seen.setdefault("D", Written()))
+        phi = parse(self.phi_expr, {**xs, **ps}, "disturbance.phi", written=seen.setdefault("phi", Written()))
         if not self.regimes:
             raise ValueError("disturbance.regimes: needs at least one regime {when = ..., d = ...}")
         conds, ds = [], []
@@ -592,7 +672,8 @@ class ExpressionDisturbance(_Picklable, AbstractDisturbance):
             if unknown or "d" not in reg:
                 raise ValueError(f"disturbance.regimes[{i}]: needs the keys 'when' and 'd' only, got {sorted(reg)}")
             when = str(reg.get("when", "otherwise")).strip()
-            cond = sp.true if when.lower() in OTHERWISE else parse(when, every, f"disturbance.regimes[{i}].when", condition=True)
+            cond = sp.true if when.lower() in OTHERWISE else parse(
+                when, every, f"disturbance.regimes[{i}].when", condition=True, written=seen.setdefault(f"when{i}", Written()))
             if cond == sp.true and i < len(self.regimes) - 1:
                 said = f'"{when}"' if when.lower() in OTHERWISE else f'"{when}" (always true)'
                 if "when" not in reg:
@@ -602,16 +683,19 @@ class ExpressionDisturbance(_Picklable, AbstractDisturbance):
                     "(the regimes after it would never apply)"
                 )
             conds.append(cond)
-            ds.append(parse(reg["d"], every, f"disturbance.regimes[{i}].d"))
+            ds.append(parse(reg["d"], every, f"disturbance.regimes[{i}].d", written=seen.setdefault(f"d{i}", Written())))
         # exact k_dot along x_i' = x_(i+1): needs d phi / d x_n = 0
         last_free = xs[f"x{self.n}"] not in phi.free_symbols
         phi_dot = sp.Integer(0)
         if last_free:
             phi_dot = sum((sp.diff(phi, xs[f"x{i + 1}"]) * xs[f"x{i + 2}"] for i in range(self.n - 1)), sp.Integer(0))
             phi_dot = phi_dot.replace(sp.DiracDelta, lambda *a: 0)
-        gs = _Guards()
-        held = {"conds": [gs.held(c) for c in conds], "ds": [gs.held(d) for d in ds], "phi": gs.held(phi),
-                "phi_dot": gs.held(phi_dot), "rates": [gs.held(r) for r in rates]}
+        # the guards in their documented order: regime by regime (its when, then its d), phi,
+        # phi_dot, the rates; within each, as written (docs/experiments.md)
+        gs, none = _Guards(), Written()
+        held_regimes = [(gs.held(c, seen.get(f"when{i}", none)), gs.held(d, seen[f"d{i}"])) for i, (c, d) in enumerate(zip(conds, ds))]
+        held = {"conds": [c for c, _ in held_regimes], "ds": [d for _, d in held_regimes], "phi": gs.held(phi, seen["phi"]),
+                "phi_dot": gs.held(phi_dot), "rates": [gs.held(r, seen[f"rates[{i}]"]) for i, r in enumerate(rates)]}
         object.__setattr__(self, "_sym", {"rates": rates, "D": D, "phi": phi, "phi_dot": phi_dot, "conds": conds, "ds": ds,
                                           "guards": tuple(gs.exprs), "held": held})
         object.__setattr__(self, "_last_free", bool(last_free))
@@ -768,13 +852,15 @@ class ExpressionReference(_Picklable, AbstractReference):
         object.__setattr__(self, "parameters", params)
         t = _symbol("t")
         ps = {p: _symbol(p) for p in params}
-        expr = parse(self.y_d, {"t": t, **ps}, "reference.y_d")
+        seen = Written()
+        expr = parse(self.y_d, {"t": t, **ps}, "reference.y_d", written=seen)
         derivs = [expr]
         for _ in range(self.max_order):
             derivs.append(sp.diff(derivs[-1], t))
         object.__setattr__(self, "_sym", derivs)
         object.__setattr__(self, "_lam_args", (t, *ps.values()))
         gs = _Guards()  # kinks in t (Assumption 2 wants none): the adaptive solver's events
+        gs.write(seen)
         object.__setattr__(self, "_held", ([gs.held(e) for e in derivs], tuple(gs.exprs)))
 
     @functools.cached_property
