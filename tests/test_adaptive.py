@@ -263,6 +263,7 @@ def _friction_in_the_plant():
     data["plant"]["parameters"]["Fc"] = 0.6
     data["disturbance"].update(regimes=[{"when": "otherwise", "d": "-kc*x1**3/mass"}],
                                states=["s"], rates=["abs(sin(t))"], initial=[0.0])
+    del data["disturbance"]["parameters"]["Fc"]  # the friction is the plant's now
     data["simulation"].update({"method": "dopri5", "rtol": 1e-9, "atol": 1e-11})
     return config.from_dict(data)
 

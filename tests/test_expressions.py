@@ -106,6 +106,9 @@ def test_expression_components_pickle_and_round_trip():
     ({"g_expr": "0*x1"}, "plant.g: the control gain must not be identically zero"),
     ({"parameters": {"x1": 1.0}}, "plant.parameters: 'x1' is already a state"),
     ({"parameters": {"a": "big"}}, "plant.parameters.a: must be a finite number"),
+    ({"parameters": {"a": 1.0}}, "plant.parameters.a: unused, no expression of the plant names it (its expressions use no parameters)"),
+    ({"f_expr": "k*x1", "parameters": {"k": 1.0, "kk": 2.0}},
+     "plant.parameters.kk: unused, no expression of the plant names it (did you mean 'k'?)"),
     ({"n": 0}, "plant.n: must be an integer >= 1"),
 ])
 def test_invalid_expression_plants(kwargs, message):

@@ -270,6 +270,21 @@ def test_a_bad_study_file_exits_2_with_one_line_and_writes_nothing(path, tmp_pat
     assert not out.exists()
 
 
+@pytest.mark.parametrize("argv, expected", [
+    (["--vary", "plant.parameters.zz=1,2"],
+     "run 0 (plant.parameters.zz = 1): plant.parameters.zz: unused, no expression of the plant names it "
+     "(its expressions use no parameters)"),
+    (["--vary", "controller.c1=2,3", "--set", "reference.parameters.a=1"],
+     "run 0 (controller.c1 = 2): reference.parameters.a: unused, no expression of the reference names it "
+     "(did you mean 'A'?)"),
+])
+def test_a_quick_study_of_an_unused_parameter_exits_2_and_writes_nothing(argv, expected, tmp_path, capsys):
+    out = tmp_path / "out"
+    assert main(["study", "--example", "1", *argv, "--out", str(out), "--quiet"]) == 2
+    assert capsys.readouterr().err.strip().splitlines() == [f"fuzzydob: error: {expected}"]
+    assert not out.exists()
+
+
 def test_the_corpus_of_bad_study_files_is_there():
     assert len(BAD) >= 15
 

@@ -120,6 +120,12 @@ def test_best_toml_reruns_the_tuned_gains(tmp_path):
      "not both"),
     ({"base": "example-9"}, "tune.base: the paper has examples 1 and 2"),
     ({"theorey": True}, "tune: unknown key 'theorey' (did you mean 'theory'?)"),
+    ({"gain": [{"key": "reference.parameters.AA", "range": [0.5, 2.0]}]},
+     "tune.gain[0]: reference.parameters.AA: unused, no expression of the reference names it (did you mean 'A'?)"),
+    ({"set": {"disturbance.parameters.mm": 2.0}},
+     "tune.set: disturbance.parameters.mm: unused, no expression of the disturbance names it (did you mean 'm'?)"),
+    ({"scenario": [{"plant.parameters.f00": 1.0}]},
+     "tune.scenario[0]: plant.parameters.f00: unused, no expression of the plant names it (did you mean 'f0'?)"),
 ])
 def test_a_bad_tuning_file_exits_2_with_one_line_and_writes_nothing(change, message, tmp_path, capsys):
     import tomli_w

@@ -311,6 +311,20 @@ def _check_parameters(path: str, parameters, reserved: set[str]) -> dict[str, fl
     return out
 
 
+def _check_used(path: str, parameters: dict[str, float], written) -> None:
+    """Refuse a parameter that no expression of the component names: its value would change
+    nothing (a misspelt name, or one the expressions stopped using)."""
+    used = set().union(*(w.names for w in written))
+    for name in parameters:
+        if name not in used:
+            named = [p for p in parameters if p in used]
+            lower = {p.lower(): p for p in named}  # (a case apart is close: `a` for `A`)
+            close = [lower[c] for c in difflib.get_close_matches(name.lower(), list(lower), n=1, cutoff=0.5)]
+            hint = (f"did you mean {close[0]!r}?" if close else
+                    f"its expressions use {', '.join(named)}" if named else "its expressions use no parameters")
+            raise ValueError(f"{path}.parameters.{name}: unused, no expression of the {path} names it ({hint})")
+
+
 _EXPAND_LIMIT = 10_000
 
 
@@ -557,6 +571,7 @@ class ExpressionPlant(_Picklable, AbstractPlant):
         if _identically_zero(g):
             raise ValueError(f"plant.g: the control gain must not be identically zero, got {self.g_expr!r}")
         object.__setattr__(self, "_lam_args", [*xs.values(), *(names[p] for p in params)])
+        _check_used("plant", params, (seen_f, seen_g))
         object.__setattr__(self, "_sym", (f, g))
         gs = _Guards()  # the kinks of f and g: the adaptive solver's events
         object.__setattr__(self, "_held", (gs.held(f, seen_f), gs.held(g, seen_g), tuple(gs.exprs)))
@@ -690,6 +705,7 @@ class ExpressionDisturbance(_Picklable, AbstractDisturbance):
         if last_free:
             phi_dot = sum((sp.diff(phi, xs[f"x{i + 1}"]) * xs[f"x{i + 2}"] for i in range(self.n - 1)), sp.Integer(0))
             phi_dot = phi_dot.replace(sp.DiracDelta, lambda *a: 0)
+        _check_used("disturbance", params, seen.values())
         # the guards in their documented order: regime by regime (its when, then its d), phi,
         # phi_dot, the rates; within each, as written (docs/experiments.md)
         gs, none = _Guards(), Written()
@@ -854,6 +870,7 @@ class ExpressionReference(_Picklable, AbstractReference):
         ps = {p: _symbol(p) for p in params}
         seen = Written()
         expr = parse(self.y_d, {"t": t, **ps}, "reference.y_d", written=seen)
+        _check_used("reference", params, (seen,))
         derivs = [expr]
         for _ in range(self.max_order):
             derivs.append(sp.diff(derivs[-1], t))

@@ -183,7 +183,11 @@ def _check_corners(t: Tuning) -> None:
         try:
             runs.build(t.base, Run(0, k, middle + s, None))
         except StudyError as exc:
-            raise StudyError(f"tune.scenario[{k}]: {str(exc).split(': ', 1)[1]}") from None
+            msg = str(exc).split(": ", 1)[1]
+            field = msg.split(": ", 1)[0]  # a field that a gain or the set names is theirs, not the scenario's
+            where = (f"tune.gain[{t.keys.index(field)}]" if field in t.keys else
+                     "tune.set" if field in dict(t.base.set) else f"tune.scenario[{k}]")
+            raise StudyError(f"{where}: {msg}") from None
     for i, g in enumerate(t.gains):
         for end in g.range:
             values = tuple((h.key, end if h is g else h.range[0]) for h in t.gains)
