@@ -285,6 +285,36 @@ def test_a_quick_study_of_an_unused_parameter_exits_2_and_writes_nothing(argv, e
     assert not out.exists()
 
 
+def test_the_number_of_runs_is_counted_as_the_design_makes_them():
+    for design, samples, each in (("grid", None, False), ("grid", None, True), ("random", 5, False), ("lhs", 3, True)):
+        vary = [{"key": "controller.c1", "range": [1.0, 5.0], **({"num": 4} if design == "grid" else {})},
+                {"key": "observer", "values": ["state-gain", "none", "set-invariance"], "each": each}]
+        if design != "grid" and not each:
+            vary = vary[:1]
+        st = load({"study": {"base": "example-1", "design": design, "vary": vary,
+                             **({"samples": samples} if samples else {})}})
+        assert spec.n_runs(st) == len(spec.runs(st, noise=False))
+    # beyond the float range and int64, exactly
+    huge = load({"study": {"base": "example-1", "vary": [{"key": f"controller.{k}", "range": [1.0, 2.0], "num": 10**12}
+                                                          for k in ("c1", "gamma")]}})
+    assert spec.n_runs(huge) == 10**24
+
+
+def test_max_runs_sets_the_limit_and_nothing_is_written(tmp_path, capsys):
+    out = tmp_path / "out"
+    argv = ["study", "--example", "1", "--vary", "controller.c1=2,3,4", "--out", str(out), "--quiet"]
+    assert main([*argv, "--max-runs", "2"]) == 2
+    assert capsys.readouterr().err.strip().splitlines() == [
+        "fuzzydob: error: study: a grid of 3 = 3 runs, more than the limit of 2: give fewer values or a smaller num "
+        "(or raise the limit with --max-runs)"]
+    assert not out.exists()
+    assert main([*argv, "--max-runs", "0"]) == 2
+    assert capsys.readouterr().err.strip() == "fuzzydob: error: argument --max-runs: must be >= 1, got 0"
+    with pytest.raises(StudyError, match="more than the limit of 2"):
+        study({"study": {"base": "example-1", "vary": [{"key": "controller.c1", "values": [2.0, 3.0, 4.0]}]}}, max_runs=2)
+    assert not out.exists()
+
+
 def test_the_corpus_of_bad_study_files_is_there():
     assert len(BAD) >= 15
 

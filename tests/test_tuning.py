@@ -13,7 +13,7 @@ import pandas as pd
 import pytest
 
 from fuzzydob.front.cli import main
-from fuzzydob.studies import study
+from fuzzydob.studies import StudyError, study
 from fuzzydob.tuning import tune
 
 EXE = Path(sys.executable).with_name("fuzzydob")
@@ -55,7 +55,32 @@ def test_the_result_does_not_depend_on_the_number_of_workers():
     one = tune(small, workers=1, **QUIET)
     two = tune(small, workers=2, **QUIET)
     assert one.gains == two.gains and one.generations == two.generations
+    # the count of the size check: the generations it pays for, and no more runs than it says (and the base's gains)
+    from fuzzydob.tuning import load, spec
+
+    assert one.generations == spec.generations(48, 4, 1) == 12
+    assert len(one.history) <= spec.n_runs(load(small)) + 1 == 5 * 12 + 1  # scipy's population: 5 at least
+    assert max(c["candidates"] for c in one.convergence) == spec.population(4, 1) == 5
     pd.testing.assert_frame_equal(one.history, two.history, check_exact=True)
+
+
+def test_max_runs_limits_a_tuning_before_anything_is_written(tmp_path, capsys):
+    import tomli_w
+
+    from fuzzydob.tuning import load, spec
+
+    file = tmp_path / "t.toml"
+    file.write_text(tomli_w.dumps(_tuning()))
+    assert spec.n_runs(load(file)) == 8 * 1 * 20 == 160  # budget 160, 8 candidates: 20 generations
+    out = tmp_path / "out"
+    assert main(["tune", str(file), "--out", str(out), "--max-runs", "159"]) == 2
+    assert capsys.readouterr().err.strip().splitlines() == [
+        "fuzzydob: error: tune: 8 candidates x 1 scenario(s) x 20 generations = 160 runs, more than the limit of 159: "
+        "lower tune.budget, tune.popsize or the scenarios (or raise the limit with --max-runs)"]
+    assert not out.exists()
+    with pytest.raises(StudyError, match="160 runs, more than the limit of 100"):
+        tune(load(file), tmp_path / "api", max_runs=100, **QUIET)
+    assert not (tmp_path / "api").exists()
 
 
 def test_infeasible_everywhere_is_a_result_not_an_error(tmp_path):
@@ -120,6 +145,12 @@ def test_best_toml_reruns_the_tuned_gains(tmp_path):
      "not both"),
     ({"base": "example-9"}, "tune.base: the paper has examples 1 and 2"),
     ({"theorey": True}, "tune: unknown key 'theorey' (did you mean 'theory'?)"),
+    ({"budget": 100000000000000, "popsize": 100000000},
+     "tune: 100000000 candidates x 1 scenario(s) x 1000000 generations = 100000000000000 runs, more than the limit of "
+     "10000000: lower tune.budget, tune.popsize or the scenarios (or raise the limit with --max-runs)"),
+    ({"budget": 10**30, "vary": [{"key": f"initial.x0[{i}]", "range": [0.1, 0.2], "num": 10**8} for i in (0, 1)]},
+     "tune: 8 candidates x 10000000000000000 scenario(s) x 12500000000000 generations = 1000000000000000000000000000000 "
+     "runs, more than the limit of 10000000"),
     ({"gain": [{"key": "reference.parameters.AA", "range": [0.5, 2.0]}]},
      "tune.gain[0]: reference.parameters.AA: unused, no expression of the reference names it (did you mean 'A'?)"),
     ({"set": {"disturbance.parameters.mm": 2.0}},

@@ -89,6 +89,7 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument("--chunk", type=int, default=None, metavar="N", help="runs per chunk (default: about 8 chunks per worker)")
     st.add_argument("--restart", action="store_true", help="discard the results of a different study in --out")
     st.add_argument("--quiet", action="store_true", help="a progress line every 10%% instead of a bar")
+    st.add_argument("--max-runs", type=int, default=None, metavar="N", help="refuse a design of more runs (default 10^7)")
 
     tu = sub.add_parser("tune", help="tune gains: meet constraints on metrics with the least objective (docs/tuning.md)")
     tu.add_argument("file", metavar="FILE", help="a tuning file ([tune] table)")
@@ -97,6 +98,8 @@ def build_parser() -> argparse.ArgumentParser:
     tu.add_argument("--workers", type=int, default=None, metavar="N", help="threads running runs side by side (default: every core)")
     tu.add_argument("--scheduler", default=None, metavar="ADDRESS", help="run on the Dask cluster at tcp://HOST:PORT")
     tu.add_argument("--restart", action="store_true", help="discard the results of a different tuning in --out")
+    tu.add_argument("--max-runs", type=int, default=None, metavar="N",
+                    help="refuse a tuning of more runs, candidates x scenarios x generations (default 10^7)")
 
     th = sub.add_parser("theory", help="the constants and conditions of Theorems 1 and 2 for a design, against one run")
     tsrc = th.add_mutually_exclusive_group(required=True)
@@ -192,6 +195,11 @@ def _cmd_reproduce(args) -> int:
     return 0
 
 
+def _max_runs(args) -> dict:
+    """``{"max_runs": N}`` when ``--max-runs N`` was given (else the default limit holds)."""
+    return {} if args.max_runs is None else {"max_runs": args.max_runs}
+
+
 def _cmd_study(args) -> int:
     from ..studies import StudyError, load, study
     from ..studies.spec import quick
@@ -202,14 +210,14 @@ def _cmd_study(args) -> int:
         raise UsageError("argument --vary: not allowed with a study file (vary keys in the file)")
     if args.example is not None and not args.vary:
         raise UsageError("argument --vary: --example needs at least one --vary KEY=V1,V2,...")
-    for flag in ("workers", "chunk"):
+    for flag in ("workers", "chunk", "max_runs"):
         value = getattr(args, flag)
         if value is not None and value < 1:
-            raise UsageError(f"argument --{flag}: must be >= 1, got {value}")
+            raise UsageError(f"argument --{flag.replace('_', '-')}: must be >= 1, got {value}")
     try:
         source = quick(args.example, args.vary, args.set) if args.file is None else load(args.file, args.set)
         table = study(source, args.out, workers=args.workers, scheduler=args.scheduler, chunk=args.chunk,
-                      restart=args.restart, quiet=args.quiet)
+                      restart=args.restart, quiet=args.quiet, **_max_runs(args))
     except StudyError as exc:
         raise UsageError(str(exc)) from None
     except KeyboardInterrupt:
@@ -228,10 +236,14 @@ def _cmd_tune(args) -> int:
     from ..studies import StudyError
     from ..tuning import load, tune
 
-    if args.workers is not None and args.workers < 1:
-        raise UsageError(f"argument --workers: must be >= 1, got {args.workers}")
+    for flag in ("workers", "max_runs"):
+        value = getattr(args, flag)
+        if value is not None and value < 1:
+            raise UsageError(f"argument --{flag.replace('_', '-')}: must be >= 1, got {value}")
     try:
-        res = tune(load(args.file, args.set), args.out, workers=args.workers, scheduler=args.scheduler, restart=args.restart)
+        limit = _max_runs(args)
+        res = tune(load(args.file, args.set, **limit), args.out, workers=args.workers, scheduler=args.scheduler,
+                   restart=args.restart, **limit)
     except StudyError as exc:
         raise UsageError(str(exc)) from None
     except KeyboardInterrupt:

@@ -113,7 +113,8 @@ def _keep_dt(st: Study, built: list[tuple]) -> float | None:
 
 def study(source: str | Path | dict | Study, out: str | Path | None = None, *, workers: int | None = None,
           scheduler: str | None = None, overrides: list[str] = (), chunk: int | None = None, restart: bool = False,
-          quiet: bool = False, report: bool = True, progress: Callable[[str], None] | None = None):
+          quiet: bool = False, report: bool = True, progress: Callable[[str], None] | None = None,
+          max_runs: int = spec.MAX_RUNS):
     """Run a study; returns its table (a pandas DataFrame, one row per run in design order).
 
     Parameters
@@ -133,9 +134,13 @@ def study(source: str | Path | dict | Study, out: str | Path | None = None, *, w
         Runs per chunk (default: about eight chunks per worker); the table does not depend on it.
     restart
         Discard the results of a different study in ``out`` instead of refusing them.
+    max_runs
+        The most runs the design may have (default :data:`~fuzzydob.studies.spec.MAX_RUNS`, 10^7):
+        a larger one is refused before anything is drawn or written.
     """
     say = progress or (lambda msg: print(msg, file=sys.stderr, flush=True))
     st = load(source, overrides)
+    spec.check_size(st, max_runs)
     workers = workers or os.cpu_count() or 1
     if workers < 1:
         raise StudyError(f"--workers: must be >= 1, got {workers}")

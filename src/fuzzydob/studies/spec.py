@@ -36,6 +36,9 @@ import numpy as np
 from ..io import config
 
 DESIGNS = ("grid", "random", "sobol", "lhs")
+#: The most runs a study or a tuning may have unless told otherwise (``--max-runs``): counted
+#: before anything is drawn, allocated or written.
+MAX_RUNS = 10**7
 SCALES = ("linear", "log")
 _KEY = re.compile(r"^[A-Za-z_][A-Za-z0-9_\-]*(\.[A-Za-z_][A-Za-z0-9_\-]*)*(\[(0|[1-9][0-9]*)\])?$")
 
@@ -140,6 +143,33 @@ class Run:
     sample: int
     values: tuple[tuple[str, Any], ...]
     seed: int | None
+
+
+def size(vary: Vary) -> int:
+    """The number of values of a grid axis (or of an ``each`` key), counted without making them."""
+    return len(vary.values) if vary.values is not None else vary.num
+
+
+def n_runs(study: Study) -> int:
+    """The number of runs of the design (a Python integer: exact, whatever its size)."""
+    each = math.prod(size(v) for v in study.vary if v.each)
+    return math.prod(size(v) for v in study.vary) if study.design == "grid" else study.samples * each
+
+
+def check_size(study: Study, max_runs: int = MAX_RUNS) -> None:
+    """Refuse a design of more than ``max_runs`` runs, saying how many and how to have fewer."""
+    total = n_runs(study)
+    if total <= max_runs:
+        return
+    if study.design == "grid":
+        where = f"study: a grid of {' x '.join(str(size(v)) for v in study.vary)} = {total} runs"
+        fewer = "give fewer values or a smaller num"
+    else:
+        each = [str(size(v)) for v in study.vary if v.each]
+        where = (f"study: {study.samples} samples x {' x '.join(each)} (each = true) = {total} runs" if each
+                 else f"study.samples: {total} runs")
+        fewer = "draw fewer samples" + (" or give the each = true keys fewer values" if each else "")
+    raise StudyError(f"{where}, more than the limit of {max_runs}: {fewer} (or raise the limit with --max-runs)")
 
 
 def noise_seed(study_seed: int, sample: int) -> int:

@@ -28,7 +28,7 @@ import numpy as np
 
 from ..io import config
 from ..studies import plan, run_chunks, runs, store
-from ..studies.spec import Run, StudyError, noise_seed
+from ..studies.spec import MAX_RUNS, Run, StudyError, noise_seed
 from . import spec
 from .spec import Tuning
 
@@ -38,13 +38,15 @@ __all__ = ["Tuning", "TuneResult", "tune", "load"]
 PENALTY = 1e20
 
 
-def load(source: str | Path | dict | Tuning, overrides: list[str] = ()) -> Tuning:
-    """A :class:`Tuning` from a tuning file's path, its tables as a dict, or a Tuning."""
+def load(source: str | Path | dict | Tuning, overrides: list[str] = (), max_runs: int = MAX_RUNS) -> Tuning:
+    """A :class:`Tuning` from a tuning file's path, its tables as a dict, or a Tuning; one of
+    more than ``max_runs`` runs is refused (:func:`~fuzzydob.tuning.spec.check_size`)."""
     if isinstance(source, Tuning):
+        spec.check_size(source, max_runs)
         return source
     if isinstance(source, dict):
-        return spec.from_dict(source, None, list(overrides))
-    return spec.read(source, list(overrides))
+        return spec.from_dict(source, None, list(overrides), max_runs)
+    return spec.read(source, list(overrides), max_runs)
 
 
 @dataclass(frozen=True)
@@ -199,8 +201,11 @@ def _check_corners(t: Tuning) -> None:
 
 def tune(source: str | Path | dict | Tuning, out: str | Path | None = None, *, workers: int | None = None,
          scheduler: str | None = None, overrides: list[str] = (), restart: bool = False, report: bool = True,
-         progress: Callable[[str], None] | None = None) -> TuneResult:
+         progress: Callable[[str], None] | None = None, max_runs: int = MAX_RUNS) -> TuneResult:
     """Tune the gains of a tuning file; see the module's text.
+
+    A tuning of more than ``max_runs`` runs (candidates x scenarios x generations, default 10^7)
+    is refused before anything is run or written.
 
     ``out`` receives ``tune.toml`` (the resolved file), ``chunks/`` (every run as it finishes),
     ``history.parquet``/``.csv``, ``comparison.csv``, ``best.toml`` (an experiment file with the
@@ -210,7 +215,7 @@ def tune(source: str | Path | dict | Tuning, out: str | Path | None = None, *, w
     from scipy.optimize import differential_evolution
 
     say = progress or (lambda msg: print(msg, file=sys.stderr, flush=True))
-    t = load(source, overrides)
+    t = load(source, overrides, max_runs)
     workers = workers or os.cpu_count() or 1
     _check_corners(t)
     folder = None
@@ -219,7 +224,7 @@ def tune(source: str | Path | dict | Tuning, out: str | Path | None = None, *, w
         folder.open(restart)
     ev = _Evaluator(t, workers, scheduler, folder, say)
     per_generation = t.popsize * len(t.gains)
-    maxiter = max(1, t.budget // (per_generation * len(t.scenarios)) - 1)
+    maxiter = spec.generations(t.budget, per_generation, len(t.scenarios)) - 1
     say(f"tune: {len(t.gains)} gain(s), {len(t.scenarios)} scenario(s), {per_generation} candidates per generation, "
         f"at most {maxiter + 1} generations ({t.budget} runs); {len(ev.rows)} runs already done")
     t0 = time.perf_counter()

@@ -125,8 +125,9 @@ def _constraint(path: str, text: Any) -> Constraint:
     return Constraint(metric, op, bound)
 
 
-def from_dict(data: Any, source: Path | None = None, overrides: list[str] = ()) -> Tuning:
-    """Check a tuning file's tables (plus ``--set`` ``overrides``)."""
+def from_dict(data: Any, source: Path | None = None, overrides: list[str] = (), max_runs: int = study_spec.MAX_RUNS) -> Tuning:
+    """Check a tuning file's tables (plus ``--set`` ``overrides``); a tuning of more than
+    ``max_runs`` runs is refused before its scenarios are made."""
     if not isinstance(data, dict) or "tune" not in data:
         raise StudyError("tune file: missing the [tune] table")
     study_spec._check_keys("tune file", data, ("tune",))
@@ -164,15 +165,54 @@ def from_dict(data: Any, source: Path | None = None, overrides: list[str] = ()) 
     theory = t.get("theory", False)
     if not isinstance(theory, bool):
         raise StudyError(f"tune.theory: must be true or false, got {_fmt(theory)}")
-    scenarios = _scenarios(t, base)
-    tuning = Tuning(base=base, gains=tuple(gains), objective=objective, aggregate=aggregate, constraints=constraints,
-                    scenarios=scenarios, theory=theory, seed=_int("tune.seed", t.get("seed", 0), 0),
-                    budget=_int("tune.budget", t.get("budget", 600), 1), popsize=_int("tune.popsize", t.get("popsize", 8), 4))
-    per_generation = tuning.popsize * len(tuning.gains) * len(tuning.scenarios)
-    if tuning.budget < 2 * per_generation:
-        raise StudyError(f"tune.budget: {tuning.budget} runs do not cover two generations of {per_generation} runs "
-                         f"({tuning.popsize} x {len(tuning.gains)} candidates x {len(tuning.scenarios)} scenarios)")
-    return tuning
+    axes = _scenario_axes(t)  # counted before the scenarios are made: a grid of them may be vast
+    seed = _int("tune.seed", t.get("seed", 0), 0)
+    budget, popsize = _int("tune.budget", t.get("budget", 600), 1), _int("tune.popsize", t.get("popsize", 8), 4)
+    n_scenarios = len(t["scenario"]) if axes is None else math.prod(study_spec.size(a) for a in axes)
+    per_generation = popsize * len(gains) * n_scenarios
+    if budget < 2 * per_generation:
+        raise StudyError(f"tune.budget: {budget} runs do not cover two generations of {per_generation} runs "
+                         f"({popsize} x {len(gains)} candidates x {n_scenarios} scenarios)")
+    _check_size(budget, popsize, len(gains), n_scenarios, max_runs)
+    scenarios = _scenarios(t, axes)
+    return Tuning(base=base, gains=tuple(gains), objective=objective, aggregate=aggregate, constraints=constraints,
+                  scenarios=scenarios, theory=theory, seed=seed, budget=budget, popsize=popsize)
+
+
+def generations(budget: int, candidates: int, scenarios: int) -> int:
+    """The generations a budget pays for, ``candidates`` being popsize x gains: the first (the
+    initial population) and at least one more."""
+    return max(1, budget // (candidates * scenarios) - 1) + 1
+
+
+def population(popsize: int, n_gains: int) -> int:
+    """The candidates of a generation: popsize x gains, and never fewer than scipy's smallest
+    population of 5."""
+    return max(5, popsize * n_gains)
+
+
+def n_runs(tuning: Tuning) -> int:
+    """The most runs of a tuning: candidates x scenarios x generations (a Python integer)."""
+    return _size(tuning.budget, tuning.popsize, len(tuning.gains), len(tuning.scenarios))[-1]
+
+
+def check_size(tuning: Tuning, max_runs: int = study_spec.MAX_RUNS) -> None:
+    """Refuse a tuning of more than ``max_runs`` runs, saying how many and how to have fewer."""
+    _check_size(tuning.budget, tuning.popsize, len(tuning.gains), len(tuning.scenarios), max_runs)
+
+
+def _size(budget: int, popsize: int, n_gains: int, scenarios: int) -> tuple[int, int, int]:
+    """``(candidates, generations, runs)``."""
+    candidates, n_gen = population(popsize, n_gains), generations(budget, popsize * n_gains, scenarios)
+    return candidates, n_gen, candidates * scenarios * n_gen
+
+
+def _check_size(budget: int, popsize: int, n_gains: int, scenarios: int, max_runs: int) -> None:
+    candidates, n_gen, total = _size(budget, popsize, n_gains, scenarios)
+    if total > max_runs:
+        raise StudyError(f"tune: {candidates} candidates x {scenarios} scenario(s) x {n_gen} generations = {total} runs, "
+                         f"more than the limit of {max_runs}: lower tune.budget, tune.popsize or the scenarios "
+                         "(or raise the limit with --max-runs)")
 
 
 def _base(t: dict, gains_raw: list, source: Path | None, overrides) -> Study:
@@ -183,26 +223,32 @@ def _base(t: dict, gains_raw: list, source: Path | None, overrides) -> Study:
                                            "vary": vary}}, source, list(overrides))
 
 
-def _scenarios(t: dict, base: Study) -> tuple[tuple[tuple[str, Any], ...], ...]:
+def _scenario_axes(t: dict) -> list[Vary] | None:
+    """The axes of a grid of scenarios (``[[tune.vary]]``), or None for listed ones (or none)."""
     listed, grid = t.get("scenario"), t.get("vary")
     if listed is not None and grid is not None:
         raise StudyError("tune: give scenarios as [[tune.scenario]] or as [[tune.vary]], not both")
     if listed is not None:
         if not isinstance(listed, list) or not listed or not all(isinstance(s, dict) for s in listed):
             raise StudyError("tune.scenario: must be a list of tables of key = value")
-        return tuple(tuple((str(k), tuple(v) if isinstance(v, list) else v) for k, v in s.items()) for s in listed)
-    if grid is not None:
-        if not isinstance(grid, list) or not grid:
-            raise StudyError("tune.vary: must list at least one [[tune.vary]] table")
-        axes = [study_spec._vary(f"tune.vary[{i}]", v, "grid") for i, v in enumerate(grid)]
-        return tuple(tuple(zip((a.key for a in axes), combo)) for combo in itertools.product(*(a.grid() for a in axes)))
-    return ((),)  # one scenario: the base itself
+        return None
+    if grid is None:
+        return []  # one scenario: the base itself
+    if not isinstance(grid, list) or not grid:
+        raise StudyError("tune.vary: must list at least one [[tune.vary]] table")
+    return [study_spec._vary(f"tune.vary[{i}]", v, "grid") for i, v in enumerate(grid)]
 
 
-def read(path: str | Path, overrides: list[str] = ()) -> Tuning:
+def _scenarios(t: dict, axes: list[Vary] | None) -> tuple[tuple[tuple[str, Any], ...], ...]:
+    if axes is None:
+        return tuple(tuple((str(k), tuple(v) if isinstance(v, list) else v) for k, v in s.items()) for s in t["scenario"])
+    return tuple(tuple(zip((a.key for a in axes), combo)) for combo in itertools.product(*(a.grid() for a in axes)))
+
+
+def read(path: str | Path, overrides: list[str] = (), max_runs: int = study_spec.MAX_RUNS) -> Tuning:
     """Read and check a tuning file."""
     path = Path(path)
-    return from_dict(study_spec.read_tables(path, "tune file"), path.resolve(), overrides)
+    return from_dict(study_spec.read_tables(path, "tune file"), path.resolve(), overrides, max_runs)
 
 
 def base_gains(tuning: Tuning) -> tuple[float, ...] | None:
