@@ -110,8 +110,10 @@ class ClosedLoop:
         if self.observer.uses_phi and self.observer.kdot is None and self.disturbance.phi_depends_on_last_state(n):
             raise ValueError(
                 "observer.kdot: the state-gain observer needs k_dot, and phi(x) depends on x_n "
-                f"(n = {n}), so it has no closed form; use the sliding-mode differentiator (Remark 5, "
-                "kdot = LevantDifferentiator(L=...), --kdot levant)"
+                f"(n = {n}), so it has no closed form; use the sliding-mode differentiator of Remark 5, with L "
+                "a bound on |d^2 phi/dt^2|: in a file an [observer.kdot] table (type = \"levant\", L = 20), on the "
+                "command line --set observer.kdot.type=levant --set observer.kdot.L=20, in Python "
+                "StateGainObserver(..., kdot=LevantDifferentiator(L=20))"
             )
 
     # --- layout ---------------------------------------------------------------------------
