@@ -2,12 +2,15 @@
 suggests tried where that is cheap."""
 
 import dataclasses
+import json
 import re
 from pathlib import Path
 
 import fuzzydob
-from fuzzydob import LevantDifferentiator
+from fuzzydob import LevantDifferentiator, layout
+from fuzzydob.engine.solvers import fixed
 from fuzzydob.front.cli import main
+from fuzzydob.front.report import example_data
 from fuzzydob.io import config
 
 BAD = Path(__file__).parent / "bad_configs"
@@ -36,3 +39,19 @@ def test_a_k_dot_without_closed_form_names_forms_that_work_and_they_do(tmp_path,
     loop, _ = config.load(tmp_path / "file.toml")
     assert loop.observer.kdot == LevantDifferentiator(L=20)
     assert dataclasses.replace(loop, observer=fuzzydob.StateGainObserver(k0=5.5, zeta_hat0=10.0, kdot=LevantDifferentiator(L=20))) == loop
+
+
+def test_a_state_that_became_non_finite_is_reported_before_the_gain(tmp_path, capsys):
+    """Example 1's file, g = 1 + exp(x1^2 x2) >= 1, from x(0) = (3, 3, 3) without an observer: the
+    kernel stops on a NaN g in a Runge-Kutta stage (|NaN| >= g_min is false), whose state is NaN."""
+    overrides = ["initial.x0=[3.0, 3.0, 3.0]", "simulation.t_final=1"]
+    loop, settings = config.from_dict(config.apply_overrides(example_data(1, "none"), overrides))
+    raw = fixed.integrate(loop, settings)
+    assert list(layout.STATUS)[raw.status] == "singular-gain"  # what the kernel decided, on the NaN state
+    out = tmp_path / "d"
+    assert main(["run", "--example", "1", "--observer", "none", "--set", "initial.x0=[3.0, 3.0, 3.0]", "--t-final", "1",
+                 "--out", str(out)]) == 3
+    assert capsys.readouterr().err.splitlines()[-1] == (
+        "fuzzydob: run diverged: diverged at t = 0.119 s: the state became non-finite (in x2, x3, W1 and 4 more); "
+        "x = [5.86291, nan, nan]")
+    assert json.loads((out / "metrics.json").read_text())["status"] == "diverged"

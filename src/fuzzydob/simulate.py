@@ -222,6 +222,9 @@ def run(loop: ClosedLoop, cfg: Settings) -> Result:
     raw = (fixed if cfg.method in fixed.METHODS else adaptive).integrate(loop, cfg)
     rec = raw.rec
     reason = list(layout.STATUS)[raw.status]
+    if reason in ("singular-gain", "gain-sign-change") and not np.all(np.isfinite(raw.s_fail)):
+        # a non-finite state gives a NaN g, which fails |g| >= g_min: the state blew up first
+        reason = "diverged"
     status = Status.SINGULAR_GAIN if reason == "gain-sign-change" else Status(reason)
     state_names = loop.state_names
     names = ("t", *state_names, *loop.signal_names)
@@ -231,8 +234,12 @@ def run(loop: ClosedLoop, cfg: Settings) -> Result:
     else:
         t_end, final = raw.t_fail, raw.s_fail
         x = "[" + ", ".join(f"{v:.6g}" for v in final[:n]) + "]"
-        if status is Status.DIVERGED:
-            message = f"diverged at t = {t_end:.6g} s: the state left |s_i| <= {cfg.state_bound:g} or became non-finite; x = {x}"
+        bad = [name for name, v in zip(state_names, final) if not math.isfinite(v)]
+        if status is Status.DIVERGED and bad:
+            shown = ", ".join(bad[:3]) + (f" and {len(bad) - 3} more" if len(bad) > 3 else "")
+            message = f"diverged at t = {t_end:.6g} s: the state became non-finite (in {shown}); x = {x}"
+        elif status is Status.DIVERGED:
+            message = f"diverged at t = {t_end:.6g} s: the state left |s_i| <= {cfg.state_bound:g}; x = {x}"
         elif reason == "singular-gain":
             message = f"|g(x)| fell below g_min = {cfg.g_min:g} at t = {t_end:.6g} s, x = {x}"
         elif reason == "gain-sign-change":
