@@ -26,6 +26,8 @@ from fuzzydob import HighGainObserver, Measurement, metrics, saturation_levels, 
 
 T_FINAL = 30.0
 EPSILONS = (0.02, 0.01, 0.005, 0.0025, 0.00125)
+#: Example 1 also from where the peaking drives it into divergence to where it tracks as with state feedback
+EX1_EPSILONS = (0.04, *EPSILONS, 0.000625)
 NOISE_EPSILONS = tuple(float(v) for v in np.geomspace(0.0005, 0.04, 12))
 NOISE_STDS = (1e-3, 1e-2)  # on y = theta (rad)
 SAMPLE_TIME = 1e-3  # y sampled (and held) at 1 kHz
@@ -49,19 +51,24 @@ def _error(r) -> np.ndarray:
 
 
 def separation(pool) -> dict:
-    """rms e1 over the last 10 s against epsilon, beside the state-feedback run (x_hat(0) = 0, saturated)."""
+    """rms e1 over the last 10 s against epsilon, beside the state-feedback run (x_hat(0) = 0, saturated);
+    for Example 1 also where each run ended, its step and its tracking verdict."""
     out = {}
     for ex in (1, 2):
         loop = fuzzydob.paper_example(ex, "state-gain")
         sf = _run(loop)
         levels = saturation_levels(sf)
-        runs = list(pool.map(lambda eps: _run(loop, eps, saturation=levels), EPSILONS))
+        epsilons = EX1_EPSILONS if ex == 1 else EPSILONS
+        runs = list(pool.map(lambda eps: _run(loop, eps, saturation=levels), epsilons))
         out[ex] = {
             "state_feedback_rms": metrics(sf)["rms_e1_last10s"],
             "levels": levels,
-            "epsilon": list(EPSILONS),
+            "epsilon": list(epsilons),
+            "dt": [_dt(eps) for eps in epsilons],
             "rms": [metrics(r)["rms_e1_last10s"] for r in runs],
             "status": [r.status.value for r in runs],
+            "t_end": [r.t_end for r in runs],
+            "tracking": [metrics(r)["tracking"] for r in runs],
             "max_e1_gap": [float(np.max(np.abs(r["e1"] - sf["e1"]))) if r.ok else None for r in runs],
         }
     return out
@@ -137,7 +144,9 @@ def _figures(out: Path, sep: dict, peak: dict, noisy: dict) -> list[Path]:
     paths = []
     fig = Figure(figsize=(9, 3.6), layout="constrained")
     for ax, ex in zip(fig.subplots(1, 2), (1, 2)):
-        s = sep[ex]
+        s = {k: v for k, v in sep[ex].items()}
+        shown = [i for i, e in enumerate(s["epsilon"]) if e in EPSILONS]  # the common range of both examples
+        s["epsilon"], s["rms"] = [s["epsilon"][i] for i in shown], [s["rms"][i] for i in shown]
         ax.loglog(s["epsilon"], s["rms"], "o-", label="output feedback (high-gain observer)")
         ax.axhline(s["state_feedback_rms"], color="k", ls="--", label="state feedback")
         ax.set(xlabel=r"$\varepsilon$", ylabel=r"rms $e_1$, last 10 s", title=f"Example {ex}, state-gain observer")
@@ -194,6 +203,11 @@ def main(argv: list[str]) -> int:
     for ex, s in sep.items():
         print(f"Example {ex}: state feedback rms e1 = {s['state_feedback_rms']:.4f}; output feedback: "
               + ", ".join(f"eps={e:g}: {v:.4f}" for e, v in zip(s["epsilon"], s["rms"])))
+    s = sep[1]
+    print("Example 1, saturated at 1.25 x the state-feedback peaks (eps, dt, how it ended, tracking, rms e1 last 10 s):")
+    for e, dt, status, t_end, tracking, rms in zip(s["epsilon"], s["dt"], s["status"], s["t_end"], s["tracking"], s["rms"]):
+        ended = "completed" if status == "ok" else f"{status} at {t_end:.3g} s"
+        print(f"  {e:g}  {dt:g}  {ended}  {'yes' if tracking else 'no'}  {rms:.3g}")
     for name, v in peak["numbers"].items():
         print(f"peaking, {name}: max|u| = {v['max_abs_u']:.3g}" + ("" if v["max_abs_x_hat_error"] is None else f", max|x - x_hat| = {v['max_abs_x_hat_error']:.3g}"))
     for std, v in noisy["by_noise_std"].items():

@@ -7,10 +7,10 @@ import re
 from pathlib import Path
 
 import fuzzydob
-from fuzzydob import LevantDifferentiator, layout
+from fuzzydob import HighGainObserver, LevantDifferentiator, layout, simulate
 from fuzzydob.engine.solvers import fixed
 from fuzzydob.front.cli import main
-from fuzzydob.front.report import example_data
+from fuzzydob.io.examples import example_data
 from fuzzydob.io import config
 
 BAD = Path(__file__).parent / "bad_configs"
@@ -55,3 +55,23 @@ def test_a_state_that_became_non_finite_is_reported_before_the_gain(tmp_path, ca
         "fuzzydob: run diverged: diverged at t = 0.119 s: the state became non-finite (in x2, x3, W1 and 4 more); "
         "x = [5.86291, nan, nan]")
     assert json.loads((out / "metrics.json").read_text())["status"] == "diverged"
+
+
+def test_output_feedback_that_peaks_into_divergence_names_the_saturation():
+    loop = fuzzydob.paper_example(1, "state-gain")
+    free = simulate(dataclasses.replace(loop, state_observer=HighGainObserver(epsilon=0.01)), t_final=1.0, dt=5e-5)
+    assert free.message == (
+        "diverged at t = 0.07135 s: the state left |s_i| <= 1e+08; x = [0.662923, -93.945, -1.47e+18]; the state "
+        "observer's estimates peaked (largest recorded |x_i - x_hat_i| = 2.51e+03) and nothing saturates them: set "
+        "state_observer.saturation (fuzzydob.saturation_levels(result) gives 1.25 times the peaks of a state-feedback run)")
+    levels = (1.31, 1.26, 1.85)  # about 1.25 times the state-feedback peaks
+    held = simulate(dataclasses.replace(loop, state_observer=HighGainObserver(epsilon=0.01, saturation=levels)),
+                    t_final=1.0, dt=5e-5)
+    assert held.ok  # what the message suggests
+    coarse = simulate(dataclasses.replace(loop, state_observer=HighGainObserver(epsilon=0.04, saturation=levels)),
+                      t_final=30.0, dt=1e-4)
+    assert coarse.message == (
+        "diverged at t = 27.6139 s: the state left |s_i| <= 1e+08; x = [-0.888078, 51.162, 1.5517e+10]; the state "
+        "observer's estimates peaked (largest recorded |x_i - x_hat_i| = 588), saturated for the controller at "
+        "state_observer.saturation = [1.31, 1.26, 1.85]: lower state_observer.epsilon, or the levels "
+        "(fuzzydob.saturation_levels(result, margin) from a state-feedback run)")

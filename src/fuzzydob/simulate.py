@@ -251,11 +251,32 @@ def run(loop: ClosedLoop, cfg: Settings) -> Result:
             message = f"dopri5's step fell below 1e-14 max(1, |t|) at t = {t_end:.6g} s (rtol = {cfg.rtol}, atol = {cfg.atol}), x = {x}"
         else:
             message = _chatter_message(loop, cfg, raw, t_end, x)
+        if status is Status.DIVERGED and loop.state_observer is not None:
+            message += _peaking_note(loop, rec, state_names)
     events = None if raw.events is None else _events_table(loop, raw.events)
     return Result(
         t=rec[:, 0].copy(), data=rec, names=names, status=status, message=message, t_end=t_end,
         switch_events=raw.switches, final_state=final, loop=loop, settings=cfg, stats=raw.counts, events=events,
     )
+
+
+def _peaking_note(loop, rec: np.ndarray, state_names: tuple[str, ...]) -> str:
+    """What to change when output feedback diverged: the high-gain observer's estimates peak (of
+    order ``1/eps^(i-1)`` in ``x_hat_i``), and its saturation is what keeps the peak from the control."""
+    n = loop.n
+    x = rec[:, [1 + state_names.index(f"x{i + 1}") for i in range(n)]]
+    x_hat = rec[:, [1 + state_names.index(f"x{i + 1}_hat") for i in range(n)]]
+    err = np.abs(x - x_hat)
+    err = err[np.isfinite(err)]
+    peak = f" (largest recorded |x_i - x_hat_i| = {float(err.max()):.3g})" if err.size else ""
+    levels = loop.state_observer.saturation
+    if levels is None:
+        return (f"; the state observer's estimates peaked{peak} and nothing saturates them: set state_observer.saturation "
+                "(fuzzydob.saturation_levels(result) gives 1.25 times the peaks of a state-feedback run)")
+    shown = ", ".join(f"{v:.4g}" for v in np.atleast_1d(levels))
+    return (f"; the state observer's estimates peaked{peak}, saturated for the controller at state_observer.saturation = "
+            f"[{shown}]: lower state_observer.epsilon, or the levels (fuzzydob.saturation_levels(result, margin) from a "
+            "state-feedback run)")
 
 
 def _guard_name(loop, k: int) -> str:
