@@ -182,3 +182,66 @@ def test_the_regime_index_has_integer_ticks():
     plotting.plot_integral_state(ax, dataclasses.replace(result, loop=SimpleNamespace(disturbance=stub)))
     ticks = [t for t in ax.get_yticks() if ax.get_ylim()[0] <= t <= ax.get_ylim()[1]]
     assert ticks and all(float(t).is_integer() for t in ticks)
+
+
+# --- thresholds from an experiment file's guards ---------------------------------------------
+
+
+def _file_loop(example: int, observer: str = "set-invariance"):
+    from fuzzydob.front.report import example_data
+    return fuzzydob.config.from_dict(example_data(example, observer))[0]
+
+
+@pytest.fixture(scope="module")
+def file_example2():
+    """Example 2 from its shipped experiment file (an expression disturbance), 3 s."""
+    return fuzzydob.simulate(_file_loop(2), t_final=3.0)
+
+
+def _disturbance(when: str, **parameters):
+    return fuzzydob.ExpressionDisturbance(
+        n=2, regimes=({"when": when, "d": "1"}, {"when": "otherwise", "d": "0"}), D_expr="0", phi_expr="0",
+        states=("mu",), rates=("x1",), initial=(0.0,), parameters=parameters)
+
+
+@pytest.mark.parametrize("when, parameters, levels", [
+    ("mu >= b0", {"b0": 1.5}, [1.5]),
+    ("2*mu > 1", {}, [0.5]),
+    ("mu**2 < 4", {}, [-2.0, 2.0]),
+    ("abs(mu) > 1", {}, [-1.0, 1.0]),
+    ("mu >= b0 and t < 8", {"b0": 1.5}, [1.5]),  # the level in mu; t is no level of mu
+    ("x1 > 0", {}, []),
+    ("t < 8", {}, []),
+    ("mu > x1", {}, []),  # a level that moves with x1 is none
+])
+def test_an_expression_disturbance_reports_the_levels_of_its_first_state_where_a_condition_changes(when, parameters, levels):
+    assert sorted(_disturbance(when, **parameters).thresholds()) == levels
+
+
+@pytest.mark.parametrize("example, levels", [(1, [0.5]), (2, [-1.2, 1.5])])
+def test_the_shipped_files_report_the_papers_thresholds(example, levels):
+    assert sorted(_file_loop(example).disturbance.thresholds()) == levels  # jump at 0.5; dead zone -a0, b0
+
+
+def test_an_experiment_files_thresholds_are_drawn_and_named_on_their_lines(file_example2):
+    ax = Figure().subplots()
+    plotting.plot_integral_state(ax, file_example2, plotting.Labels(eta=r"$\mu$"))
+    assert sorted(_threshold_lines(ax)) == [-1.2, 1.5]
+    lo, hi = ax.get_ylim()
+    assert lo < -1.2 and 1.5 < hi
+    texts = [t.get_text() for t in ax.texts]
+    assert sorted(t for t in texts if " = " in t) == [r"$\mu$ = -1.2", r"$\mu$ = 1.5"]
+    assert any("(dotted: the thresholds)" in t for t in texts)
+
+
+def test_a_panel_without_thresholds_does_not_speak_of_them(file_example2):
+    stub = SimpleNamespace(state_names=("mu",), thresholds=lambda: ())
+    for fig_of in (lambda r: plotting.figure_run(r, "t"), lambda r: plotting.figure_fig5(r, "t")):
+        fig = fig_of(dataclasses.replace(file_example2, loop=dataclasses.replace(
+            file_example2.loop, disturbance=_disturbance("t < 8"))))
+        ax = fig.axes[-1]
+        assert _threshold_lines(ax) == [] and [ln for ln in ax.get_lines() if ln.get_linestyle() == ":"] == []
+        assert not any("threshold" in t for t in _texts(fig))
+    ax = Figure().subplots()
+    plotting.plot_integral_state(ax, dataclasses.replace(file_example2, loop=SimpleNamespace(disturbance=stub)))
+    assert not any("threshold" in t.get_text() for t in ax.texts)

@@ -756,8 +756,25 @@ class ExpressionDisturbance(_Picklable, AbstractDisturbance):
         return len(self._num["conds"]) - 1
 
     def thresholds(self) -> tuple[float, ...]:
-        """None drawn: an expression's regimes are conditions, not levels of one state."""
-        return ()
+        """The levels of the first state at which a regime's condition changes, the guards that
+        read that state and parameters alone (``mu >= b0`` gives ``b0``), in the order of the
+        guards; a condition on ``x``, ``t`` or several states is no level of one state, and gives
+        none (nor does a disturbance without states)."""
+        if not self.states:
+            return ()
+        eta = _symbol(self.states[0])
+        values = {_symbol(p): v for p, v in self.parameters.items()}
+        used = sorted({int(s.name[len(_MODE):]) for c in self._sym["held"]["conds"] for s in c.free_symbols
+                       if s.name.startswith(_MODE)})
+        levels: list[float] = []
+        for k in used:
+            g = self._sym["guards"][k]
+            if not g.free_symbols - set(values) <= {eta} or eta not in g.free_symbols:
+                continue
+            roots = sp.solveset(g.xreplace(values), eta, domain=sp.S.Reals)
+            if isinstance(roots, sp.FiniteSet):
+                levels += [float(r) for r in roots if r.is_number and float(r) not in levels]
+        return tuple(levels)
 
     @property
     def held_rates(self) -> bool:

@@ -230,20 +230,39 @@ def plot_integral_state(ax, result: Result, labels: Labels = Labels()) -> None:
         _note_short(ax, result)
         _mark_stop(ax, result)
         return
-    ax.plot(result.t, result[names[0]], color="tab:cyan", lw=1.3, label=labels.eta or names[0])
+    name = labels.eta or names[0]
+    ax.plot(result.t, result[names[0]], color="tab:cyan", lw=1.3, label=name)
     levels = result.loop.disturbance.thresholds()
-    for level in levels:
-        ax.axhline(level, color="0.4", lw=0.8, ls=":")
+    eta = result[names[0]]
     if levels and len(result.t):  # keep the thresholds in view: whether they are reached matters
-        values = [*levels, float(np.nanmin(result[names[0]])), float(np.nanmax(result[names[0]]))]
-        pad = 0.08 * (max(values) - min(values) or 1.0)
+        values = [*levels, float(np.nanmin(eta)), float(np.nanmax(eta))]
+        pad = 0.12 * (max(values) - min(values) or 1.0)
         ax.set_ylim(min(values) - pad, max(values) + pad)
+    for level in levels:  # each named on its line, where the curve leaves it room
+        ax.axhline(level, color="0.4", lw=0.8, ls=":", gid="threshold")
+        at, va = _free_spot(ax, result.t, eta, level)
+        ax.annotate(f"{name} = {level:g}", (at, level), xycoords=("axes fraction", "data"), ha="left" if at < 0.5 else "right",
+                    va=va, fontsize=8, color="0.3")
     ax.set_xlabel("time [s]")
-    ax.set_ylabel(labels.eta or names[0])
-    ax.text(0.01, 0.97, f"{result.switch_events} regime switches (dotted: thresholds)", transform=ax.transAxes,
+    ax.set_ylabel(name)
+    where = " (dotted: the thresholds)" if levels else ""  # only what is drawn
+    ax.text(0.01, 0.97, f"{result.switch_events} regime switches{where}", transform=ax.transAxes,
             va="top", fontsize=7, color="0.3")
     _note_short(ax, result)
     _mark_stop(ax, result)
+
+
+def _free_spot(ax, t: np.ndarray, v: np.ndarray, level: float) -> tuple[float, str]:
+    """Where a label on the line ``level`` crosses the curve ``v(t)`` least: at the start or the
+    end of the axis (a fraction of it), above or below the line (``va``)."""
+    lo, hi = ax.get_ylim()
+    h, span = 0.08 * (hi - lo), 0.2 * (t[-1] - t[0]) if len(t) >= 2 else 0.0
+    def crossed(x, va):
+        near = v[t >= t[-1] - span] if x > 0.5 else v[t <= t[0] + span]
+        band = (level, level + h) if va == "bottom" else (level - h, level)
+        return int(np.sum((near >= band[0]) & (near <= band[1])))
+    spots = [(0.995, "bottom"), (0.005, "bottom"), (0.995, "top"), (0.005, "top")]
+    return min(spots, key=lambda spot: crossed(*spot)) if len(t) else spots[0]
 
 
 def plot_phase(ax, result: Result, labels: Labels = Labels()) -> None:
