@@ -13,6 +13,7 @@ import pytest
 from matplotlib.figure import Figure
 
 import fuzzydob
+from fuzzydob.metrics import left_band_at, tracking_bound
 from fuzzydob.report import plotting
 
 
@@ -184,11 +185,11 @@ def test_the_regime_index_has_integer_ticks():
     assert ticks and all(float(t).is_integer() for t in ticks)
 
 
-# --- thresholds from an experiment file's guards ---------------------------------------------
+# --- thresholds from an experiment file's guards, times that do not depend on an axis --------
 
 
 def _file_loop(example: int, observer: str = "set-invariance"):
-    from fuzzydob.front.report import example_data
+    from fuzzydob.io.examples import example_data
     return fuzzydob.config.from_dict(example_data(example, observer))[0]
 
 
@@ -245,3 +246,52 @@ def test_a_panel_without_thresholds_does_not_speak_of_them(file_example2):
     ax = Figure().subplots()
     plotting.plot_integral_state(ax, dataclasses.replace(file_example2, loop=SimpleNamespace(disturbance=stub)))
     assert not any("threshold" in t.get_text() for t in ax.texts)
+
+
+def test_the_time_a_run_left_the_tracking_band_is_where_e1_stays_above_it():
+    full = fuzzydob.simulate(fuzzydob.paper_example(2, observer="none"), t_final=1.0)
+    t = full.t
+    def with_e1(e1):
+        data = full.data.copy()
+        data[:, full.names.index("e1")] = e1
+        data[:, full.names.index("y_d")] = 0.5  # the bound: 0.2 * 0.5 = 0.1
+        return dataclasses.replace(full, data=data)
+    assert left_band_at(with_e1(np.where(t < 0.4, 0.0, 0.2))) == pytest.approx(0.4)
+    assert left_band_at(with_e1(np.where((t > 0.2) & (t < 0.3), 0.0, 0.2))) == pytest.approx(0.3)
+    assert left_band_at(with_e1(np.full(len(t), 0.2))) == 0.0  # never inside
+    assert left_band_at(with_e1(np.where(t < 0.4, 0.0, np.nan))) == pytest.approx(0.4)  # NaN: outside
+    assert left_band_at(with_e1(np.where(t < 0.9, 0.2, 0.05))) is None  # ends inside
+    assert left_band_at(dataclasses.replace(full, t=t[:0], data=full.data[:0])) is None
+
+
+def test_the_figures_give_one_time_for_a_run_that_does_not_track_whatever_their_axes(example2_runs):
+    since = left_band_at(example2_runs["none"])
+    assert since is not None and 2.0 < since < 15.0
+    said = []
+    for fig in (plotting.figure_outputs(example2_runs, "t"), plotting.figure_fig4(example2_runs, "set-invariance", "t")):
+        entries = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
+        assert not any("leaves the plot" in e for e in entries)  # where a curve leaves an axis depends on the axis
+        said += [e for e in entries if f"from t = {since:.3g} s on" in e]
+    assert len(said) == 2 and all(e.startswith("no observer (does not track:") for e in said)
+    fig = plotting.figure_outputs(example2_runs, "t")
+    bound = tracking_bound(float(np.max(np.abs(example2_runs["none"]["y_d"]))))
+    assert [ln.get_ydata()[0] for ln in fig.axes[1].get_lines() if ln.get_gid() == "tracking-bound"] == [bound]
+
+
+def test_fig5s_3d_tick_labels_do_not_overlap(file_example2):
+    import itertools
+    import matplotlib
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    fig = plotting.figure_fig5(file_example2, "t")
+    with matplotlib.rc_context(plotting.STYLE):  # as plotting.save draws it: the ticks follow the font and dpi
+        fig.set_dpi(plotting.STYLE["savefig.dpi"])
+        canvas = FigureCanvasAgg(fig)
+        canvas.draw()
+        renderer = canvas.get_renderer()
+        ax = fig.axes[0]
+        for axis in (ax.xaxis, ax.yaxis, ax.zaxis):
+            boxes = {id(t): t.label1.get_window_extent(renderer) for t in axis.get_major_ticks()}
+            drawn = [boxes[id(t)] for t in axis._update_ticks() if t.label1.get_text()]  # the ticks a 3-D axis draws
+            assert len(drawn) >= 2, axis.axis_name
+            assert not any(a.overlaps(b) for a, b in itertools.combinations(drawn, 2)), axis.axis_name

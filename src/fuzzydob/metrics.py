@@ -23,11 +23,30 @@ def _trapz(y: np.ndarray, t: np.ndarray) -> float:
 TRACKING_FRACTION = 0.2
 
 
+def tracking_bound(peak_y_d: float) -> float:
+    """The largest ``|e1|`` over the final window that still tracks: :data:`TRACKING_FRACTION`
+    of the peak ``|y_d|`` (with a zero reference: of 1)."""
+    return TRACKING_FRACTION * (peak_y_d if peak_y_d > 0 else 1.0)
+
+
 def tracks(status_ok: bool, max_abs_e1_last: float, peak_y_d: float) -> bool:
     """The tracking verdict: completed, and ``max |e1|`` over the final window at most
-    :data:`TRACKING_FRACTION` of the peak ``|y_d|`` (with a zero reference: of 1)."""
-    scale = peak_y_d if peak_y_d > 0 else 1.0
-    return bool(status_ok and np.isfinite(max_abs_e1_last) and max_abs_e1_last <= TRACKING_FRACTION * scale)
+    :func:`tracking_bound`."""
+    return bool(status_ok and np.isfinite(max_abs_e1_last) and max_abs_e1_last <= tracking_bound(peak_y_d))
+
+
+def left_band_at(result: Result) -> float | None:
+    """The time from which ``|e1|`` stays above :func:`tracking_bound` (a non-finite ``e1``
+    counts as above) to the end of the record: where a run that does not track left the band for
+    good, whatever a figure's axes show.  ``None`` when the last recorded row is within the band
+    (or nothing was recorded)."""
+    t = result.t
+    if not len(t):
+        return None
+    inside = np.flatnonzero(np.abs(result["e1"]) <= tracking_bound(float(np.max(np.abs(result["y_d"])))))
+    if len(inside) and inside[-1] == len(t) - 1:
+        return None
+    return float(t[inside[-1] + 1]) if len(inside) else float(t[0])
 
 
 def metrics(result: Result, window: float = 10.0) -> dict[str, float | int | str]:

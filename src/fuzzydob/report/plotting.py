@@ -19,7 +19,7 @@ import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
-from ..metrics import TRACKING_FRACTION, metrics
+from ..metrics import TRACKING_FRACTION, left_band_at, metrics, tracking_bound
 from .labels import Labels
 
 if TYPE_CHECKING:
@@ -125,8 +125,9 @@ def plot_outputs(ax, results: dict[str, Result], labels: Labels = Labels(), head
     """Outputs ``y`` of several runs against the reference ``y_d`` (Figs. 2 and 4(a)).
 
     The axis is scaled to the reference (and ``headroom`` times its span more at the top, for
-    the legend); a run that leaves it says when in its legend entry, as does a run that
-    completed but does not track.
+    the legend).  A legend entry says when a run stopped; for a completed run that does not
+    track, from when its ``|e1|`` stays above the tracking bound (:func:`~fuzzydob.metrics.left_band_at`);
+    for a run that tracks but leaves the axis, its peak.  None of these depends on the axis.
     """
     ref = max(results.values(), key=lambda r: len(r.t))  # the longest run: a run may have stopped at t = 0
     yd = ref["y_d"]
@@ -136,13 +137,17 @@ def plot_outputs(ax, results: dict[str, Result], labels: Labels = Labels(), head
     lo, hi = min([lo, *starts]), max([hi, *starts])
     hi += headroom * (hi - lo)
     ax.plot(ref.t, yd, color="k", lw=2.2, alpha=0.35, label=f"reference {labels.reference}")
+    unit = f" {labels.units[0]}" if labels.units else ""
     for name, r in results.items():
-        notes = ["does not track"] if _fails_to_track(r) else []
-        if len(r.t) < 2 and not r.ok:
+        notes = []  # times and values of the run itself, never where it crosses these axes
+        if not r.ok:
             notes.append(f"stopped at t = {r.t_end:.3g} s")
-        outside = np.flatnonzero((r["y"] < lo) | (r["y"] > hi))
-        if len(outside):
-            notes.append(f"leaves the plot at t = {r.t[outside[0]]:.3g} s")
+        elif _fails_to_track(r):
+            since = left_band_at(r)
+            bound = tracking_bound(float(np.max(np.abs(r["y_d"]))))
+            notes.append("does not track" + ("" if since is None else f":\n$|e_1|$ > {bound:.2g}{unit} from t = {since:.3g} s on"))
+        elif len(r.t) and (np.min(r["y"]) < lo or np.max(r["y"]) > hi):
+            notes.append(f"peak $|y|$ = {np.max(np.abs(r['y'])):.3g}{unit}, clipped")
         label = _label(r, name) + (" (" + ";\n".join(notes) + ")" if notes else "")  # a note a line: narrow legends
         ax.plot(r.t, r["y"], label=label, **_style(r))
         _mark_stop(ax, r, verdict=False)  # the legend says which run does not track
@@ -282,9 +287,11 @@ def plot_error_phase_3d(ax, result: Result) -> None:
     """Phase portrait of ``e_1``, ``e_2`` and ``e_f`` (Fig. 5(a)); ``ax`` must be 3-D."""
     ax.plot(result["e1"], result["e2"], result["e_f"], color="tab:blue", lw=0.9)
     ax.scatter(result["e1"][:1], result["e2"][:1], result["e_f"][:1], color="tab:red", s=10)
-    ax.set_xlabel("$e_1$")
-    ax.set_ylabel("$e_2$")
-    ax.set_zlabel("$e_f$")
+    for axis, name in ((ax.xaxis, "$e_1$"), (ax.yaxis, "$e_2$"), (ax.zaxis, "$e_f$")):
+        axis.set_major_locator(MaxNLocator(4))  # a 3-D axis is short on screen: more ticks overlap
+        axis.set_tick_params(labelsize=8, pad=0)
+        axis.set_label_text(name)
+        axis.labelpad = 2
     _note_short(ax, result, time_axis=False)
 
 
@@ -303,7 +310,14 @@ def figure_outputs(results: dict[str, Result], title: str, labels: Labels = Labe
         axe.set_yscale("log")
         axe.set_xlabel("time [s]")
         axe.set_ylabel(r"$|e_1|$ (log)")
-        _note_short(axe, max(results.values(), key=lambda r: len(r.t)))
+        ref = max(results.values(), key=lambda r: len(r.t))
+        if len(ref.t):  # the band the verdict and the legend's "from t = ..." refer to
+            bound = tracking_bound(float(np.max(np.abs(ref["y_d"]))))
+            axe.axhline(bound, color="0.3", lw=0.8, ls=":", gid="tracking-bound")
+            unit = f" {labels.units[0]}" if labels.units else ""
+            axe.annotate(f"tracking bound {bound:.2g}{unit} ({TRACKING_FRACTION:.0%} of the peak |{labels.reference}|)",
+                         (0.995, bound), xycoords=("axes fraction", "data"), ha="right", va="bottom", fontsize=8, color="0.3")
+        _note_short(axe, ref)
         fig.suptitle(title)
     return fig
 
