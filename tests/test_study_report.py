@@ -107,7 +107,7 @@ def test_two_axes_give_log_colour_heatmaps_one_panel_per_observer_failed_cells_h
         assert _count_marks(ax) == (failed & (df["observer"] == obs)).sum()
         assert ax.get_images()[0].get_array().shape == (3, 3)
     assert type(panels[0].get_images()[0].norm).__name__ == "LogNorm"
-    assert panels[0].get_xlabel() == "controller.c1" and panels[0].get_ylabel() == "initial.x0[0]"
+    assert panels[0].get_xlabel() == "controller.c1" and panels[0].get_ylabel() == "initial $x_{1}$ (initial.x0[0])"
 
 
 def test_a_random_design_shows_the_spread_and_the_distributions_per_observer(drawn):
@@ -257,6 +257,30 @@ def test_many_combinations_are_grouped_by_the_observer_and_said_so():
     assert [g["color"] for g in grouped] == ["tab:blue", "tab:orange", "tab:green", "tab:red"]  # the observers' colours
 
 
+@pytest.mark.parametrize("base, key, label", [
+    ("example-2", "initial.x0[0]", r"initial pitch $\theta$ [rad] (initial.x0[0])"),
+    ("example-2", "initial.x0[1]", "initial pitch rate $q$ [rad/s] (initial.x0[1])"),
+    ("example-2", "measurement.noise_std[1]", "sensor noise std on pitch rate $q$ [rad/s] (measurement.noise_std[1])"),
+    ("example-2", "disturbance.initial[0]", r"initial $\mu(\theta)$ (disturbance.initial[0])"),
+    ("example-1", "initial.x0[2]", "initial $x_{3}$ (initial.x0[2])"),  # Example 1 names no units
+    ("example-1", "simulation.dt", "simulation.dt [s]"),
+    ("example-1", "measurement.sample_time", "measurement.sample_time [s]"),
+    ("example-1", "controller.c1", "controller.c1"),  # docs/outputs.md gives no unit: the key as it is
+    ("example-1", "measurement.noise_std", "measurement.noise_std"),  # one value for states of several units
+])
+def test_known_keys_are_labelled_with_their_name_and_unit(base, key, label):
+    st = _study_of({"base": base, "vary": [{"key": "controller.c1", "values": [1.0, 2.0]}]})
+    assert report.key_label(key, report.base_labels(st)) == label
+
+
+def test_the_axes_of_a_study_figure_name_known_keys_with_their_units():
+    st = _study_of(SHAPES["three-axes"][0])  # Example 2: x1 is the pitch, in rad
+    figs = _figures(st, _synthetic(st))
+    bottom = [ax for ax in figs["metrics_vs_initial-x0-0"].axes if ax.get_xlabel()]
+    assert [ax.get_xlabel() for ax in bottom] == [r"initial pitch $\theta$ [rad] (initial.x0[0])"]
+    assert [ax.get_xlabel() for ax in figs["metrics_vs_controller-c1"].axes if ax.get_xlabel()] == ["controller.c1"]
+
+
 def test_text_from_the_study_is_escaped(tmp_path):
     st = _study_of({**BASE, "vary": [{"key": "basis.rules", "values": ["<b>bold</b>", "a & b"]}]})
     df = _synthetic(st)
@@ -343,3 +367,28 @@ def test_in_chromium_the_page_draws(grid, browser, tmp_path):
     _chromium(browser, f"--screenshot={shot}", "--window-size=1280,2400", (out / "index.html").as_uri(),
               profile=tmp_path / "profile")
     assert shot.exists() and shot.stat().st_size > 50_000  # the heatmaps drew, not a blank page
+
+
+#: Records on the <body> how far each scroll box's content overflows it (px; <= 0: it fits).
+_MEASURE = """<script>
+window.addEventListener("load", function () {
+  var boxes = document.querySelectorAll("div.wide"), wide = [];
+  for (var i = 0; i < boxes.length; i++) { wide.push(boxes[i].scrollWidth - boxes[i].clientWidth); }
+  document.body.setAttribute("data-overflow", wide.join(","));
+});
+</script>"""
+
+
+def test_in_chromium_the_failures_and_their_messages_fit_the_page_without_scrolling(line, browser, tmp_path):
+    _, df, out = line
+    assert _some_fail(df).any() and df.loc[df["status"] != "ok", "message"].str.len().min() > 80  # long messages
+    copy = tmp_path / "copy"
+    shutil.copytree(out, copy)
+    page = (copy / "index.html").read_text()
+    (copy / "index.html").write_text(page.replace("</body>", _MEASURE + "</body>"))
+    dom = _chromium(browser, "--window-size=900,2000", "--virtual-time-budget=5000", "--dump-dom",
+                    (copy / "index.html").as_uri(), profile=tmp_path / "profile").stdout
+    refs = _Refs()
+    refs.feed(dom)
+    overflow = [int(v) for v in refs.body["data-overflow"].split(",")]
+    assert len(overflow) == 2 and overflow[0] <= 0, overflow  # the failures' table: wrapped, no scroll box

@@ -168,3 +168,29 @@ def test_a_bad_tuning_file_exits_2_with_one_line_and_writes_nothing(change, mess
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("fuzzydob: error: ") and message in err[0], err
     assert not out.exists()
+
+
+def test_the_evaluations_figure_keeps_its_legend_off_the_data_and_its_text_at_8_pt_or_more():
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.text import Text
+
+    from fuzzydob.tuning import report, spec
+
+    t = spec.from_dict(_tuning(budget=32, popsize=4, set={"simulation.t_final": 3.0},
+                               gain=[{"key": "controller.c1", "range": [1.0, 24.0], "scale": "log"},
+                                     {"key": "initial.x0[0]", "range": [0.1, 0.9]}],
+                               vary=[{"key": "reference.parameters.A", "values": [0.5, 1.0]}]))
+    res = tune(t, workers=2, **QUIET)
+    fig = report.figure_evaluations(t, res)
+    canvas = FigureCanvasAgg(fig)
+    canvas.draw()
+    renderer = canvas.get_renderer()
+    texts = [a for a in fig.findobj(Text) if a.get_visible() and a.get_text().strip()]
+    assert texts and min(a.get_fontsize() for a in texts) >= 8, sorted({(a.get_fontsize(), a.get_text()) for a in texts})[:3]
+    panels = [ax for ax in fig.axes if ax.collections]
+    assert len(panels) == 2 and len(fig.legends) == 1 and not any(ax.get_legend() for ax in panels)
+    legend = fig.legends[0].get_window_extent(renderer)
+    assert not any(legend.overlaps(ax.get_window_extent(renderer)) for ax in panels)  # below them, off every point
+    entries = [e.get_text() for e in fig.legends[0].get_texts()]
+    assert entries[:2] == ["reference.parameters.A = 0.5", "reference.parameters.A = 1.0"] and "tuned" in entries
+    assert panels[1].get_xlabel() == r"initial pitch $\theta$ [rad] (initial.x0[0])"  # Example 2's state, with its unit

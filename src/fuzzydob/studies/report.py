@@ -47,6 +47,7 @@ from matplotlib.patches import Patch, Rectangle
 from matplotlib.ticker import FuncFormatter
 
 from ..report import labels, plotting
+from ..report.labels import Labels
 from ..report.plotting import OBSERVER_STYLE, STYLE
 
 #: The metrics drawn against the axes (``switch_events`` only when some run switched).
@@ -170,6 +171,34 @@ def _units(study) -> dict[str, str]:
     return dict(labels.UNITS)
 
 
+def base_labels(study) -> Labels:
+    """The names and units of the base's states: a paper example's, else none."""
+    m = re.fullmatch(r"example-(\d+)", study.base)
+    return labels.LABELS.get(int(m.group(1)), Labels()) if m else Labels()
+
+
+#: Keys that are times (docs/outputs.md: time is in seconds).
+TIME_KEYS = ("simulation.t_final", "simulation.dt", "simulation.record_dt", "simulation.max_step", "measurement.sample_time")
+
+
+def key_label(key: str, names: Labels = Labels()) -> str:
+    """An axis label for a varied key: what it is and its unit where ``docs/outputs.md`` gives
+    them, then the key itself (``initial pitch $\\theta$ [rad] (initial.x0[0])``).  Known are an
+    initial state ``initial.x0[i]``, the noise on one state ``measurement.noise_std[i]`` (both
+    named and with units as ``names`` gives them), the first disturbance state
+    ``disturbance.initial[0]`` and the times of :data:`TIME_KEYS` (s); any other key is shown as
+    it is."""
+    m = re.fullmatch(r"(initial\.x0|measurement\.noise_std)\[(\d+)\]", key)
+    if m:
+        what = "initial" if m.group(1) == "initial.x0" else "sensor noise std on"
+        return f"{what} {names.state(int(m.group(2)))} ({key})"
+    if key == "disturbance.initial[0]" and names.eta:
+        return f"initial {names.eta} ({key})"
+    if key in TIME_KEYS:
+        return f"{key} [s]"
+    return key
+
+
 def _metric_label(metric: str, table: pd.DataFrame, units: dict[str, str]) -> str:
     """An axis label for ``metric``: what it measures over which window, and its unit."""
     window = _numbers(table, "window")
@@ -272,7 +301,7 @@ def context(study, table: pd.DataFrame) -> dict:
     grouped, heading, note = groups(study, table, categorical)
     return {"table": table, "failed": _failed(table), "numeric": numeric, "categorical": categorical,
             "groups": grouped, "heading": heading, "note": note, "title": _title(study), "units": _units(study),
-            "drawn": study.design != "grid"}
+            "labels": base_labels(study), "drawn": study.design != "grid"}
 
 
 def _legend(fig, ax, handles: list, heading: str, below: bool = False) -> None:
@@ -352,7 +381,7 @@ def figure_against(ctx: dict, key: str, scale: str, spread: bool = False) -> Fig
             ax.set_ylabel(_metric_label(m, table, ctx["units"]))
         if scale == "log":
             _log(axes[0], "x")
-        axes[-1].set_xlabel(key)
+        axes[-1].set_xlabel(key_label(key, ctx["labels"]))
         handles, _ = axes[0].get_legend_handles_labels()
         if band:
             handles.append(Patch(color="0.6", alpha=0.4, label="25-75 % of the runs (line: median)"))
@@ -444,7 +473,7 @@ def figure_heatmap(ctx: dict, keys: tuple[str, str], metric: str) -> Figure:
             _ticks(ax, "x", xs)
             _ticks(ax, "y", ys)
             ax.set_title(_panel_title(ctx, g), fontsize=9)
-        _label_panels(axes, xk, yk)
+        _label_panels(axes, key_label(xk, ctx["labels"]), key_label(yk, ctx["labels"]))
         _colorbar(fig, image, axes, norm, label)
         note = "; hatched: did not complete" if failed.any() else ""
         fig.suptitle(f"{ctx['title']}: {label} over {xk} and {yk}\n"
@@ -475,7 +504,7 @@ def figure_scatter(ctx: dict, keys: list[tuple[str, str]], metric: str) -> Figur
                 _log(ax, "y")
             ax.grid(True)
             ax.set_title(_panel_title(ctx, g), fontsize=9)
-        _label_panels(axes, xk, yk)
+        _label_panels(axes, key_label(xk, ctx["labels"]), key_label(yk, ctx["labels"]))
         _colorbar(fig, points, axes, norm, label)
         fig.suptitle(f"{ctx['title']}: the draws of {xk} and {yk}, coloured by {label}\n"
                      f"({_count_note(failed)}; grey: no value)")
@@ -701,6 +730,7 @@ _STYLE = """body { font-family: system-ui, sans-serif; max-width: 1200px; margin
 table { border-collapse: collapse; font-size: 0.85em; margin: 1em 0; }
 th, td { border: 1px solid #ccc; padding: 0.3em 0.6em; text-align: right; white-space: nowrap; }
 th { background: #f3f3f3; } td.left, th.left { text-align: left; } tr.failed { background: #fdecec; }
+td.left { white-space: normal; min-width: 18em; max-width: 40em; overflow-wrap: anywhere; }
 .bad { color: #b00; font-weight: bold; } .wide { overflow-x: auto; }
 img { max-width: 100%; border: 1px solid #ddd; } figure { margin: 2em 0; } figcaption { color: #555; }"""
 

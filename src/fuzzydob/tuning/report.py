@@ -10,8 +10,10 @@ from pathlib import Path
 import matplotlib
 import numpy as np
 from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
 
 from ..report import plotting
+from ..studies import report as study_report
 
 
 def _fmt(v) -> str:
@@ -40,38 +42,47 @@ def _convergence(t, res, out: Path) -> str:
     return "convergence"
 
 
-def _evaluations(t, res, out: Path) -> str:
+def figure_evaluations(t, res) -> Figure:
     """Every run's objective against each gain: a colour per scenario, hollow where the run misses
-    a constraint, a cross where it did not complete."""
+    a constraint, a cross where it did not complete; the legend below the panels, off the data."""
     df = res.history[res.history["generation"] >= 0]
+    names = study_report.base_labels(t.base)
     with matplotlib.rc_context(plotting.STYLE):
-        fig = Figure(figsize=(5.5 * len(t.keys), 4.0), layout="constrained")
+        fig = Figure(figsize=(5.5 * len(t.keys), 4.6), layout="constrained")
         axes = np.atleast_1d(fig.subplots(1, len(t.keys)))
         ok = df["status"] == "ok"
         top = np.nanmax(df.loc[ok, t.objective]) if ok.any() else 1.0
+        bad = ~ok
         for ax, key, g in zip(axes, t.keys, t.gains):
-            for k, scen in enumerate(t.scenarios):
-                color = f"C{k % 10}"
-                label = ", ".join(f"{a} = {b}" for a, b in scen) or "base"
+            for k in range(len(t.scenarios)):
                 sel = (df["scenario"] == k) & ok
                 meets = sel & df["meets_constraints"]
-                ax.scatter(df.loc[meets, key], df.loc[meets, t.objective], s=14, color=color, label=label)
-                ax.scatter(df.loc[sel & ~meets, key], df.loc[sel & ~meets, t.objective], s=14, facecolors="none",
-                           edgecolors=color, label=f"{label}: misses a constraint" if (sel & ~meets).any() else None)
-            bad = ~ok
+                ax.scatter(df.loc[meets, key], df.loc[meets, t.objective], s=16, color=f"C{k % 10}")
+                ax.scatter(df.loc[sel & ~meets, key], df.loc[sel & ~meets, t.objective], s=16, facecolors="none",
+                           edgecolors=f"C{k % 10}")
             if bad.any():
-                ax.scatter(df.loc[bad, key], np.full(bad.sum(), top), marker="x", color="tab:red", s=20,
-                           label="did not complete (drawn at the top)")
-            ax.axvline(res.gains[key], color="k", lw=1, ls="--", label="tuned")
-            ax.set(xlabel=key, ylabel=t.objective, title=f"every run against {key}")
+                ax.scatter(df.loc[bad, key], np.full(bad.sum(), top), marker="x", color="tab:red", s=20)
+            ax.axvline(res.gains[key], color="k", lw=1, ls="--")
+            label = study_report.key_label(key, names)
+            ax.set(xlabel=label, ylabel=t.objective, title=f"every run against {label}")
             if g.scale == "log":
                 ax.set_xscale("log")
             if ok.any() and (df.loc[ok, t.objective] > 0).all():
                 ax.set_yscale("log")
             ax.grid(alpha=0.3)
-            if ax is axes[0]:
-                ax.legend(fontsize=7)
-        plotting.save(fig, out / "evaluations")
+        handles = [Line2D([], [], ls="none", marker="o", color=f"C{k % 10}",
+                          label=", ".join(f"{a} = {b}" for a, b in scen) or "base") for k, scen in enumerate(t.scenarios)]
+        handles += [Line2D([], [], ls="none", marker="o", color="0.45", label="meets every constraint"),
+                    Line2D([], [], ls="none", marker="o", markerfacecolor="none", markeredgecolor="0.45", label="misses a constraint")]
+        if bad.any():
+            handles.append(Line2D([], [], ls="none", marker="x", color="tab:red", label="did not complete (drawn at the top)"))
+        handles.append(Line2D([], [], color="k", lw=1, ls="--", label="tuned"))
+        fig.legend(handles=handles, loc="outside lower center", ncol=min(len(handles), 3 if len(t.keys) == 1 else 4))
+    return fig
+
+
+def _evaluations(t, res, out: Path) -> str:
+    plotting.save(figure_evaluations(t, res), out / "evaluations")
     return "evaluations"
 
 
