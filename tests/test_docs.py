@@ -16,3 +16,22 @@ def test_python_blocks_run(doc, capsys):
     for code in blocks:
         exec(compile(code, str(path), "exec"), {})
     assert "Status." in capsys.readouterr().out
+
+
+def test_the_readme_lists_every_observer():
+    from fuzzydob.system.dob import ALL_OBSERVERS
+
+    line = re.search(r"^Observers: (.*?)\. Rule bases", (ROOT / "README.md").read_text(), flags=re.S | re.M)
+    assert line is not None
+    assert set(re.findall(r"`([a-z-]+)`", line.group(1))) >= set(ALL_OBSERVERS)
+
+
+@pytest.mark.parametrize("example", [1, 2])
+def test_an_example_files_method_comment_names_every_method(example):
+    import fuzzydob
+    from fuzzydob.simulate import METHODS
+
+    text = fuzzydob.paper.experiment_file(example).read_text()
+    line = next(ln for ln in text.splitlines() if ln.startswith("method = "))
+    if "#" in line:  # a comment that lists alternatives lists them all
+        assert set(re.findall(r'"(\w+)"', line)) == set(METHODS), line

@@ -295,6 +295,24 @@ def test_the_eso_turns_the_fuzzy_system_off_and_the_controller_sees_its_estimate
     assert x[0] != z[0]
 
 
+@pytest.mark.parametrize("example, below, tracks", [(1, 7.0, 10.5), (2, 15.0, 20.0)])
+def test_the_eso_from_y_alone_tracks_from_the_bandwidth_docs_output_feedback_gives(example, below, tracks):
+    """docs/output-feedback.md (studies/eso_bandwidth_example*.toml): at the default omega_o = 4 c1
+    Example 2 does not track (max |e1| 0.354 over the last 10 s against the bound 0.176); the
+    ESO from y alone tracks from 3 c1 in Example 1 and from 8 c1 in Example 2."""
+    loop = fuzzydob.paper_example(example, "eso")
+    verdict = {}
+    for w in (below, tracks, loop.observer.omega_o):
+        m = fuzzydob.metrics(simulate(dataclasses.replace(loop, observer=dataclasses.replace(loop.observer, omega_o=w)),
+                                      t_final=30.0))
+        verdict[w] = m["tracking"], m["max_abs_e1_last10s"]
+    assert not verdict[below][0] and verdict[tracks][0]
+    default = verdict[loop.observer.omega_o]
+    assert default[0] == (example == 1)
+    if example == 2:
+        assert default[1] == pytest.approx(0.354, abs=5e-4)
+
+
 def test_the_eso_in_files_and_on_the_command_line(tmp_path):
     out = tmp_path / "eso"
     assert main(["run", "--example", "1", "--observer", "eso", "--t-final", "3", "--out", str(out)]) == 0
