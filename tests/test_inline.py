@@ -7,7 +7,6 @@ import re
 import sys
 
 import numpy as np
-import pytest
 from numba import njit
 
 from fuzzydob.engine import inline

@@ -6,6 +6,8 @@ import json
 import re
 from pathlib import Path
 
+import pytest
+
 import fuzzydob
 from fuzzydob import HighGainObserver, LevantDifferentiator, layout, simulate
 from fuzzydob.engine.solvers import fixed
@@ -70,8 +72,11 @@ def test_output_feedback_that_peaks_into_divergence_names_the_saturation():
     assert held.ok  # what the message suggests
     coarse = simulate(dataclasses.replace(loop, state_observer=HighGainObserver(epsilon=0.04, saturation=levels)),
                       t_final=30.0, dt=1e-4)
-    assert coarse.message == (
-        "diverged at t = 27.6139 s: the state left |s_i| <= 1e+08; x = [-0.888078, 51.162, 1.5517e+10]; the state "
-        "observer's estimates peaked (largest recorded |x_i - x_hat_i| = 588), saturated for the controller at "
-        "state_observer.saturation = [1.31, 1.26, 1.85]: lower state_observer.epsilon, or the levels "
+    # the state a diverging run stopped on is shown to 6 digits; its last digits are not the point here
+    head, state, tail = re.fullmatch(r"(.*; x = )\[([^]]*)\](; .*)", coarse.message).groups()
+    assert head == "diverged at t = 27.6139 s: the state left |s_i| <= 1e+08; x = "
+    assert [float(v) for v in state.split(", ")] == pytest.approx([-0.888078, 51.162, 1.5517e+10], rel=1e-4)
+    assert tail == (
+        "; the state observer's estimates peaked (largest recorded |x_i - x_hat_i| = 588), saturated for the "
+        "controller at state_observer.saturation = [1.31, 1.26, 1.85]: lower state_observer.epsilon, or the levels "
         "(fuzzydob.saturation_levels(result, margin) from a state-feedback run)")

@@ -18,7 +18,6 @@ import platform
 import threading
 import uuid
 from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
-from pathlib import Path
 from typing import Iterable, Iterator
 
 from .._version import __version__
