@@ -191,3 +191,15 @@ def test_compile_lock_excludes_other_processes(tmp_path, cache_env):
     (s0, e0), (s1, e1) = (map(float, (d / "held").read_text().split()) for d in (a, b))
     assert e0 <= s1 or e1 <= s0, f"both held the lock: {s0:.3f}-{e0:.3f} and {s1:.3f}-{e1:.3f}"
     assert (cache_env / "structure.lock").exists()
+
+
+def test_a_function_whose_file_is_not_python_at_its_lines_still_gets_a_fingerprint(tmp_path):
+    # code compiled from a Markdown block keeps the block's line numbers: inspect.getsource then
+    # reads other lines of the .md file, which need not even tokenize
+    from fuzzydob.engine.cache import function_fingerprint
+
+    doc = tmp_path / "page.md"
+    doc.write_text("def f(x): (\n")
+    ns = {}
+    exec(compile("def f(x):\n    return x\n", str(doc), "exec"), ns)
+    assert len(function_fingerprint(ns["f"])) == 16

@@ -11,9 +11,12 @@ ROOT = Path(__file__).resolve().parents[1]
 @pytest.mark.parametrize("doc", ["README.md", "docs/experiments.md"])
 def test_python_blocks_run(doc, capsys):
     path = ROOT / doc
-    blocks = re.findall(r"```python\n(.*?)```", path.read_text(), flags=re.S)
+    text = path.read_text()
+    blocks = list(re.finditer(r"```python\n(.*?)```", text, flags=re.S))
     assert blocks
-    for code in blocks:
+    for block in blocks:
+        # at the block's own lines of the file, so inspect.getsource finds a function it defines
+        code = "\n" * text.count("\n", 0, block.start(1)) + block.group(1)
         exec(compile(code, str(path), "exec"), {})
     assert "Status." in capsys.readouterr().out
 

@@ -18,7 +18,9 @@ import linecache
 import os
 import stat
 import sys
+
 import tempfile
+import tokenize
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from types import ModuleType
@@ -132,7 +134,9 @@ def function_fingerprint(fn) -> str:
     they come from ``repr(fn)``, which holds an address: each process then compiles anew."""
     try:
         own = inspect.getsource(fn)
-    except (OSError, TypeError):
+    except (OSError, TypeError, SyntaxError, tokenize.TokenError):
+        # no source, or a file that is not Python at the lines the code claims (code compiled from
+        # a block of a Markdown file, with the block's own line numbers)
         return _digest(repr(fn).encode())
     file = inspect.getsourcefile(inspect.unwrap(fn))
     # linecache, just refreshed by getsource, also holds files that are not on disk (notebooks)
