@@ -18,7 +18,6 @@ import linecache
 import os
 import stat
 import sys
-
 import tempfile
 import tokenize
 from collections.abc import Callable, Iterator
@@ -27,7 +26,6 @@ from types import ModuleType
 
 import numba
 import numpy as np
-
 
 from .._version import __version__
 
