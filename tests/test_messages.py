@@ -80,3 +80,72 @@ def test_output_feedback_that_peaks_into_divergence_names_the_saturation():
         "; the state observer's estimates peaked (largest recorded |x_i - x_hat_i| = 588), saturated for the "
         "controller at state_observer.saturation = [1.31, 1.26, 1.85]: lower state_observer.epsilon, or the levels "
         "(fuzzydob.saturation_levels(result, margin) from a state-feedback run)")
+
+
+def test_theory_groups_each_condition_under_its_theorem_and_says_what_they_mean(tmp_path, capsys):
+    out = tmp_path / "th"
+    assert main(["theory", "--example", "1", "--out", str(out)]) == 0
+    said = capsys.readouterr()
+    # the paper's gains: Theorem 2's c3 fails (2.625 - 2.667), which says nothing against a state-gain run
+    assert said.out.splitlines() == [
+        "Theorem 1 (this run's, the state-gain observer): rho = 0.6667, kappa/rho = 1253, p = 1254; every condition holds",
+        "Theorem 2 (the set-invariance observer's, not this run's): c3_positive (-0.04167) fails",
+        "Theorem 2's conditions are sufficient, not necessary, and stated for another observer: c3_positive fails, "
+        "and this run tracks (rms e1 over the last 10 s = 0.01831).",
+        f"files in {out}: theory.json, index.html",
+    ]
+    # it said what it was doing while it worked
+    assert said.err.splitlines() == [
+        "fuzzydob: theory: running the design (30 s, rk4) ...",
+        "fuzzydob: theory: estimating W*, eps* and Delta over the run's region, and the theorems' constants ...",
+        f"fuzzydob: theory: writing theory.json, the figures and index.html into {out} ...",
+    ]
+    doc = json.loads((out / "theory.json").read_text())
+    assert {k: c["theorem"] for k, c in doc["conditions"].items()} == {
+        "c0_positive": "theorem1", "c3_positive": "theorem2", "rho_positive": "theorem1",
+        "kappa_over_rho_le_p": "theorem1", "V1_stays_below_p": "theorem1"}
+    page = (out / "index.html").read_text()
+    # the failing c3 sits under Theorem 2's heading, after every row of Theorem 1
+    assert page.index("Theorem 1 (this run") < page.index("V1_stays_below_p") < page.index(
+        "Theorem 2 (the set-invariance") < page.index("<td>c3_positive")
+    assert "sufficient, not necessary" in page
+
+
+def test_where_the_runs_own_theorem_fails_the_run_still_tracks_and_it_says_so(tmp_path, capsys):
+    assert main(["theory", "--example", "1", "--observer", "set-invariance", "--out", str(tmp_path / "th")]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0].startswith("Theorem 2 (this run's, the set-invariance observer): rho = -0.08333, kappa/rho = n/a")
+    assert lines[0].endswith("; V1_stays_below_p holds; c3_positive (-0.04167), rho_positive (-0.08333) fail")
+    assert lines[1] == "Theorem 1 (the state-gain observer's, not this run's): every condition holds"
+    assert lines[2] == ("The theorems' conditions are sufficient, not necessary: this run tracks (rms e1 over the last "
+                        "10 s = 0.02029) although c3_positive, rho_positive fail.")
+
+
+def test_a_run_on_a_terminal_says_what_it_does_and_is_silent_in_a_pipe(tmp_path):
+    import os
+    import pty
+    import subprocess
+    import sys
+
+    cmd = [sys.executable, "-m", "fuzzydob.front.cli", "run", "--example", "2", "--t-final", "0.5"]
+    subprocess.run([*cmd, "--out", str(tmp_path / "warm")], check=True, capture_output=True)  # compiled, if need be
+    piped = subprocess.run([*cmd, "--out", str(tmp_path / "pipe")], capture_output=True, text=True)
+    assert piped.returncode == 0 and piped.stderr == ""
+    leader, follower = pty.openpty()
+    with subprocess.Popen([*cmd, "--out", str(tmp_path / "tty")], stdout=subprocess.DEVNULL, stderr=follower) as proc:
+        os.close(follower)
+        err = b""
+        while True:
+            try:
+                chunk = os.read(leader, 4096)
+            except OSError:  # the terminal closed with the process
+                break
+            if not chunk:
+                break
+            err += chunk
+    os.close(leader)
+    assert proc.returncode == 0
+    assert err.decode().splitlines() == [
+        "fuzzydob: running Example 2, state-gain (0.5 s, rk4) ...",
+        f"fuzzydob: writing trajectory.csv, metrics.json and the figures into {tmp_path / 'tty'} ...",
+    ]

@@ -167,6 +167,9 @@ def test_a_complete_folder_rerun_runs_nothing_and_gives_the_same_table(tmp_path)
     b = study(table, tmp_path / "S", workers=2, quiet=True, progress=said.append)
     pd.testing.assert_frame_equal(a, b, check_exact=True)
     assert any("3 already done; 0 to run" in line for line in said)
+    # the tables and the report take seconds even with nothing run: it says so before
+    writing = f"study: writing runs.parquet, runs.csv and the report into {tmp_path / 'S'} ..."
+    assert said.count(writing) == 2 and said.index(writing) < [i for i, v in enumerate(said) if v.startswith("study: 3 runs in")][0]
 
 
 def _chunks(out: Path) -> int:

@@ -122,7 +122,13 @@ def test_a_tuning_killed_with_sigkill_resumes_to_the_uninterrupted_result(tmp_pa
 
 
 def test_best_toml_reruns_the_tuned_gains(tmp_path):
-    res = tune(_tuning(budget=32, popsize=4, set={"simulation.t_final": 5.0}), tmp_path / "T", workers=2, **QUIET)
+    said = []
+    res = tune(_tuning(budget=32, popsize=4, set={"simulation.t_final": 5.0}), tmp_path / "T", workers=2,
+               progress=said.append)
+    # what it does after the last generation, said before it does it
+    assert said[-3] == "tune: running the base's own gains for the comparison (1 scenario(s)) ..."
+    assert said[-2].startswith("tune: ") and " runs (" in said[-2]  # its summary
+    assert said[-1] == f"tune: writing best.toml, history.parquet and the report into {tmp_path / 'T'} ..."
     assert main(["run", "--config", str(tmp_path / "T" / "best.toml"), "--out", str(tmp_path / "R")]) == 0
     rerun = pd.read_json(tmp_path / "R" / "metrics.json", typ="series")
     tuned = res.comparison[res.comparison["gains"] == "tuned"].iloc[0]

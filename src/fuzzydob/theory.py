@@ -30,6 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .closed_loop import ClosedLoop
+from .metrics import metrics as run_metrics
 
 
 @dataclass(frozen=True)
@@ -40,6 +41,8 @@ class Condition:
     expression: str
     value: float
     holds: bool
+    #: ``"theorem1"`` or ``"theorem2"``: the theorem the condition belongs to (``None``: observed along the run)
+    theorem: str | None = None
 
     @property
     def margin(self) -> float:
@@ -47,7 +50,8 @@ class Condition:
         return self.value
 
     def to_dict(self) -> dict:
-        return {"expression": self.expression, "value": self.value, "holds": self.holds, "margin": self.margin}
+        return {"expression": self.expression, "value": self.value, "holds": self.holds, "margin": self.margin,
+                "theorem": self.theorem}
 
 
 def gamma_inverse_eigenvalues(loop: ClosedLoop) -> np.ndarray:
@@ -70,8 +74,8 @@ def design(loop: ClosedLoop) -> dict:
     rho = min(2 * c3, gamma / (4 * lam_max))
     rho_sharp = min(2 * c3, gamma / (2 * lam_max))
     conditions = {
-        "c0_positive": Condition("c0_positive", "c0 = c1 - 1/2 - 4/gamma > 0 (Theorem 1, (24))", c0, c0 > 0),
-        "c3_positive": Condition("c3_positive", "c3 = 3 c1/4 - 4/gamma > 0 (Theorem 2, (38))", c3, c3 > 0),
+        "c0_positive": Condition("c0_positive", "c0 = c1 - 1/2 - 4/gamma > 0 (Theorem 1, (24))", c0, c0 > 0, "theorem1"),
+        "c3_positive": Condition("c3_positive", "c3 = 3 c1/4 - 4/gamma > 0 (Theorem 2, (38))", c3, c3 > 0, "theorem2"),
     }
     return {
         "c1": c1, "gamma": gamma, "Gamma_inverse_eigenvalues": [float(v) for v in lam],
@@ -284,17 +288,82 @@ def check(loop: ClosedLoop, result, p: float | None = None, region=None, transie
                   "holds": bool(all(e <= b * (1 + 1e-9) for e, b in zip(e_max, lemma)))}
     conditions = dict(d["conditions"])
     if theorem is not None:
-        conditions["rho_positive"] = Condition("rho_positive", f"rho > 0 ({theorem})", rho, rho > 0).to_dict()
+        conditions["rho_positive"] = Condition("rho_positive", f"rho > 0 ({THEOREMS[theorem][0]})", rho, rho > 0, theorem).to_dict()
         if available:
             conditions["kappa_over_rho_le_p"] = Condition("kappa_over_rho_le_p", "kappa / rho <= p (Remark 7)", p - k_over_rho,
-                                                          k_over_rho <= p).to_dict()
+                                                          k_over_rho <= p, theorem).to_dict()
     conditions["V1_stays_below_p"] = Condition("V1_stays_below_p", "V1(t) <= p along the run (invariance of Omega_1)",
-                                               p - observed["V1_max"], observed["V1_max"] <= p).to_dict()
+                                               p - observed["V1_max"], observed["V1_max"] <= p, theorem).to_dict()
+    m = run_metrics(result)
+    out.update(run={"status": m["status"], "tracking": m["tracking"], "rms_e1_last10s": m["rms_e1_last10s"]})
     out.update(theorem=theorem, rho=rho, **names, kappa_over_rho=k_over_rho, p=p, bounds=bounds, observed=observed,
                conservatism={k: bounds[k] / observed[v] for k, v in (("e_f", "e_f_max"), ("W_tilde", "W_tilde_max"))
                              if available and observed[v] > 0},
                lemma2=lemma2, conditions=conditions)
     return _nan_to_none(out)
+
+
+# --- what it says -------------------------------------------------------------------------
+
+#: Each theorem and the observer it is stated for.
+THEOREMS = {"theorem1": ("Theorem 1", "state-gain"), "theorem2": ("Theorem 2", "set-invariance")}
+
+
+def grouped(doc: dict) -> list[tuple[str | None, str, dict]]:
+    """The conditions of :func:`check`'s ``doc`` under their theorems: ``(theorem, heading,
+    {name: condition})``, the run's own theorem first, then the other (whose conditions say nothing of
+    this run), then what was observed along a run that no theorem covers."""
+    own = doc["theorem"]
+    order = [own] if own else []
+    order += [k for k in THEOREMS if k != own]
+    groups = []
+    for key in order:
+        title, observer = THEOREMS[key]
+        heading = (f"{title} (this run's, the {observer} observer)" if key == own
+                   else f"{title} (the {observer} observer's, not this run's)")
+        conds = {k: c for k, c in doc["conditions"].items() if c.get("theorem") == key}
+        if conds:
+            groups.append((key, heading, conds))
+    rest = {k: c for k, c in doc["conditions"].items() if c.get("theorem") not in THEOREMS}
+    if rest:
+        groups.append((None, "observed along the run (no theorem covers this observer)", rest))
+    return groups
+
+
+def summary(doc: dict) -> list[str]:
+    """What ``fuzzydob theory`` prints: one line per theorem with its conditions that hold and
+    fail, then, where a condition fails while the run tracks, that the conditions are
+    sufficient, not necessary."""
+    def num(v):
+        return "n/a" if v is None else f"{v:.4g}"
+
+    def verb(names, one, many):
+        return f"{', '.join(names)} {one if len(names) == 1 else many}"
+
+    own = doc["theorem"]
+    lines = []
+    for key, heading, conds in grouped(doc):
+        held = [k for k, c in conds.items() if c["holds"]]
+        failed = [k for k, c in conds.items() if not c["holds"]]
+        parts = [f"rho = {num(doc['rho'])}, kappa/rho = {num(doc['kappa_over_rho'])}, p = {num(doc['p'])}"] if key is not None and key == own else []
+        if held:
+            parts.append("every condition holds" if not failed else verb(held, "holds", "hold"))
+        if failed:
+            parts.append(verb([f"{k} ({num(conds[k]['value'])})" for k in failed], "fails", "fail"))
+        lines.append(f"{heading}: {'; '.join(parts)}")
+    run = doc.get("run")
+    if run and run["tracking"]:
+        mine = [k for k, c in doc["conditions"].items() if not c["holds"] and c.get("theorem") == own]
+        other = [k for k, c in doc["conditions"].items() if not c["holds"] and c.get("theorem") not in (own, None)]
+        tracks = f"this run tracks (rms e1 over the last 10 s = {num(run['rms_e1_last10s'])})"
+        if mine:
+            lines.append(f"The theorems' conditions are sufficient, not necessary: {tracks} although "
+                         f"{verb(mine, 'fails', 'fail')}.")
+        elif other:
+            names = " and ".join(THEOREMS[k][0] for k in THEOREMS if any(doc["conditions"][c]["theorem"] == k for c in other))
+            lines.append(f"{names}'s conditions are sufficient, not necessary, and stated for another observer: "
+                         f"{verb(other, 'fails', 'fail')}, and {tracks}.")
+    return lines
 
 
 # --- the page -----------------------------------------------------------------------------
@@ -361,9 +430,14 @@ def write(out, loop: ClosedLoop, result, doc: dict) -> list[str]:
     def cell(v):
         return "n/a" if v is None else (f"{v:.4g}" if isinstance(v, float) else html.escape(str(v)))
 
-    rows = "".join(f"<tr><td>{html.escape(k)}</td><td>{html.escape(c['expression'])}</td><td>{cell(c['value'])}</td>"
-                   f"<td class='{'' if c['holds'] else 'bad'}'>{'yes' if c['holds'] else 'no'}</td></tr>"
-                   for k, c in doc["conditions"].items())
+    rows = "".join(
+        f"<tr><th colspan='4' class='group'>{html.escape(heading)}</th></tr>"
+        + "".join(f"<tr><td>{html.escape(k)}</td><td>{html.escape(c['expression'])}</td><td>{cell(c['value'])}</td>"
+                  f"<td class='{'' if c['holds'] else 'bad'}'>{'yes' if c['holds'] else 'no'}</td></tr>"
+                  for k, c in conds.items())
+        for _, heading, conds in grouped(doc))
+    said = summary(doc)
+    plainly = (f"<p class='note'>{html.escape(said[-1])}</p>" if said and "sufficient, not necessary" in said[-1] else "")
     est = doc["estimated"]
     consts = [("rho", doc["rho"]), ("kappa (Th. 2) / alpha (Th. 1)", doc.get("kappa", doc.get("alpha"))),
               ("kappa / rho", doc["kappa_over_rho"]), ("p", doc["p"]), ("||W*||", est["W_star_norm"]),
@@ -376,7 +450,7 @@ def write(out, loop: ClosedLoop, result, doc: dict) -> list[str]:
 <style>
 body {{ font-family: system-ui, sans-serif; max-width: 1100px; margin: 2em auto; padding: 0 1em; color: #222; }}
 table {{ border-collapse: collapse; font-size: 0.9em; margin: 1em 0; }} th, td {{ border: 1px solid #ccc; padding: 0.3em 0.6em; }}
-th {{ background: #f3f3f3; }} .bad {{ color: #b00; font-weight: bold; }} img {{ max-width: 100%; }}
+th {{ background: #f3f3f3; }} th.group {{ text-align: left; background: #e8eef6; }} .bad {{ color: #b00; font-weight: bold; }} img {{ max-width: 100%; }}
 </style></head><body>
 <h1>The theorems checked: {html.escape(loop.observer.kind)} observer</h1>
 <p>{html.escape({"theorem1": "Theorem 1 (Section III)", "theorem2": "Theorem 2 (Section IV)"}.get(doc["theorem"], "Neither theorem covers this observer"))};
@@ -384,6 +458,7 @@ the derivation and its departures from the print are in <code>docs/theory-checks
 estimated over the region {html.escape(str([[round(v, 3) for v in r] for r in est["region"]]))} ({est["n_points"]} points).</p>
 <h2>Conditions</h2>
 <table><thead><tr><th>name</th><th>condition</th><th>value (margin)</th><th>holds</th></tr></thead><tbody>{rows}</tbody></table>
+{plainly}
 <h2>Constants and bounds</h2>
 <table><tbody>{ctable}</tbody></table>
 <p>Everything, with the paper's names: <a href="theory.json">theory.json</a>; the run's experiment: <a href="config.toml">config.toml</a>.</p>

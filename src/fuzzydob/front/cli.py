@@ -156,10 +156,14 @@ def _cmd_run(args) -> int:
         raise UsageError(str(exc)) from None
     try:
         with staged(args.out) as folder:  # checked and made before the run; in place once complete
+            # on a terminal, what it is doing (a warm run is silent otherwise, in scripts and logs)
+            talk = _say if sys.stderr.isatty() else (lambda message: None)
+            talk(f"running {title} ({settings.t_final:g} s, {settings.method}) ...")
             try:
                 result = run(loop, settings)
             except ValueError as exc:  # refused before it started, e.g. a record too large
                 raise UsageError(str(exc)) from None
+            talk(f"writing trajectory.csv, metrics.json and the figures into {args.out} ...")
             meta = {"example": example} if example else None
             m = write_run(result, folder, title, LABELS.get(example, Labels()), meta)
     except OutputError as exc:
@@ -287,9 +291,12 @@ def _cmd_theory(args) -> int:
             raise UsageError(f"argument --region: {str(exc).removeprefix('region: ')} (give LO:HI for each of the {loop.n} states)") from None
     try:
         with staged(args.out) as folder:
+            _say(f"theory: running the design ({settings.t_final:g} s, {settings.method}) ...")
             result = run(loop, settings)
+            _say("theory: estimating W*, eps* and Delta over the run's region, and the theorems' constants ...")
             doc = theory.check(loop, result, p=args.p, region=region)
             if args.invariance:
+                _say(f"theory: {args.invariance} runs for the invariance of Omega_1 ...")
                 inv = theory.invariance(loop, settings, doc["estimated"]["W_star"], doc["p"], doc["estimated"]["region"],
                                         n_runs=args.invariance, workers=args.workers)
                 rows = inv.pop("rows")
@@ -303,19 +310,25 @@ def _cmd_theory(args) -> int:
                 table.to_csv(folder / "remark7.csv", index=False)
                 theory.figure_remark7(table, [v.partition("=")[0].strip() for v in args.vary], folder / "remark7")
             config.dump(folder / "config.toml", loop, settings)
+            _say(f"theory: writing theory.json, the figures and index.html into {args.out} ...")
             theory.write(folder, loop, result, doc)
     except OutputError as exc:
         raise UsageError(f"--out {exc}") from None
     except StudyError as exc:
         raise UsageError(str(exc)) from None
-    failed = [k for k, c in doc["conditions"].items() if not c["holds"]]
     if "invariance" in doc:
         inv = doc["invariance"]
         print(f"invariance of Omega_1: {inv['runs']} runs from V1(0) < p, fraction whose V1 stays <= p: "
               f"{inv['fraction_invariant']}, worst margin {inv['worst_margin']}")
-    print(f"{doc['theorem'] or 'no theorem for this observer'}: rho = {doc['rho']}, kappa/rho = {doc['kappa_over_rho']}, "
-          f"p = {doc['p']:.6g}; conditions that fail: {', '.join(failed) or 'none'}; files in {args.out}")
+    for line in theory.summary(doc):
+        print(line)
+    print(f"files in {args.out}: theory.json, index.html")
     return 0
+
+
+def _say(message: str) -> None:
+    """A note on what a long command is doing, as ``fuzzydob: ...`` on stderr."""
+    print(f"fuzzydob: {message}", file=sys.stderr, flush=True)
 
 
 class _Stderr(logging.Handler):

@@ -184,6 +184,7 @@ def study(source: str | Path | dict | Study, out: str | Path | None = None, *, w
         bar.close()
     df = table(rows)
     if folder is not None:
+        say(f"study: writing runs.parquet, runs.csv{' and the report' if report else ''} into {out} ...")
         folder.write_tables(df)
         if st.keep:
             path = folder.write_signals(st.keep, keep_dt, len(design))

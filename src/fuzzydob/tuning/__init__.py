@@ -239,6 +239,7 @@ def tune(source: str | Path | dict | Tuning, out: str | Path | None = None, *, w
     baseline = spec.base_gains(t)
     ev.generation = -1  # the base's gains, for the comparison
     if baseline is not None:
+        say(f"tune: running the base's own gains for the comparison ({len(t.scenarios)} scenario(s)) ...")
         ev.evaluate([baseline])
     history = _history(t, ev)
     comparison = _comparison(t, ev, gains, baseline)
@@ -248,6 +249,7 @@ def tune(source: str | Path | dict | Tuning, out: str | Path | None = None, *, w
     res = TuneResult(gains=dict(zip(t.keys, gains)), feasible=feasible, objective=objective, violation=violation,
                      generations=len(ev.convergence), history=history, comparison=comparison, convergence=ev.convergence)
     if folder is not None:
+        say(f"tune: writing best.toml, history.parquet{' and the report' if report else ''} into {out} ...")
         _write(folder, t, res)
         if report:
             from . import report as report_mod
