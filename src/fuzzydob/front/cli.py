@@ -300,7 +300,7 @@ def _cmd_theory(args) -> int:
                 inv = theory.invariance(loop, settings, doc["estimated"]["W_star"], doc["p"], doc["estimated"]["region"],
                                         n_runs=args.invariance, workers=args.workers)
                 rows = inv.pop("rows")
-                doc["invariance"] = theory._nan_to_none(inv)
+                doc["invariance"] = theory.constants._nan_to_none(inv)
                 if rows:
                     import pandas as pd
 
