@@ -52,6 +52,57 @@ class Sized:
         return self.kernel(*args, self.shape)
 
 
+@dataclass(frozen=True)
+class Layout:
+    """Where a component's numbers sit in the flat array its kernels read (``cp``, ``dp``, ...),
+    by name: each field at a fixed offset with its length, a field of variable length last.
+
+    The order is written once, here: ``params()`` writes the numbers through :meth:`pack`, and
+    the kernels read them through offsets taken by name (``_C1 = LAYOUT["c1"]``, then
+    ``cp[_C1]``), module constants that numba compiles in as literals, so the machine code is
+    that of ``cp[0]``.  ``Layout("c1", "gamma", ("W", 3), ("P", None))``: one number each for
+    ``c1`` and ``gamma``, three for ``W``, the rest ``P``.
+    """
+
+    fields: tuple[tuple[str, int | None], ...]
+
+    def __init__(self, *fields):
+        pairs = tuple((f, 1) if isinstance(f, str) else (str(f[0]), None if f[1] is None else int(f[1])) for f in fields)
+        names = [name for name, _ in pairs]
+        if len(set(names)) != len(names):
+            raise ValueError(f"Layout: a name appears twice in {names}")
+        if any(length is None for _, length in pairs[:-1]):
+            raise ValueError("Layout: only the last field may have a variable length")
+        object.__setattr__(self, "fields", pairs)
+
+    def __getitem__(self, name: str) -> int:
+        """The offset of field ``name``."""
+        offset = 0
+        for field, length in self.fields:
+            if field == name:
+                return offset
+            offset += length or 0
+        raise KeyError(f"{name!r} is not a field of {[f for f, _ in self.fields]}")
+
+    @property
+    def size(self) -> int | None:
+        """The number of numbers, ``None`` when the last field has a variable length."""
+        return None if self.fields and self.fields[-1][1] is None else sum(length for _, length in self.fields)
+
+    def pack(self, **values) -> np.ndarray:
+        """The numbers of every field, in order: a number for a field of length 1, else a sequence
+        of its length (any length for a variable last field)."""
+        if set(values) != {name for name, _ in self.fields}:
+            raise ValueError(f"Layout.pack: needs {[f for f, _ in self.fields]}, got {sorted(values)}")
+        out = []
+        for name, length in self.fields:
+            v = np.atleast_1d(np.asarray(values[name], dtype=float)).ravel()
+            if length is not None and v.size != length:
+                raise ValueError(f"Layout.pack: {name} has {v.size} numbers, its field {length}")
+            out.extend(v.tolist())
+        return np.array(out, dtype=float)
+
+
 class AbstractComponent(abc.ABC):
     """What every component of a loop has: a ``kind`` (its ``type`` in files), kernels, numbers."""
 

@@ -9,7 +9,12 @@ from typing import ClassVar
 import numpy as np
 from numba import njit
 
-from .base import AbstractController
+from .base import AbstractController, Layout
+
+#: ``cp``, the numbers of (8) and (9) as the kernels read them (``Gamma`` 0 when it is a matrix,
+#: which is passed apart, :meth:`AdaptiveFuzzyController.Gamma_param`)
+CP = Layout("c1", "gamma", "Gamma")
+_C1, _GAMMA, _GAMMA_I = CP["c1"], CP["gamma"], CP["Gamma"]
 
 
 def _as_gamma(value) -> float | tuple[tuple[float, ...], ...]:
@@ -78,8 +83,8 @@ class AdaptiveFuzzyController(AbstractController):
         return {"control": _control_u, "adaptation": _adaptation_scalar if self.Gamma_matrix is None else _adaptation_matrix}
 
     def params(self) -> np.ndarray:
-        """``cp = [c1, gamma, Gamma]`` (``Gamma`` 0 when it is a matrix, passed as :meth:`Gamma_param`)."""
-        return np.array([self.c1, self.gamma, 0.0 if self.Gamma_matrix is not None else self.Gamma])
+        """``cp``, laid out by :data:`CP`."""
+        return CP.pack(c1=self.c1, gamma=self.gamma, Gamma=0.0 if self.Gamma_matrix is not None else self.Gamma)
 
     def Gamma_param(self) -> np.ndarray:
         """The matrix ``Gamma`` as a C-contiguous array, or ``0 x 0`` when it is a scalar."""
@@ -90,14 +95,14 @@ class AdaptiveFuzzyController(AbstractController):
 @njit(cache=True, inline="always")
 def _control_u(e_f, W_phi, D_hat, Y_d, g, cp):
     """Control law (8) compiled: ``u = (-c1 e_f - W_hat^T varphi - D_hat - Y_d) / g``."""
-    return (-cp[0] * e_f - W_phi - D_hat - Y_d) / g
+    return (-cp[_C1] * e_f - W_phi - D_hat - Y_d) / g
 
 
 @njit(cache=True, inline="always")
 def _adaptation_scalar(e_f, ph, W, cp, Gm, out):
     """Adaptation law (9) compiled, ``Gamma = Gamma I``: ``W_hat' = Gamma (e_f varphi - gamma W_hat)``."""
     for j in range(out.size):
-        out[j] = cp[2] * (e_f * ph[j] - cp[1] * W[j])
+        out[j] = cp[_GAMMA_I] * (e_f * ph[j] - cp[_GAMMA] * W[j])
 
 
 @njit(cache=True, inline="always")
@@ -107,5 +112,5 @@ def _adaptation_matrix(e_f, ph, W, cp, Gm, out):
     for j in range(N):
         acc = 0.0
         for l in range(N):
-            acc += Gm[j * N + l] * (e_f * ph[l] - cp[1] * W[l])
+            acc += Gm[j * N + l] * (e_f * ph[l] - cp[_GAMMA] * W[l])
         out[j] = acc

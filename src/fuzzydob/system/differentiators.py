@@ -29,6 +29,13 @@ from typing import ClassVar
 import numpy as np
 from numba import njit
 
+from .base import Layout
+
+#: The differentiator's numbers as its kernel reads them, from an offset ``i`` of its host's array
+#: (``method``: the index of :data:`METHODS`)
+LP = Layout("L", "lambda_1", "lambda_0", "method")
+_L, _LAMBDA_1, _LAMBDA_0, _METHOD = LP["L"], LP["lambda_1"], LP["lambda_0"], LP["method"]
+
 METHODS = ("implicit", "explicit")
 
 
@@ -64,7 +71,9 @@ class LevantDifferentiator:
             raise ValueError(f"differentiator.method: must be one of {', '.join(METHODS)}, got {self.method!r}")
 
     def params(self) -> list[float]:
-        return [float(self.L), float(self.lambda_1), float(self.lambda_0), float(METHODS.index(self.method))]
+        """Laid out by :data:`LP`."""
+        return LP.pack(L=self.L, lambda_1=self.lambda_1, lambda_0=self.lambda_0,
+                       method=METHODS.index(self.method)).tolist()
 
     def step(self, z, f_k: float, f_next: float, h: float) -> np.ndarray:
         """One update ``z_k -> z_(k+1)``: the explicit form uses ``f_k``, the implicit ``f_(k+1)``."""
@@ -82,10 +91,10 @@ class LevantDifferentiator:
 
 @njit(cache=True, inline="always")
 def _levant_step(z, f_k, f_next, h, p, i):
-    """In place on ``z[0:2]`` with parameters ``p[i:i+4] = [L, lambda_1, lambda_0, method]``."""
-    L, l1, l0 = p[i], p[i + 1], p[i + 2]
+    """In place on ``z[0:2]`` with the parameters of :data:`LP` from ``p[i]`` on."""
+    L, l1, l0 = p[i + _L], p[i + _LAMBDA_1], p[i + _LAMBDA_0]
     sqL = math.sqrt(L)
-    if p[i + 3] == 0.0:  # implicit, from the new sample f_(k+1)
+    if p[i + _METHOD] == 0.0:  # implicit, from the new sample f_(k+1)
         f = f_next
         w = z[0] + h * z[1] - f
         a = h * h * l0 * L

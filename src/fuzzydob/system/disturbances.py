@@ -20,7 +20,22 @@ from typing import ClassVar
 import numpy as np
 from numba import njit
 
-from .base import AbstractDisturbance, Sized
+from .base import AbstractDisturbance, Layout, Sized
+
+#: A trigonometric term's numbers (:class:`TrigTerm`), from an offset ``i`` of its host's array
+TRIG = Layout("offset", "amplitude", "omega", "sin_power", "cos_power")
+_T_OFFSET, _T_AMPLITUDE, _T_OMEGA, _T_SIN, _T_COS = (TRIG[k] for k in ("offset", "amplitude", "omega", "sin_power", "cos_power"))
+#: ``dp`` of the jump disturbance (45): ``m``, where ``P`` starts, the threshold, both terms, ``P``
+JUMP = Layout("m", "i0", "threshold", ("below", TRIG.size), ("above", TRIG.size), ("P", None))
+#: ``dp`` of the dead-zone disturbance (46): ``m``, where ``P`` starts, the edges, both terms, ``P``
+DEAD_ZONE = Layout("m", "i0", "a0", "b0", ("upper", TRIG.size), ("lower", TRIG.size), ("P", None))
+#: ``dp`` of the sinusoidal disturbance
+SINUSOID = Layout("amplitude", "omega", "phase")
+_M = JUMP["m"]  # the kernels both integral disturbances share read m here
+assert DEAD_ZONE["m"] == _M
+_J_THRESHOLD, _J_BELOW, _J_ABOVE = JUMP["threshold"], JUMP["below"], JUMP["above"]
+_DZ_A0, _DZ_B0, _DZ_UPPER, _DZ_LOWER = DEAD_ZONE["a0"], DEAD_ZONE["b0"], DEAD_ZONE["upper"], DEAD_ZONE["lower"]
+_S_AMPLITUDE, _S_OMEGA, _S_PHASE = SINUSOID["amplitude"], SINUSOID["omega"], SINUSOID["phase"]
 
 
 @dataclass(frozen=True)
@@ -57,12 +72,9 @@ class TrigTerm:
         return abs(self.offset) + abs(self.amplitude)
 
     def params(self) -> list[float]:
-        return [self.offset, self.amplitude, self.omega, float(self.sin_power), float(self.cos_power)]
-
-
-def _pack(m: float, middle: list[float], integrand) -> np.ndarray:
-    """Kernel parameters ``[m, i0, *middle, *P]``, ``i0`` the index where ``P`` starts."""
-    return np.array([m, 2.0 + len(middle), *middle, *integrand])
+        """Laid out by :data:`TRIG`."""
+        return TRIG.pack(offset=self.offset, amplitude=self.amplitude, omega=self.omega, sin_power=self.sin_power,
+                         cos_power=self.cos_power).tolist()
 
 
 def _check_integrand(coeffs) -> tuple[float, ...]:
@@ -179,7 +191,9 @@ class JumpDisturbance(_IntegralDisturbance):
         return _jump_d, _jump_branch, _jump_guards, _jump_regime, _jump_d_held
 
     def params(self) -> np.ndarray:
-        return _pack(self.m, [self.threshold, *self.below.params(), *self.above.params()], self.integrand)
+        """``dp``, laid out by :data:`JUMP`."""
+        return JUMP.pack(m=self.m, i0=JUMP["P"], threshold=self.threshold, below=self.below.params(),
+                         above=self.above.params(), P=self.integrand)
 
 
 @dataclass(frozen=True)
@@ -243,7 +257,9 @@ class DeadZoneDisturbance(_IntegralDisturbance):
         return _dead_zone_d, _dead_zone_branch, _dead_zone_guards, _dead_zone_regime, _dead_zone_d_held
 
     def params(self) -> np.ndarray:
-        return _pack(self.m, [self.a0, self.b0, *self.upper.params(), *self.lower.params()], self.integrand)
+        """``dp``, laid out by :data:`DEAD_ZONE`."""
+        return DEAD_ZONE.pack(m=self.m, i0=DEAD_ZONE["P"], a0=self.a0, b0=self.b0, upper=self.upper.params(),
+                              lower=self.lower.params(), P=self.integrand)
 
 
 @dataclass(frozen=True)
@@ -297,7 +313,8 @@ class SinusoidalDisturbance(AbstractDisturbance):
         return {**STATELESS, "dist_d": _sinusoid_d, "dist_D": _sinusoid_D, "dist_phi": _sinusoid_phi, "dist_phi_dot": _zero_phi_dot}
 
     def params(self) -> np.ndarray:
-        return np.array([self.amplitude, self.omega, self.phase])
+        """``dp``, laid out by :data:`SINUSOID`."""
+        return SINUSOID.pack(amplitude=self.amplitude, omega=self.omega, phase=self.phase)
 
 
 DISTURBANCES = {cls.kind: cls for cls in (JumpDisturbance, DeadZoneDisturbance, SinusoidalDisturbance)}
@@ -322,11 +339,11 @@ def _trig(t, p, i):
     """A :class:`TrigTerm` compiled: ``offset + amplitude sin(omega t)^a cos(omega t)^b``."""
     # integer powers by multiplication (pow() was a tenth of the run time), and no sine or cosine
     # for a zero power (each is a fifth of a trigonometric term's cost; x^0 = 1 exactly)
-    wt = p[i + 2] * t
-    a, b = int(p[i + 3]), int(p[i + 4])
+    wt = p[i + _T_OMEGA] * t
+    a, b = int(p[i + _T_SIN]), int(p[i + _T_COS])
     sa = _ipow(math.sin(wt), a) if a > 0 else 1.0
     cb = _ipow(math.cos(wt), b) if b > 0 else 1.0
-    return p[i] + p[i + 1] * sa * cb
+    return p[i + _T_OFFSET] + p[i + _T_AMPLITUDE] * sa * cb
 
 
 @njit(cache=True, inline="always")
@@ -358,54 +375,54 @@ def _integral_eta_dot(x, t, eta, dp, out, shape):
 @njit(cache=True, inline="always")
 def _integral_D(x, t, eta, dp):
     """The smooth part ``D = m eta`` of (2) compiled."""
-    return dp[0] * eta[0]
+    return dp[_M] * eta[0]
 
 
 @njit(cache=True, inline="always")
 def _integral_phi(x, dp, shape):
     """``phi(x) = |m P(x_1)|`` (Assumption 1) compiled."""
-    return abs(dp[0] * _poly(dp, shape, x[0]))
+    return abs(dp[_M] * _poly(dp, shape, x[0]))
 
 
 @njit(cache=True, inline="always")
 def _integral_phi_dot(x, dp, shape):
     """``d phi / dt`` along ``x_1' = x_2`` compiled: the exact ``k_dot`` of (14)."""
-    mp = dp[0] * _poly(dp, shape, x[0])
+    mp = dp[_M] * _poly(dp, shape, x[0])
     if mp == 0.0 or x.size < 2:
         return 0.0
-    return math.copysign(1.0, mp) * dp[0] * _poly_slope(dp, shape, x[0]) * x[1]
+    return math.copysign(1.0, mp) * dp[_M] * _poly_slope(dp, shape, x[0]) * x[1]
 
 
 @njit(cache=True, inline="always")
 def _jump_d(x, t, eta, dp):
     """The jump disturbance (44) compiled."""
-    if eta[0] < dp[2]:
-        return dp[0] * eta[0] + _trig(t, dp, 3)
-    return dp[0] * eta[0] + _trig(t, dp, 8)
+    if eta[0] < dp[_J_THRESHOLD]:
+        return dp[_M] * eta[0] + _trig(t, dp, _J_BELOW)
+    return dp[_M] * eta[0] + _trig(t, dp, _J_ABOVE)
 
 
 @njit(cache=True, inline="always")
 def _jump_branch(x, t, eta, dp):
     """The regime of (44): 0 below the threshold, 1 above."""
-    return 0.0 if eta[0] < dp[2] else 1.0
+    return 0.0 if eta[0] < dp[_J_THRESHOLD] else 1.0
 
 
 @njit(cache=True, inline="always")
 def _dead_zone_d(x, t, eta, dp):
     """The dead-zone disturbance (46) compiled."""
-    if eta[0] >= dp[3]:
-        return dp[0] * (eta[0] - dp[3]) + _trig(t, dp, 4)
-    if eta[0] <= -dp[2]:
-        return dp[0] * (eta[0] + dp[2]) + _trig(t, dp, 9)
+    if eta[0] >= dp[_DZ_B0]:
+        return dp[_M] * (eta[0] - dp[_DZ_B0]) + _trig(t, dp, _DZ_UPPER)
+    if eta[0] <= -dp[_DZ_A0]:
+        return dp[_M] * (eta[0] + dp[_DZ_A0]) + _trig(t, dp, _DZ_LOWER)
     return 0.0
 
 
 @njit(cache=True, inline="always")
 def _dead_zone_branch(x, t, eta, dp):
     """The regime of (46): -1 below -a0, 0 inside, 1 above b0."""
-    if eta[0] >= dp[3]:
+    if eta[0] >= dp[_DZ_B0]:
         return 1.0
-    return -1.0 if eta[0] <= -dp[2] else 0.0
+    return -1.0 if eta[0] <= -dp[_DZ_A0] else 0.0
 
 
 # Guards and held regimes (the adaptive solver's events).  ``mode[k] > 0`` holds guard k
@@ -417,7 +434,7 @@ def _dead_zone_branch(x, t, eta, dp):
 @njit(cache=True, inline="always")
 def _integral_phi_held(mode, x, dp, shape):
     """``phi = |m P(x_1)|`` on the side ``mode[-1]`` of its kink: ``mode[-1] m P(x_1)``."""
-    return mode[mode.size - 1] * dp[0] * _poly(dp, shape, x[0])
+    return mode[mode.size - 1] * dp[_M] * _poly(dp, shape, x[0])
 
 
 @njit(cache=True, inline="always")
@@ -425,14 +442,14 @@ def _integral_phi_dot_held(mode, x, dp, shape):
     """``d phi / dt`` on the side ``mode[-1]`` of the kink: ``mode[-1] m P'(x_1) x_2``."""
     if x.size < 2:
         return 0.0
-    return mode[mode.size - 1] * dp[0] * _poly_slope(dp, shape, x[0]) * x[1]
+    return mode[mode.size - 1] * dp[_M] * _poly_slope(dp, shape, x[0]) * x[1]
 
 
 @njit(cache=True, inline="always")
 def _jump_guards(x, t, eta, dp, out, shape):
     """The guards of (44): ``eta - threshold`` and ``m P(x_1)``."""
-    out[0] = eta[0] - dp[2]
-    out[1] = dp[0] * _poly(dp, shape, x[0])
+    out[0] = eta[0] - dp[_J_THRESHOLD]
+    out[1] = dp[_M] * _poly(dp, shape, x[0])
 
 
 @njit(cache=True, inline="always")
@@ -444,16 +461,16 @@ def _jump_regime(mode, dp):
 def _jump_d_held(mode, x, t, eta, dp):
     """(44) in the regime ``mode[0]`` (above the threshold when positive)."""
     if mode[0] > 0:
-        return dp[0] * eta[0] + _trig(t, dp, 8)
-    return dp[0] * eta[0] + _trig(t, dp, 3)
+        return dp[_M] * eta[0] + _trig(t, dp, _J_ABOVE)
+    return dp[_M] * eta[0] + _trig(t, dp, _J_BELOW)
 
 
 @njit(cache=True, inline="always")
 def _dead_zone_guards(x, t, eta, dp, out, shape):
     """The guards of (46): ``eta - b0``, ``-a0 - eta`` and ``m P(x_1)``."""
-    out[0] = eta[0] - dp[3]
-    out[1] = -dp[2] - eta[0]
-    out[2] = dp[0] * _poly(dp, shape, x[0])
+    out[0] = eta[0] - dp[_DZ_B0]
+    out[1] = -dp[_DZ_A0] - eta[0]
+    out[2] = dp[_M] * _poly(dp, shape, x[0])
 
 
 @njit(cache=True, inline="always")
@@ -467,9 +484,9 @@ def _dead_zone_regime(mode, dp):
 def _dead_zone_d_held(mode, x, t, eta, dp):
     """(46) in the regime selected by ``mode``."""
     if mode[0] > 0:
-        return dp[0] * (eta[0] - dp[3]) + _trig(t, dp, 4)
+        return dp[_M] * (eta[0] - dp[_DZ_B0]) + _trig(t, dp, _DZ_UPPER)
     if mode[1] > 0:
-        return dp[0] * (eta[0] + dp[2]) + _trig(t, dp, 9)
+        return dp[_M] * (eta[0] + dp[_DZ_A0]) + _trig(t, dp, _DZ_LOWER)
     return 0.0
 
 
@@ -491,17 +508,17 @@ def _one_branch(x, t, eta, dp):
 @njit(cache=True, inline="always")
 def _sinusoid_d(x, t, eta, dp):
     """``d = amplitude sin(omega t + phase)`` compiled."""
-    return dp[0] * math.sin(dp[1] * t + dp[2])
+    return dp[_S_AMPLITUDE] * math.sin(dp[_S_OMEGA] * t + dp[_S_PHASE])
 
 
 @njit(cache=True, inline="always")
 def _sinusoid_D(x, t, eta, dp):
-    return dp[0] * math.sin(dp[1] * t + dp[2])
+    return dp[_S_AMPLITUDE] * math.sin(dp[_S_OMEGA] * t + dp[_S_PHASE])
 
 
 @njit(cache=True, inline="always")
 def _sinusoid_phi(x, dp):
-    return abs(dp[0] * dp[1])
+    return abs(dp[_S_AMPLITUDE] * dp[_S_OMEGA])
 
 
 #: Kernels for a disturbance without internal states and with one regime.

@@ -31,7 +31,12 @@ from typing import ClassVar
 import numpy as np
 from numba import njit
 
-from .base import Sized
+from .base import Layout, Sized
+
+#: ``bp``, the basis' numbers as its kernels read them: ``1 / (2 sigma^2)``, the number ``k`` of
+#: listed inputs (0: every state), then the ``k`` input indices (0-based) and the centres
+BP = Layout("inv_2sigma2", "k", ("inputs_then_centres", None))
+_INV_2SIGMA2, _INPUTS = BP["inv_2sigma2"], BP["inputs_then_centres"]
 
 RULE_BASES = ("diagonal", "grid")
 X_CLIP = 1e150
@@ -128,7 +133,7 @@ class FuzzyBasis:
         """``[1 / (2 sigma^2), k, input indices (k, 0-based), centres]``; ``k = 0``: all states
         (``k`` and the number of centres are also the kernels' shape)."""
         idx = [] if self.inputs is None else [i - 1 for i in self.inputs]
-        return np.array([1.0 / (2.0 * self.sigma**2), float(len(idx)), *idx, *self.centres])
+        return BP.pack(inv_2sigma2=1.0 / (2.0 * self.sigma**2), k=len(idx), inputs_then_centres=[*idx, *self.centres])
 
     def scratch_size(self) -> int:
         """Workspace the compiled kernel needs beyond its output."""
@@ -153,7 +158,7 @@ def _normalize_log(v, m):
 @njit(cache=True, inline="always")
 def _input(x, bp, i, listed):
     """The i-th input of the fuzzy system, clipped."""
-    v = x[int(bp[2 + i])] if listed else x[i]
+    v = x[int(bp[_INPUTS + i])] if listed else x[i]
     # np.clip's comparisons (NaN stays NaN); min and max would each be one more function to compile
     if v < -X_CLIP:
         return -X_CLIP
@@ -167,9 +172,9 @@ def _diagonal_basis(x, bp, out, work, shape):
     """``varphi(x)`` of (6) compiled, diagonal rule base (see :meth:`FuzzyBasis.evaluate`);
     ``shape = (listed inputs or 0 for all the states, centres)``."""
     listed, m = shape
-    inv2s2 = bp[0]
+    inv2s2 = bp[_INV_2SIGMA2]
     k = listed if listed else x.size
-    c0 = 2 + listed
+    c0 = _INPUTS + listed  # the centres follow the listed inputs
     # sum_i (2 c x_i - c^2) = 2 c S - k c^2 with S = sum_i x_i
     S = 0.0
     for i in range(k):
@@ -185,9 +190,9 @@ def _grid_basis(x, bp, out, work, shape):
     """``varphi(x)`` of (6) compiled, full grid rule base (see :meth:`FuzzyBasis.evaluate`);
     ``shape = (listed inputs or 0 for all the states, centres per input)``."""
     listed, m = shape
-    inv2s2 = bp[0]
+    inv2s2 = bp[_INV_2SIGMA2]
     k = listed if listed else x.size
-    c0 = 2 + listed
+    c0 = _INPUTS + listed  # the centres follow the listed inputs
     psi = work[:m]
     out[0] = 1.0
     size = 1

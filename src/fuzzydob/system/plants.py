@@ -14,7 +14,11 @@ from typing import ClassVar
 import numpy as np
 from numba import njit
 
-from .base import AbstractPlant
+from .base import AbstractPlant, Layout
+
+#: ``pp`` of the linear plant: ``a0``, ``b``, then ``a``
+LINEAR = Layout("a0", "b", ("a", None))
+_A0, _B, _A = LINEAR["a0"], LINEAR["b"], LINEAR["a"]
 
 
 @dataclass(frozen=True)
@@ -78,7 +82,8 @@ class LinearPlant(AbstractPlant):
         return {"plant_f": _linear_f, "plant_g": _linear_g}
 
     def params(self) -> np.ndarray:
-        return np.array([self.a0, self.b, *self.a])
+        """``pp``, laid out by :data:`LINEAR`."""
+        return LINEAR.pack(a0=self.a0, b=self.b, a=self.a)
 
 
 @njit(cache=True, inline="always")
@@ -95,17 +100,17 @@ def _example1_g(x, pp):
 
 @njit(cache=True, inline="always")
 def _linear_f(x, pp):
-    """``f(x) = a0 + a^T x`` compiled, ``pp = [a0, b, a...]`` ((45) for Example 2)."""
-    acc = pp[0]
+    """``f(x) = a0 + a^T x`` compiled, ``pp`` laid out by :data:`LINEAR` ((45) for Example 2)."""
+    acc = pp[_A0]
     for i in range(x.size):
-        acc += pp[2 + i] * x[i]
+        acc += pp[_A + i] * x[i]
     return acc
 
 
 @njit(cache=True, inline="always")
 def _linear_g(x, pp):
     """``g(x) = b`` compiled."""
-    return pp[1]
+    return pp[_B]
 
 
 PLANTS = {cls.kind: cls for cls in (Example1Plant, LinearPlant)}

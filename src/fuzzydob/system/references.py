@@ -14,7 +14,12 @@ from typing import ClassVar
 import numpy as np
 from numba import njit
 
-from .base import AbstractReference, Sized
+from .base import AbstractReference, Layout, Sized
+
+#: ``rp`` of a sum of sinusoids: the offset, then the ``m`` amplitudes, the ``m`` frequencies and
+#: the ``m`` phases (``m`` is the kernel's shape)
+RP = Layout("offset", ("amplitudes_omegas_phases", None))
+_OFFSET, _SINUSOIDS = RP["offset"], RP["amplitudes_omegas_phases"]
 
 
 @dataclass(frozen=True)
@@ -59,21 +64,22 @@ class SinusoidReference(AbstractReference):
         return {"reference": Sized(_sinusoids, (len(self.amplitudes),))}
 
     def params(self) -> np.ndarray:
-        return np.array([self.offset, *self.amplitudes, *self.omegas, *self.phases])
+        """``rp``, laid out by :data:`RP`."""
+        return RP.pack(offset=self.offset, amplitudes_omegas_phases=[*self.amplitudes, *self.omegas, *self.phases])
 
 
 @njit(cache=True, inline="always")
 def _sinusoids(t, rp, out, shape):
-    """``[y_d, y_d', ..., y_d^(out.size - 1)]`` at ``t`` compiled, ``rp = [offset, amplitudes, omegas, phases]``,
+    """``[y_d, y_d', ..., y_d^(out.size - 1)]`` at ``t`` compiled, ``rp`` laid out by :data:`RP`,
     ``shape = (number of sinusoids,)``."""
     m = shape[0]
     for k in range(out.size):
         out[k] = 0.0
-    out[0] = rp[0]
+    out[0] = rp[_OFFSET]
     for j in range(m):
-        a = rp[1 + j]
-        w = rp[1 + m + j]
-        th = w * t + rp[1 + 2 * m + j]
+        a = rp[_SINUSOIDS + j]
+        w = rp[_SINUSOIDS + m + j]
+        th = w * t + rp[_SINUSOIDS + 2 * m + j]
         s = math.sin(th)
         c = math.cos(th)
         scale = a

@@ -8,7 +8,12 @@ from typing import ClassVar
 import numpy as np
 from numba import njit
 
+from ..base import Layout
 from .base import AbstractDisturbanceObserver, finite, positive
+
+#: ``op``: the constant gain ``L``
+OP = Layout("L")
+_L = OP["L"]
 
 
 @dataclass(frozen=True)
@@ -49,23 +54,23 @@ class ConstantGainObserver(AbstractDisturbanceObserver):
                 "obs_z_dot": _constant_gain_z_dot, **self.exact_kernels()}
 
     def params(self) -> np.ndarray:
-        """``op = [L]``."""
-        return np.array([self.L])
+        """``op``, laid out by :data:`OP`."""
+        return OP.pack(L=self.L)
 
 
 @njit(cache=True, inline="always")
 def _constant_gain_gain(phi, op):
     """The constant gain ``L``."""
-    return op[0]
+    return op[_L]
 
 
 @njit(cache=True, inline="always")
 def _constant_gain_d_hat(z, x, e_f, phi, op):
     """``D_hat = z + L x_n`` compiled."""
-    return z[0] + op[0] * x[x.size - 1]
+    return z[0] + op[_L] * x[x.size - 1]
 
 
 @njit(cache=True, inline="always")
 def _constant_gain_z_dot(z, x, e_f, phi, k_dot, W_phi, gu, Y_d, op, out):
     """``z' = -L (z + L x_n + W_hat^T varphi + g u)`` compiled."""
-    out[0] = -op[0] * (z[0] + op[0] * x[x.size - 1] + W_phi + gu)
+    out[0] = -op[_L] * (z[0] + op[_L] * x[x.size - 1] + W_phi + gu)

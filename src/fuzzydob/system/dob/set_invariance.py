@@ -8,7 +8,12 @@ from typing import ClassVar
 import numpy as np
 from numba import njit
 
+from ..base import Layout
 from .base import AbstractDisturbanceObserver, finite, positive
+
+#: ``op``: the gain ``c2`` of (28)-(29)
+OP = Layout("c2")
+_C2 = OP["c2"]
 
 
 @dataclass(frozen=True)
@@ -49,23 +54,23 @@ class SetInvarianceObserver(AbstractDisturbanceObserver):
                 "obs_z_dot": _set_invariance_z_dot, **self.exact_kernels()}
 
     def params(self) -> np.ndarray:
-        """``op = [c2]``."""
-        return np.array([self.c2])
+        """``op``, laid out by :data:`OP`."""
+        return OP.pack(c2=self.c2)
 
 
 @njit(cache=True, inline="always")
 def _set_invariance_gain(phi, op):
     """The constant gain ``c2``."""
-    return op[0]
+    return op[_C2]
 
 
 @njit(cache=True, inline="always")
 def _set_invariance_d_hat(z, x, e_f, phi, op):
     """``D_hat = zeta_hat + c2 e_f`` (28) compiled."""
-    return z[0] + op[0] * e_f
+    return z[0] + op[_C2] * e_f
 
 
 @njit(cache=True, inline="always")
 def _set_invariance_z_dot(z, x, e_f, phi, k_dot, W_phi, gu, Y_d, op, out):
     """``zeta_hat' = -c2 (W_hat^T varphi + g u + zeta_hat + c2 e_f + Y_d)`` (29) compiled."""
-    out[0] = -op[0] * (W_phi + gu + z[0] + op[0] * e_f + Y_d)
+    out[0] = -op[_C2] * (W_phi + gu + z[0] + op[_C2] * e_f + Y_d)

@@ -9,7 +9,12 @@ import numpy as np
 from numba import njit
 
 from ..differentiators import LevantDifferentiator, _levant_step
+from ..base import Layout
 from .base import AbstractDisturbanceObserver, _exact_k_dot, _no_update, finite, positive
+
+#: ``op``: ``k0`` of (15), then the differentiator's numbers (its :data:`~fuzzydob.system.differentiators.LP`), if any
+OP = Layout("k0", ("kdot", None))
+_K0, _KDOT = OP["k0"], OP["kdot"]
 
 
 @dataclass(frozen=True)
@@ -82,26 +87,26 @@ class StateGainObserver(AbstractDisturbanceObserver):
         }
 
     def params(self) -> np.ndarray:
-        """``op = [k0]``, then the differentiator's ``[L, lambda_1, lambda_0, method]``."""
-        return np.array([self.k0, *(self.kdot.params() if self.kdot is not None else ())])
+        """``op``, laid out by :data:`OP`."""
+        return OP.pack(k0=self.k0, kdot=self.kdot.params() if self.kdot is not None else [])
 
 
 @njit(cache=True, inline="always")
 def _state_gain_gain(phi, op):
     """``k(x) = k0 + phi(x)`` (15) compiled."""
-    return op[0] + phi
+    return op[_K0] + phi
 
 
 @njit(cache=True, inline="always")
 def _state_gain_d_hat(z, x, e_f, phi, op):
     """``D_hat = zeta_hat + k(x) e_f`` (16) compiled."""
-    return z[0] + (op[0] + phi) * e_f
+    return z[0] + (op[_K0] + phi) * e_f
 
 
 @njit(cache=True, inline="always")
 def _state_gain_z_dot(z, x, e_f, phi, k_dot, W_phi, gu, Y_d, op, out):
     """``zeta_hat'`` of (14) compiled; a differentiator's states, if any, are discrete (zero here)."""
-    k = op[0] + phi
+    k = op[_K0] + phi
     out[0] = -k * (W_phi + gu + k * e_f + z[0] + Y_d) - k_dot * e_f
     for i in range(1, out.size):
         out[i] = 0.0
@@ -115,5 +120,5 @@ def _levant_k_dot(z, phi_dot, op):
 
 @njit(cache=True, inline="always")
 def _levant_update(z, phi_k, phi_next, h, op):
-    """The differentiator's step on ``z[1:3]`` (Remark 5), ``op = [k0, L, lambda_1, lambda_0, method]``."""
-    _levant_step(z[1:3], phi_k, phi_next, h, op, 1)
+    """The differentiator's step on ``z[1:3]`` (Remark 5), its numbers from ``op[_KDOT]`` on."""
+    _levant_step(z[1:3], phi_k, phi_next, h, op, _KDOT)
