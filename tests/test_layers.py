@@ -18,7 +18,7 @@ LAYERS = (
     ("base", ("_version", "layout", "system")),
     ("engine", ("engine",)),
     ("authoring", ("authoring",)),
-    ("loop", ("closed_loop", "result", "metrics", "simulate", "paper")),
+    ("loop", ("closed_loop", "result", "metrics", "simulate", "discrete", "paper")),
     ("io", ("io",)),
     ("report", ("report",)),
     ("analyses", ("studies", "tuning", "theory")),

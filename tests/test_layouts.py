@@ -9,7 +9,14 @@ import numpy as np
 import pytest
 
 import fuzzydob
-from fuzzydob.system import controller, differentiators, disturbances, fuzzy, plants, references
+from fuzzydob.system import (
+    controller,
+    differentiators,
+    disturbances,
+    fuzzy,
+    plants,
+    references,
+)
 from fuzzydob.system.base import Layout
 from fuzzydob.system.dob import constant_gain, set_invariance, state_gain
 

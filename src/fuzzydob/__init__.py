@@ -38,6 +38,25 @@ def study(source, out=None, **options):
     return run_study(source, out, **options)
 
 
+def controller(loop_or_config, sample_time=None, dt=None, method="rk4", **options):
+    """The discrete-time controller of a closed loop: ``u = ctl.step(t, y)`` at each sample
+    (:class:`fuzzydob.discrete.DiscreteController`, ``docs/deployment.md``).
+
+    ``loop_or_config``: a :class:`ClosedLoop`, an experiment file's path, or its tables as a dict
+    (its ``measurement.sample_time`` is the default ``sample_time``); the other arguments as
+    :func:`fuzzydob.discrete.controller`."""
+    from .discrete import controller as make
+
+    loop = loop_or_config
+    if not isinstance(loop, ClosedLoop):
+        data = config.read(loop) if not isinstance(loop, dict) else loop
+        loop, _ = config.from_dict(data)
+    return make(loop, sample_time, dt, method, **options)
+
+
+make_step = controller
+
+
 def tune(source, out=None, **options):
     """Tune gains (least objective under constraints on metrics) and return a
     :class:`fuzzydob.tuning.TuneResult`; options as :func:`fuzzydob.tuning.tune`.  See
@@ -76,6 +95,8 @@ __all__ = [
     "SinusoidalDisturbance",
     "StateGainObserver",
     "Status",
+    "controller",
+    "make_step",
     "TrigTerm",
     "gaussmf",
     "metrics",

@@ -83,18 +83,19 @@ def buffers(loop, settings, module) -> tuple:
     return s0, rec, s_fail, work, sample_every, noise
 
 
-def call(module, args):
-    """``module.integrate(*args)``; its first call in this process compiles it (or loads it from
-    the cache) under the cache's lock, and says so when it compiles."""
-    if module.integrate.overloads:  # compiled or loaded already (a dict: cheaper than .signatures)
-        return module.integrate(*args)
+def call(module, args, entry: str = "integrate"):
+    """``module.integrate(*args)`` (or another compiled ``entry``); its first call in this process
+    compiles it (or loads it from the cache) under the cache's lock, and says so when it compiles."""
+    fn = getattr(module, entry)
+    if fn.overloads:  # compiled or loaded already (a dict: cheaper than .signatures)
+        return fn(*args)
     with cache.compile_lock(module.__name__):
-        compiling = not _cached(module.integrate)
+        compiling = not _cached(fn)
         if compiling:
             log.info("compiling %s (the first run of this structure; later runs load it from %s) ...",
                      module.__name__, cache.cache_dir())
         started = time.perf_counter()
-        out = module.integrate(*args)
+        out = fn(*args)
         if compiling:
             log.info("compiled %s in %.1f s", module.__name__, time.perf_counter() - started)
     return out
