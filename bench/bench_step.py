@@ -9,7 +9,9 @@ samples of a fixed-step run:
 * :func:`fuzzydob.discrete.numpy_step`: its numpy twin (``ClosedLoop.evaluate``), the readable
   baseline;
 * ``simulate`` of the sampled loop, plant included, per sample: what the same work costs inside
-  the simulator's compiled loop, without a Python call per sample.
+  the simulator's compiled loop, without a Python call per sample;
+* the exported C controller (``fuzzydob export --format c``), stepped in a loop in C over the
+  same samples and timed there (``clock_gettime``), built with ``cc -std=c99 -O2``.
 
 Each is the best of several repetitions after one untimed warm-up.  Run:
 python bench/bench_step.py [--samples 20000] [--repeat 5] [--json FILE]
@@ -22,12 +24,65 @@ import dataclasses
 import json
 import os
 import platform
+import shutil
+import subprocess
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 
 import fuzzydob
 from fuzzydob.discrete import numpy_step
+from fuzzydob.export import c as export_c
+
+C_BENCH = r"""
+#define _POSIX_C_SOURCE 199309L
+#include <stdio.h>
+#include <stdlib.h>
+#include <time.h>
+#include "@n@.h"
+int main(int argc, char **argv)
+{
+    long n = atol(argv[1]), repeat = atol(argv[2]), k, r, i;
+    double *y = malloc(sizeof(double) * n * @N@_NY), u = 0.0, best = 1e300, sum = 0.0;
+    FILE *f = fopen(argv[3], "rb");
+    if (fread(y, sizeof(double), n * @N@_NY, f) != (size_t)(n * @N@_NY)) return 2;
+    fclose(f);
+    for (r = 0; r < repeat + 1; r++) {
+        @n@_params p; @n@_state st; struct timespec a, b; double el;
+        @n@_default_params(&p); @n@_init(&st, &p);
+        clock_gettime(CLOCK_MONOTONIC, &a);
+        for (k = 0; k < n; k++) {
+            if (@n@_step(&st, &p, (double)k * @N@_SAMPLE_TIME, y + k * @N@_NY, &u) != @N@_OK) return 3;
+            sum += u;
+        }
+        clock_gettime(CLOCK_MONOTONIC, &b);
+        el = (double)(b.tv_sec - a.tv_sec) + 1e-9 * (double)(b.tv_nsec - a.tv_nsec);
+        if (r > 0 && el < best) best = el;
+    }
+    (void)i;
+    printf("%.9g %.17g\n", best / (double)n, sum);
+    return 0;
+}
+"""
+
+
+def _c_step(loop, T, X, repeat):
+    """Seconds per ``step`` of the exported C controller, timed in C over the samples ``X``."""
+    cc = shutil.which("cc") or shutil.which("gcc")
+    if cc is None:
+        return None
+    with tempfile.TemporaryDirectory() as tmp:
+        d = Path(tmp)
+        export_c.write(loop, d, "bench", T)
+        (d / "bench_main.c").write_text(C_BENCH.replace("@N@", "BENCH").replace("@n@", "bench"))
+        np.ascontiguousarray(X, dtype=float).tofile(d / "y.bin")
+        subprocess.run([cc, "-std=c99", "-O2", "-o", str(d / "b"), str(d / "bench_main.c"), str(d / "bench.c"), "-lm"],
+                       check=True, capture_output=True)
+        out = subprocess.run([str(d / "b"), str(len(X)), str(repeat), str(d / "y.bin")], check=True,
+                             capture_output=True, text=True).stdout.split()
+        return float(out[0])
 
 
 def _samples(loop, T, n):
@@ -69,14 +124,18 @@ def bench(name, loop, T, samples, repeat):
 
     per = {
         "step (compiled, from Python)": _best(compiled, repeat) / len(t),
+        "C step (exported, timed in C)": _c_step(loop, T, X, repeat),
         "numpy twin": _best(numpy, max(1, repeat // 2)) / n_np,
         "simulate, per sample (plant included)": _best(simulated, repeat) / (samples + 1),
     }
     base = per["step (compiled, from Python)"]
     print(f"\n{name}: {len(t)} samples, T = dt = {T:g} s")
     for k, v in per.items():
-        print(f"  {k:40s} {v * 1e6:10.2f} us   {v / base:8.2f}x the step")
-    return {k: v * 1e6 for k, v in per.items()}
+        if v is None:
+            print(f"  {k:40s} (no C compiler)")
+            continue
+        print(f"  {k:40s} {v * 1e6:10.3f} us   {v / base:8.3f}x the step")
+    return {k: None if v is None else v * 1e6 for k, v in per.items()}
 
 
 def main() -> None:

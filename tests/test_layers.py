@@ -21,7 +21,7 @@ LAYERS = (
     ("loop", ("closed_loop", "result", "metrics", "simulate", "discrete", "paper")),
     ("io", ("io",)),
     ("report", ("report",)),
-    ("analyses", ("studies", "tuning", "theory")),
+    ("analyses", ("studies", "tuning", "theory", "export")),
     ("front", ("front",)),
 )
 #: Imports from a lower layer to a higher one that are allowed, each with why (at most three).

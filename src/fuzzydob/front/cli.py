@@ -50,7 +50,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = _Parser(prog="fuzzydob", description="Disturbance-observer-based adaptive fuzzy control (Lv, Baldi, Liu 2019).")
     p.add_argument("--version", action="version", version=f"fuzzydob {__version__}")
-    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser, metavar="{run,example,study,tune,theory,reproduce}")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser, metavar="{run,example,study,tune,theory,export,reproduce}")
 
     def sim_options(q):
         q.add_argument("--t-final", type=_positive_float("t_final"), default=None, metavar="S", help="horizon in seconds (default 30)")
@@ -117,6 +117,21 @@ def build_parser() -> argparse.ArgumentParser:
                     help="also Remark 7 on a grid of gains: the bound C of (27) against the achieved |e_f| (repeatable)")
     th.add_argument("--workers", type=int, default=None, metavar="N", help="threads for --invariance and --vary (default: every core)")
     th.add_argument("--out", required=True, metavar="DIR", help="output folder (theory.json, index.html)")
+
+    xp = sub.add_parser("export", help="the loop's controller as standalone C (docs/deployment.md)")
+    xsrc = xp.add_mutually_exclusive_group(required=True)
+    xsrc.add_argument("--example", type=int, choices=(1, 2), help="the paper's Example 1 or 2")
+    xsrc.add_argument("--config", metavar="FILE", help="an experiment file (a tuned best.toml, say)")
+    xp.add_argument("--observer", choices=tuple(OBSERVERS), default=None, help="with --example: the observer (default state-gain)")
+    xp.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a field (repeatable)")
+    xp.add_argument("--format", choices=("c",), required=True, help="c: a C99 header and source, an example main.c and a Makefile")
+    xp.add_argument("--sample-time", type=_positive_float("sample_time"), default=None, metavar="S",
+                    help="the controller's sample time (default: the file's measurement.sample_time)")
+    xp.add_argument("--dt", type=_positive_float("dt"), default=None, metavar="S",
+                    help="the step of the controller's states between samples (default: the sample time)")
+    xp.add_argument("--method", choices=("rk4", "euler"), default="rk4", help="the method of those steps (default rk4)")
+    xp.add_argument("--name", default=None, metavar="NAME", help="the C name (default: the file's stem, or exampleN)")
+    xp.add_argument("--out", required=True, metavar="DIR", help="output folder")
 
     rep = sub.add_parser("reproduce", help="both examples with every observer: figures, tables, index.html")
     rep.add_argument("--jobs", type=int, default=None, metavar="N", help="parallel processes (default: every core)")
@@ -326,6 +341,42 @@ def _cmd_theory(args) -> int:
     return 0
 
 
+def _cmd_export(args) -> int:
+    from pathlib import Path
+
+    from ..export import c as export_c
+    from ..io import config
+    from ..io.examples import example_data
+    from .report import OutputError, staged
+
+    try:
+        if args.config:
+            if args.observer is not None:
+                raise UsageError("argument --observer: not allowed with --config (edit the file or use --set)")
+            data, stem = config.read(args.config), Path(args.config).stem
+        else:
+            data, stem = example_data(args.example, args.observer), f"example{args.example}"
+        loop, _ = config.from_dict(config.apply_overrides(data, args.set))
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    T = args.sample_time if args.sample_time is not None else (loop.measurement.sample_time if loop.measurement else None)
+    if T is None:
+        raise UsageError("argument --sample-time: the experiment has no measurement.sample_time; give the controller's")
+    name = export_c.c_name(args.name or stem)
+    try:
+        files = export_c.render(loop, name, T, args.dt, args.method)  # everything checked before a file is written
+    except export_c.ExportError as exc:
+        raise UsageError(str(exc)) from None
+    try:
+        with staged(args.out) as folder:
+            for file, text in files.items():
+                (folder / file).write_text(text)
+    except OutputError as exc:
+        raise UsageError(f"--out {exc}") from None
+    print(f"wrote {args.out}: {', '.join(files)} (make -C {args.out} builds the example main)")
+    return 0
+
+
 def _say(message: str) -> None:
     """A note on what a long command is doing, as ``fuzzydob: ...`` on stderr."""
     print(f"fuzzydob: {message}", file=sys.stderr, flush=True)
@@ -373,6 +424,8 @@ def _main(argv: list[str] | None) -> int:
             return _cmd_tune(args)
         if args.command == "theory":
             return _cmd_theory(args)
+        if args.command == "export":
+            return _cmd_export(args)
         return _cmd_reproduce(args)
     except (UsageError, CacheError) as exc:  # CacheError: no writable folder for the compiled code
         print(f"fuzzydob: error: {exc}", file=sys.stderr)
