@@ -116,3 +116,101 @@ def test_a_python_function_component_cannot_be_exported():
     loop = dataclasses.replace(fuzzydob.paper_example(2), plant=fuzzydob.FunctionPlant(n=2, f_fn=f, g_fn=g))
     with pytest.raises(export_c.ExportError, match="plant: a Python-function component cannot be exported to C"):
         export_c.render(loop, "f", 0.01)
+
+
+# --- the FMU: the client is FMPy, not ours -----------------------------------------------------
+
+
+def _slave(path: Path, name: str = "i", before_init=None):
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+
+    md = read_model_description(str(path))
+    slave = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(path)), modelIdentifier=md.coSimulation.modelIdentifier,
+                      instanceName=name)
+    slave.instantiate()
+    slave.setupExperiment(startTime=0.0)
+    slave.enterInitializationMode()
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    if before_init:
+        before_init(slave, vr)
+    slave.exitInitializationMode()
+    return slave, vr, md
+
+
+@pytest.mark.parametrize("example", [1, 2])
+def test_two_fmus_stepped_by_a_python_master_reproduce_the_sampled_run(example, tmp_path):
+    from fmpy.validation import validate_fmu
+
+    loop = fuzzydob.paper_example(example)
+    T, dt = 0.01, 1e-3
+    ctl_fmu = tmp_path / "c" / "ctl.fmu"
+    assert main(["export", "--example", str(example), "--format", "fmu", "--sample-time", str(T), "--dt", str(dt),
+                 "--name", "ctl", "--out", str(tmp_path / "c")]) == 0
+    plant_fmu = tmp_path / "p" / "plant.fmu"
+    assert main(["export", "--example", str(example), "--format", "fmu", "--part", "plant", "--sample-time", str(T),
+                 "--dt", str(dt), "--name", "plant", "--out", str(tmp_path / "p")]) == 0
+    for path in (ctl_fmu, plant_fmu):
+        assert validate_fmu(str(path)) == []
+        with __import__("zipfile").ZipFile(path) as z:
+            names = set(z.namelist())
+        assert {"modelDescription.xml", f"binaries/linux64/{path.stem}.so", f"sources/{path.stem}.c"} <= names
+    ctl, cv, md = _slave(ctl_fmu)
+    assert md.coSimulation.canHandleVariableCommunicationStepSize is False and md.defaultExperiment.stepSize == str(T)
+    plant, pv, _ = _slave(plant_fmu)
+    loop, _ = config.from_dict(__import__("fuzzydob.io.examples", fromlist=["example_data"]).example_data(example))
+    run = fuzzydob.simulate(dataclasses.replace(loop, measurement=fuzzydob.Measurement(sample_time=T)), t_final=5.0,
+                            dt=dt, record_dt=T)
+    names = [f"x{i + 1}" for i in range(loop.n)]
+    gap = 0.0
+    for k in range(len(run.t)):
+        x = plant.getReal([pv[v] for v in names])
+        ctl.setReal([cv[v] for v in names], x)
+        u, d_hat = ctl.getReal([cv["u"], cv["D_hat"]])
+        gap = max(gap, abs(u - run["u"][k]), abs(d_hat - run["d_hat"][k]),
+                  *(abs(a - run[v][k]) for a, v in zip(x, names)))
+        plant.setReal([pv["u"]], [u])
+        ctl.doStep(k * T, T)
+        plant.doStep(k * T, T)
+    assert gap <= 1e-9
+    for s in (ctl, plant):
+        s.terminate()
+        s.freeInstance()
+
+
+def test_the_fmu_refuses_another_step_and_takes_its_gains_before_initialisation(tmp_path, capfd):
+    from fmpy.fmi1 import FMICallException
+
+    from fuzzydob.export import fmu
+
+    path = fmu.build(fuzzydob.paper_example(1), tmp_path, "ctl", 0.01, 1e-3)
+    x0 = [0.5, 1.0, 0.5]
+    plain, vr, _ = _slave(path, "plain")
+    plain.setReal([vr["x1"], vr["x2"], vr["x3"]], x0)
+    u_paper = plain.getReal([vr["u"]])[0]
+    with pytest.raises(FMICallException):
+        plain.doStep(0.0, 0.02)  # twice the sample time
+    assert "the communication step must be the sample time" in capfd.readouterr().out  # FMPy's logger prints it
+    with pytest.raises(FMICallException):
+        plain.setReal([vr["c1"]], [4.0])  # after initialisation
+    assert "a parameter is set before initialisation only" in capfd.readouterr().out
+    tuned, vr, _ = _slave(path, "tuned", before_init=lambda s, v: s.setReal([v["c1"]], [4.0]))
+    tuned.setReal([vr["x1"], vr["x2"], vr["x3"]], x0)
+    u_tuned = tuned.getReal([vr["u"]])[0]
+    ctl = fuzzydob.controller(dataclasses.replace(fuzzydob.paper_example(1), controller=dataclasses.replace(
+        fuzzydob.paper_example(1).controller, c1=4.0)), sample_time=0.01, dt=1e-3)
+    assert u_tuned == pytest.approx(ctl.step(0.0, x0), rel=1e-12) and u_tuned != u_paper
+
+
+def test_without_a_c_compiler_the_fmu_is_refused_in_one_line(tmp_path):
+    import os
+    import sys
+
+    env = {**os.environ, "PATH": str(tmp_path / "nothing")}  # no cc on the path
+    done = subprocess.run([sys.executable, "-m", "fuzzydob.front.cli", "export", "--example", "1", "--format", "fmu",
+                           "--sample-time", "0.01", "--out", str(tmp_path / "f")], env=env, capture_output=True, text=True)
+    assert done.returncode == 2
+    assert done.stderr.strip().splitlines() == [
+        "fuzzydob: error: --format fmu: no C compiler (cc) on this machine to build the FMU's binary; "
+        "--format c writes the sources alone"]
+    assert not (tmp_path / "f").exists()

@@ -124,7 +124,10 @@ def build_parser() -> argparse.ArgumentParser:
     xsrc.add_argument("--config", metavar="FILE", help="an experiment file (a tuned best.toml, say)")
     xp.add_argument("--observer", choices=tuple(OBSERVERS), default=None, help="with --example: the observer (default state-gain)")
     xp.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a field (repeatable)")
-    xp.add_argument("--format", choices=("c",), required=True, help="c: a C99 header and source, an example main.c and a Makefile")
+    xp.add_argument("--format", choices=("c", "fmu"), required=True,
+                    help="c: a C99 header and source, an example main.c and a Makefile; fmu: an FMI 2.0 co-simulation FMU")
+    xp.add_argument("--part", choices=("controller", "plant"), default="controller",
+                    help="with --format fmu: the controller (default), or the loop's plant and disturbance")
     xp.add_argument("--sample-time", type=_positive_float("sample_time"), default=None, metavar="S",
                     help="the controller's sample time (default: the file's measurement.sample_time)")
     xp.add_argument("--dt", type=_positive_float("dt"), default=None, metavar="S",
@@ -363,17 +366,31 @@ def _cmd_export(args) -> int:
     if T is None:
         raise UsageError("argument --sample-time: the experiment has no measurement.sample_time; give the controller's")
     name = export_c.c_name(args.name or stem)
+    if args.part != "controller" and args.format != "fmu":
+        raise UsageError("argument --part: only with --format fmu")
     try:
         files = export_c.render(loop, name, T, args.dt, args.method)  # everything checked before a file is written
+        if args.format == "fmu":
+            from ..export import fmu
+
+            fmu.check_buildable(loop, args.part)
     except export_c.ExportError as exc:
         raise UsageError(str(exc)) from None
     try:
         with staged(args.out) as folder:
-            for file, text in files.items():
-                (folder / file).write_text(text)
+            if args.format == "c":
+                for file, text in files.items():
+                    (folder / file).write_text(text)
+            else:
+                fmu.build(loop, folder, name, T, args.dt, args.method, part=args.part)
     except OutputError as exc:
         raise UsageError(f"--out {exc}") from None
-    print(f"wrote {args.out}: {', '.join(files)} (make -C {args.out} builds the example main)")
+    except export_c.ExportError as exc:
+        raise UsageError(str(exc)) from None
+    if args.format == "c":
+        print(f"wrote {args.out}: {', '.join(files)} (make -C {args.out} builds the example main)")
+    else:
+        print(f"wrote {args.out}/{name}.fmu: FMI 2.0 co-simulation, {args.part}, sample time {T:g} s")
     return 0
 
 
