@@ -127,3 +127,22 @@ def test_the_compiled_step_is_its_numpy_twin(observer):
         assert ctl.signal("d_hat") == pytest.approx(sig["d_hat"], rel=1e-10, abs=1e-10)
     np.testing.assert_allclose(list(ctl.state.values()), np.concatenate(
         [s[slice(*layout.block_slices(loop.sizes)[b])] for b in CONTROLLER_BLOCKS]), rtol=1e-10, atol=1e-10)
+
+
+def test_the_reference_as_an_input_is_the_built_in_one_read_at_each_sample():
+    """With ``reference="input"`` the reference's values at each sample, held over the period: a
+    sampled controller reads its built-in reference at the sample's time too, so fed the built-in
+    reference's values the two agree (to the rounding of its numpy twin's derivatives)."""
+    loop = fuzzydob.paper_example(2)
+    built_in = fuzzydob.controller(loop, sample_time=0.01, dt=1e-3)
+    fed = fuzzydob.controller(loop, sample_time=0.01, dt=1e-3, reference="input")
+    assert fed.reference_input and not built_in.reference_input
+    run = fuzzydob.simulate(loop, t_final=5.0, dt=1e-3, record_dt=0.01)
+    for k, t in enumerate(run.t):
+        x = [run["x1"][k], run["x2"][k]]
+        u = built_in.step(t, x)
+        assert fed.step(t, x, loop.reference.derivatives(t, loop.n)) == pytest.approx(u, rel=1e-10, abs=1e-12)
+    with pytest.raises(ValueError, match=r"y_d: the controller reads the reference as an input: y_d and its 2 derivatives"):
+        fed.step(run.t[-1] + 0.01, [0.0, 0.0])
+    with pytest.raises(ValueError, match="the loop's reference is built in"):
+        built_in.step(run.t[-1] + 0.01, [0.0, 0.0], [0.0, 0.0, 0.0])

@@ -27,6 +27,7 @@ from . import layout
 from .closed_loop import ClosedLoop
 from .engine import codegen
 from .engine.solvers.common import call
+from .system.references import HeldReference
 from .system.sensing.sampled import Measurement
 
 METHODS = {"rk4": 0, "euler": 1}
@@ -52,6 +53,8 @@ class DiscreteController:
 
     def __init__(self, loop: ClosedLoop, sample_time: float, dt: float, method: str, g_min: float):
         self.loop, self.sample_time, self.dt, self.method, self.g_min = loop, sample_time, dt, method, g_min
+        #: whether ``step`` reads the reference ``y_d, y_d', ..., y_d^(n)`` as an input
+        self.reference_input = isinstance(loop.reference, HeldReference)
         self.n_sub = loop.measurement.steps_per_sample(dt)
         self._module = codegen.load_solver(loop, "step")
         self._P, self._off = codegen.pack(loop)
@@ -65,6 +68,9 @@ class DiscreteController:
         self._xm = np.zeros(loop.n)
         self._method = METHODS[method]
         self._fn = None
+        ref = [i for i, (slot, _) in enumerate(layout.PARAMS) if slot == "reference"][0]
+        self._ref_slot = ref if self.reference_input else -1
+        self._ref_new = np.zeros(int(self._off[ref + 1] - self._off[ref]))
         self.reset()
 
     # --- what it holds ---------------------------------------------------------------------
@@ -99,11 +105,22 @@ class DiscreteController:
         return float(self._work[5, self._signal[name]])
 
     # --- the sample --------------------------------------------------------------------------
-    def step(self, t: float, y) -> float:
+    def step(self, t: float, y, y_d=None) -> float:
         """The control ``u`` at the sample time ``t`` from the measurement ``y`` (the state
         ``x_1 ... x_n``, or ``y = x_1`` with a state observer); first advances the controller's
         own states over the previous sample period.  Samples come every ``sample_time``: the
-        first ``t`` sets the clock, and each later one must be the next sample's time."""
+        first ``t`` sets the clock, and each later one must be the next sample's time.
+
+        ``y_d``: with ``reference="input"``, the reference and its ``n`` derivatives at ``t``
+        (held until the next sample); otherwise not given (the loop's reference is built in)."""
+        if self.reference_input:
+            values = np.asarray(y_d, dtype=float).reshape(-1) if y_d is not None else None
+            if values is None or values.shape != (self.loop.n + 1,) or not np.all(np.isfinite(values)):
+                raise ValueError(f"y_d: the controller reads the reference as an input: y_d and its {self.loop.n} "
+                                 f"derivatives, {self.loop.n + 1} finite numbers, got {y_d!r}")
+            self._ref_new[:] = values
+        elif y_d is not None:
+            raise ValueError("y_d: the loop's reference is built in; controller(..., reference=\"input\") reads it")
         t = float(t)
         y = np.asarray(y, dtype=float).reshape(-1) if not isinstance(y, float) else np.array([y])
         if y.shape != self._y_shape or not math.isfinite(float(y.sum())):
@@ -121,7 +138,7 @@ class DiscreteController:
         s[self._x] = xm  # the plant's blocks: along for the ride, never read by the controller
         s[self._eta] = self._eta0
         args = (s, xm, self._k, self._t0, self.dt, self.n_sub, self._method, self.g_min, self._P, self._off,
-                self._work, self._held)
+                self._work, self._held, self._ref_new, self._ref_slot)
         if self._fn is None:  # the first call in this process: compiled or loaded, and said
             status, u = call(self._module, args, "step")
             self._fn = self._module.step
@@ -189,11 +206,14 @@ def numpy_step(loop: ClosedLoop, s: np.ndarray, y, k: int, t0: float, dt: float,
 
 
 def controller(loop: ClosedLoop, sample_time: float | None = None, dt: float | None = None, method: str = "rk4",
-               g_min: float = 1e-9) -> DiscreteController:
+               g_min: float = 1e-9, reference: str = "built-in") -> DiscreteController:
     """The discrete-time controller of ``loop``, sampled every ``sample_time`` (default: the
     loop's own ``measurement.sample_time``), its states advancing between samples with
     ``method`` (``"rk4"`` or ``"euler"``) in steps of ``dt`` (default: ``sample_time``; a whole
     number of them per sample).  ``g_min`` as in :class:`~fuzzydob.Settings`.
+    ``reference``: ``"built-in"`` (the loop's own), or ``"input"``: ``step(t, y, y_d)`` reads
+    ``y_d`` and its ``n`` derivatives at each sample, held over the sample period
+    (:class:`~fuzzydob.system.references.HeldReference`).
 
     >>> import fuzzydob
     >>> ctl = fuzzydob.controller(fuzzydob.paper_example(1), sample_time=1e-3)
@@ -219,6 +239,10 @@ def controller(loop: ClosedLoop, sample_time: float | None = None, dt: float | N
     if np.any(np.asarray(noise) != 0):
         raise ValueError("measurement.noise_std: a controller reads real measurements, with their own noise; "
                          "give a loop without simulated noise")
+    if reference not in ("built-in", "input"):
+        raise ValueError(f"reference: must be built-in or input, got {reference!r}")
+    if reference == "input":
+        loop = dataclasses.replace(loop, reference=HeldReference(values=tuple(loop.reference.derivatives(0.0, loop.n))))
     sampled = dataclasses.replace(loop, measurement=Measurement(sample_time=float(T)))
     sampled.measurement.steps_per_sample(float(h))  # a whole number of steps dt per sample, or its error
     return DiscreteController(sampled, float(T), float(h), method, float(g_min))

@@ -88,3 +88,44 @@ def _sinusoids(t, rp, out, shape):
             out[k] += scale * s
             s, c = c, -s
             scale *= w
+
+
+@dataclass(frozen=True)
+class HeldReference(AbstractReference):
+    """A reference given as values: ``[y_d, y_d', ..., y_d^(n)]``, the same at every ``t`` until
+    they are set again (its parameters: run-time data).  What a sampled controller fed the
+    reference from outside uses (:func:`fuzzydob.controller` with ``reference="input"``): the
+    values of each sample, held over the sample period, as the built-in reference of a sampled
+    run is read at the sample's time."""
+
+    values: tuple[float, ...] = (0.0,)
+
+    kind: ClassVar[str] = "held"
+
+    def __post_init__(self):
+        object.__setattr__(self, "values", tuple(float(v) for v in self.values))
+        if not self.values or not all(math.isfinite(v) for v in self.values):
+            raise ValueError(f"reference.values: must be finite numbers, y_d and its derivatives, got {self.values}")
+
+    def check(self, n: int) -> None:
+        if len(self.values) != n + 1:
+            raise ValueError(f"reference.values: the loop of order {n} needs y_d and {n} derivatives, {n + 1} "
+                             f"values, got {len(self.values)}")
+
+    def derivatives(self, t: float, order: int) -> np.ndarray:
+        """The values, whatever ``t``."""
+        return np.array(self.values[: order + 1])
+
+    def kernels(self) -> dict:
+        return {"reference": _held_values}
+
+    def params(self) -> np.ndarray:
+        """``rp``: the values."""
+        return np.array(self.values)
+
+
+@njit(cache=True, inline="always")
+def _held_values(t, rp, out):
+    """``[y_d, y_d', ..., y_d^(out.size - 1)]``: the held values."""
+    for k in range(out.size):
+        out[k] = rp[k]

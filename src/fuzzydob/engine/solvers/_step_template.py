@@ -30,12 +30,14 @@ def _stage(t, s, P, off, wk, ds, sig, full, xm, tc, sees, u_held, g_min):
 
 
 @njit(cache=True, _nrt=False, nogil=True)
-def step(s, y, k, t0, dt, n_sub, method, g_min, P, off, work, held):
+def step(s, y, k, t0, dt, n_sub, method, g_min, P, off, work, held, ref_new, ref_slot):
     """The controller's k-th sample, at ``t = t0 + k n_sub dt``: first its states advance over the
     previous sample period (``k > 0``: ``n_sub`` steps of ``dt`` with ``method``, over the held
     sample), then it takes the sample ``y`` (its discrete update, if any) and computes u from it.
 
     ``held = [t of the held sample, u_held, phi of the held sample]``, kept between calls.
+    ``ref_slot >= 0``: the parameters of slot ``ref_slot`` (a held reference's values) become
+    ``ref_new`` at the sample, after the advance, which the previous values held.
     Returns ``(status, u)``; the signals of the sample are in ``work[5]``.
     """
     m = N_S
@@ -76,6 +78,9 @@ def step(s, y, k, t0, dt, n_sub, method, g_min, P, off, work, held):
                 for i in range(m):
                     s[i] += dt * k1[i]
     t = t0 + (k * n_sub) * dt
+    if ref_slot >= 0:
+        for i in range(ref_new.size):
+            P[off[ref_slot] + i] = ref_new[i]
     for i in range(n):
         xm[i] = y[i]
     if DISCRETE:
