@@ -178,9 +178,12 @@ int {name}_step({name}_state *st, const {name}_params *p, double t, const double
     if (k > 0) {{
         for (q = 0; q < {U}_N_SUB; q++) {{
             double tq = st->t0 + (double)((k - 1) * {U}_N_SUB + q) * dt;
-            status = {name}_stage(tq, s, P, wk, k1, sig, signals_off, st->held + 3, tc, {g["SEES_HELD_SAMPLE"]}L, u_held);
-            if (status != {U}_OK) {{
-                return status;
+            if (q > 0) {{  /* the first step's k1 is the sample's own evaluation, kept from the last call */
+                status = {name}_stage(tq, s, P, wk, k1, sig, signals_off, st->held + 3, tc, {g["SEES_HELD_SAMPLE"]}L,
+                                      u_held);
+                if (status != {U}_OK) {{
+                    return status;
+                }}
             }}
             if ({U}_RK4) {{
                 double h2 = 0.5 * dt, h6 = dt / 6.0;

@@ -7,7 +7,9 @@
 #
 # Between samples the controller sees the held sample (SEES_HELD_SAMPLE): its states (W_hat, the
 # disturbance observer's z, a state observer's x_hat) read the sample, never the plant's state, so
-# they advance alone.  The plant's blocks of `s` are computed along (the right-hand side is one
+# they advance alone.  The first stage of a sample period is the evaluation that computed u at the
+# sample (the fixed-step solvers use it so too: u_held is that u, so the held evaluation would give
+# the same numbers); it stays in k1 from one call to the next.  The plant's blocks of `s` are computed along (the right-hand side is one
 # function) and set back by the caller at each sample; nothing the controller computes reads them.
 from numba import njit
 
@@ -57,9 +59,10 @@ def step(s, y, k, t0, dt, n_sub, method, g_min, P, off, work, held, ref_new, ref
     if k > 0:
         for q in range(n_sub):
             t = t0 + ((k - 1) * n_sub + q) * dt  # the time of the fixed-step run's step
-            status = _stage(t, s, P, off, wk, k1, sig, signals_off, xm, tc, SEES_HELD_SAMPLE, u_held, g_min)
-            if status != OK:
-                return status, u_held
+            if q > 0:  # the first step's k1 is the sample's own evaluation, left in k1 by the last call
+                status = _stage(t, s, P, off, wk, k1, sig, signals_off, xm, tc, SEES_HELD_SAMPLE, u_held, g_min)
+                if status != OK:
+                    return status, u_held
             if method == RK4:
                 h2 = 0.5 * dt
                 for r in range(2, 5):
