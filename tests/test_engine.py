@@ -133,7 +133,7 @@ def test_user_names_that_the_generated_code_also_uses_work(name):
 def test_a_disturbance_state_may_be_called_like_a_generated_name():
     loop, _ = config.load(experiment_file(1), [
         'disturbance.states=["out"]', "disturbance.rates=[\"x1**3\"]",
-        "disturbance.D=m*out", "disturbance.regimes=[{when = \"out < 0.5\", d = \"m*out + 0.5*cos(t)**2\"}, {when = \"otherwise\", d = \"m*out + 0.5*sin(t)**3\"}]",
+        "disturbance.D=m*out", "disturbance.regimes=[{when = \"out < threshold\", d = \"m*out + 0.5*cos(t)**2\"}, {when = \"otherwise\", d = \"m*out + 0.5*sin(t)**3\"}]",
     ])
     s = np.linspace(-0.5, 0.7, loop.initial_state().size)
     ds, _ = loop.evaluate(0.4, s)

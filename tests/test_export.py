@@ -10,6 +10,7 @@ import shutil
 import subprocess
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 import fuzzydob
@@ -45,12 +46,14 @@ def _gap(loop, T, dt, method, tmp_path, name, t_final=30.0):
                      ctypes.POINTER(ctypes.c_double)]
     ny = 1 if loop.state_observer is not None else loop.n
     y, u = (ctypes.c_double * ny)(), ctypes.c_double()
+    d_hat = getattr(lib, f"{name}_d_hat")
+    d_hat.restype = ctypes.c_double
     gaps = []
     for k, t in enumerate(r.t):
         for i in range(ny):
             y[i] = r[f"x{i + 1}"][k]
         assert step(state, params, float(t), y, ctypes.byref(u)) == 0
-        gaps.append(abs(u.value - r["u"][k]))
+        gaps.append(max(abs(u.value - r["u"][k]), abs(d_hat(state) - r["d_hat"][k])))
     return max(gaps)
 
 
@@ -82,9 +85,9 @@ def test_the_command_writes_the_files_and_its_example_builds_and_runs(tmp_path, 
     built = subprocess.run(["make", "-C", str(out), f"CC={CC}"], capture_output=True, text=True)
     assert built.returncode == 0, built.stderr
     ran = subprocess.run([str(out / "main")], capture_output=True, text=True, check=True)
-    first = float(ran.stdout.splitlines()[0].split()[1])
+    printed = [float(line.split()[1]) for line in ran.stdout.splitlines()]
     ctl = fuzzydob.controller(fuzzydob.paper_example(1), sample_time=0.01, dt=1e-3)
-    assert first == pytest.approx(ctl.step(0.0, [0.5, 1.0, 0.5]), rel=1e-12)
+    assert printed == pytest.approx([ctl.step(k * 0.01, [0.5, 1.0, 0.5]) for k in range(5)], rel=1e-12, abs=1e-12)
 
 
 def test_what_cannot_be_exported_is_refused_in_one_line(tmp_path, capsys):
@@ -214,3 +217,54 @@ def test_without_a_c_compiler_the_fmu_is_refused_in_one_line(tmp_path):
         "fuzzydob: error: --format fmu: no C compiler (cc) on this machine to build the FMU's binary; "
         "--format c writes the sources alone"]
     assert not (tmp_path / "f").exists()
+
+
+def test_the_fmu_as_a_master_uses_it_start_values_rereads_and_its_own_master(tmp_path):
+    """Inputs that were never set are their start values; reading u during initialisation, reading
+    it twice and setting the inputs again at one communication point take the sample once; FMPy's
+    own master (simulate_fmu) runs it."""
+    from fmpy import simulate_fmu
+
+    from fuzzydob.export import fmu
+
+    path = fmu.build(fuzzydob.paper_example(1), tmp_path, "ctl", 0.01, 1e-3)
+    x0 = [0.5, 1.0, 0.5]
+    early = {}
+    slave, vr, _ = _slave(path, "start", before_init=lambda s, v: early.update(u=s.getReal([v["u"]])[0]))
+    ref = fuzzydob.controller(fuzzydob.paper_example(1), sample_time=0.01, dt=1e-3)
+    u0 = ref.step(0.0, x0)
+    assert early["u"] == pytest.approx(u0, rel=1e-12)  # in initialisation, from the inputs' start values
+    assert slave.getReal([vr["u"]])[0] == slave.getReal([vr["u"]])[0] == pytest.approx(u0, rel=1e-12)
+    names = [vr["x1"], vr["x2"], vr["x3"]]
+    slave.setReal(names, [9.0, 9.0, 9.0])
+    slave.getReal([vr["u"]])
+    slave.setReal(names, x0)  # set again before the step: the last values count
+    assert slave.getReal([vr["u"]])[0] == pytest.approx(u0, rel=1e-12)
+    slave.doStep(0.0, 0.01)
+    slave.setReal(names, [0.51, 0.99, 0.45])
+    assert slave.getReal([vr["u"]])[0] == pytest.approx(ref.step(0.01, [0.51, 0.99, 0.45]), rel=1e-12)
+    result = simulate_fmu(str(path), stop_time=0.05, output_interval=0.01, output=["u", "D_hat", "W_norm"])
+    assert len(result) == 6 and np.all(np.isfinite(result["u"]))
+    assert result["u"][0] == pytest.approx(u0, rel=1e-12)
+
+
+def test_the_plant_fmu_takes_its_parameters(tmp_path):
+    from fmpy import read_model_description
+
+    from fuzzydob.export import fmu
+
+    loop = fuzzydob.paper_example(2)
+    path = fmu.build(loop, tmp_path, "plant", 0.01, 1e-3, part="plant")
+    names = [v.name for v in read_model_description(str(path)).modelVariables if v.causality == "parameter"]
+    assert names and all(n.startswith(("plant[", "disturbance[")) for n in names)
+    pars = [n for n in names if n.startswith("plant[")]
+
+    def after(scale):
+        slave, vr, _ = _slave(path, f"p{scale}", before_init=lambda s, v: s.setReal(
+            [v[n] for n in pars], [scale * x for x in s.getReal([v[n] for n in pars])]))
+        for k in range(20):
+            slave.setReal([vr["u"]], [1.0])
+            slave.doStep(k * 0.01, 0.01)
+        return slave.getReal([vr["x1"], vr["x2"]])
+
+    assert after(1.0) != after(2.0)

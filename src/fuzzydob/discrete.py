@@ -97,11 +97,16 @@ class DiscreteController:
         """The last ``u`` computed (NaN before the first sample)."""
         return self._u
 
+    #: The signals of a run that are the plant's, which the controller does not know.
+    PLANT_SIGNALS = ("d", "D", "branch")
+
     def signal(self, name: str) -> float:
         """A signal of the last sample, named as in a run's table (``D_hat`` is ``"d_hat"``, ``"e_f"``,
-        ``"y_d"``...)."""
+        ``"y_d"``, ``"e1"``...); the plant's own (``d``, ``D``, ``branch``) are not the controller's."""
+        if name in self.PLANT_SIGNALS:
+            raise KeyError(f"{name!r}: a signal of the plant, which the controller does not see")
         if name not in self._signal:
-            raise KeyError(f"{name!r}: the signals are {', '.join(self._signal)}")
+            raise KeyError(f"{name!r}: the signals are {', '.join(k for k in self._signal if k not in self.PLANT_SIGNALS)}")
         return float(self._work[5, self._signal[name]])
 
     # --- the sample --------------------------------------------------------------------------
@@ -144,9 +149,9 @@ class DiscreteController:
             self._fn = self._module.step
         else:
             status, u = self._fn(*args)
-        if status != 0:
+        if status != 0:  # the state is partway through the sample: reset() before stepping again
             raise ControllerError(f"at t = {t:.9g}: |g| of the seen state fell below g_min = {self.g_min:g} "
-                                  f"(status {list(layout.STATUS)[int(status)]})")
+                                  f"(status {list(layout.STATUS)[int(status)]}); reset() to start again")
         self._k += 1
         self._u = float(u)
         return self._u
@@ -247,5 +252,3 @@ def controller(loop: ClosedLoop, sample_time: float | None = None, dt: float | N
     sampled.measurement.steps_per_sample(float(h))  # a whole number of steps dt per sample, or its error
     return DiscreteController(sampled, float(T), float(h), method, float(g_min))
 
-
-make_step = controller

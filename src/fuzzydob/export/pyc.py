@@ -37,12 +37,12 @@ class Unsupported(ValueError):
 
 
 @dataclass
-class _Var:
+class Var:
     kind: str  # "double", "long", "ptr" (double *), "lptr" (long *, read only)
     length: str | None = None  # of a pointer, a C expression
 
 
-def _literal(v) -> str:
+def literal(v) -> str:
     if isinstance(v, bool):
         return "1" if v else "0"
     if isinstance(v, int):
@@ -62,10 +62,10 @@ class Function:
 
     name: str
     c_name: str
-    params: list[tuple[str, _Var]]
+    params: list[tuple[str, Var]]
     returns: str  # "int", "long", "double", "void"
     body: list[str] = field(default_factory=list)
-    locals: dict[str, _Var] = field(default_factory=dict)
+    locals: dict[str, Var] = field(default_factory=dict)
 
     def signature(self) -> str:
         def arg(n, v):
@@ -92,7 +92,7 @@ class Printer:
         self.order: list[str] = []
 
     # --- entry points ------------------------------------------------------------------------
-    def function(self, fn, name: str, params: list[tuple[str, _Var]], drop: tuple[str, ...] = (),
+    def function(self, fn, name: str, params: list[tuple[str, Var]], drop: tuple[str, ...] = (),
                  known: dict | None = None) -> Function:
         """``fn`` (a numba dispatcher or Python function) printed with the parameter types
         ``params`` (in order; those in ``drop`` are left out, and must not be read)."""
@@ -122,7 +122,7 @@ class Printer:
 class _Body:
     def __init__(self, printer: Printer, fn: Function, globals_: dict, drop, known: dict):
         self.p, self.fn, self.g, self.drop, self.known = printer, fn, globals_, set(drop), known
-        self.vars: dict[str, _Var] = dict(fn.params)
+        self.vars: dict[str, Var] = dict(fn.params)
         self.returns: set[str] = set()
 
     # --- the pre-pass: every local's type ----------------------------------------------------
@@ -152,7 +152,7 @@ class _Body:
                             var.kind = "double"
                     elif isinstance(n, ast.For):
                         if isinstance(n.target, ast.Name) and n.target.id not in self.vars:
-                            self.vars[n.target.id] = _Var("long")
+                            self.vars[n.target.id] = Var("long")
             if before == {k: (v.kind, v.length) for k, v in self.vars.items()}:
                 return
         raise Unsupported(f"{self.fn.name}: the types of its locals do not settle")
@@ -172,15 +172,15 @@ class _Body:
                     old = self.vars.get(name)
                     if old is not None and old.kind != "ptr":
                         raise Unsupported(f"{self.fn.name}: {name} is both an array and a number")
-                    self.vars[name] = _Var("ptr", length)
+                    self.vars[name] = Var("ptr", length)
                     continue
                 kind = self._kind(value)
                 if kind == "ptr":
-                    self.vars[name] = _Var("ptr", self._length(value))
+                    self.vars[name] = Var("ptr", self._length(value))
                     continue
                 old = self.vars.get(name)
                 if old is None:
-                    self.vars[name] = _Var("double" if kind == "double" else "long")
+                    self.vars[name] = Var("double" if kind == "double" else "long")
                 elif old.kind == "long" and kind == "double":
                     old.kind = "double"
 
@@ -207,7 +207,8 @@ class _Body:
                 return "double"
             a, b = self._kind(e.left), self._kind(e.right)
             if isinstance(e.op, ast.Pow):
-                return "double" if "double" in (a, b) or not (isinstance(e.right, ast.Constant)) else a
+                k = self._exponent(e.right)
+                return a if a == "long" and k is not None and k >= 0 else "double"
             return "double" if "double" in (a, b) else "long"
         if isinstance(e, ast.UnaryOp):
             return "long" if isinstance(e.op, ast.Not) else self._kind(e.operand)
@@ -285,7 +286,7 @@ class _Body:
         params = []
         for n, a in zip(names, call.args):
             kind = self._kind(a)
-            params.append((n, _Var(kind, self._length(a) if kind == "ptr" else None)))
+            params.append((n, Var(kind, self._length(a) if kind == "ptr" else None)))
         tag = "_".join(k for _, v in params for k in [v.kind[0]])
         return self.p.function(obj, f"{getattr(src, '__name__', f.id)}_{tag}", params)
 
@@ -407,20 +408,20 @@ class _Body:
     # --- expressions -------------------------------------------------------------------------
     def _expr(self, e) -> str:
         if isinstance(e, ast.Constant):
-            return _literal(e.value)
+            return literal(e.value)
         if isinstance(e, ast.Name):
             if e.id in self.drop:
                 raise Unsupported(f"{self.fn.name}: reads {e.id}")
             if e.id in self.vars:
                 return e.id
-            return _literal(self._global(e.id))
+            return literal(self._global(e.id))
         if isinstance(e, ast.Attribute):
             if e.attr == "size":
                 return self._length(e.value)
             if isinstance(e.value, ast.Name):
                 mod = self.g.get(e.value.id)
                 if getattr(mod, "__name__", None) in ("math", "numpy") and e.attr in MATH_CONSTANTS:
-                    return _literal(MATH_CONSTANTS[e.attr])
+                    return literal(MATH_CONSTANTS[e.attr])
             raise Unsupported(f"{self.fn.name}: {ast.unparse(e)}")
         if isinstance(e, ast.BinOp):
             if isinstance(e.op, ast.Pow):
@@ -470,22 +471,32 @@ class _Body:
             return self._call(e)
         raise Unsupported(f"{self.fn.name}: the expression {ast.unparse(e)}")
 
+    def _exponent(self, e) -> int | None:
+        """The value of an integer exponent known when printing (a literal, a module constant),
+        else ``None``."""
+        if any(isinstance(n, ast.Name) and n.id in self.vars for n in ast.walk(e)):
+            return None
+        try:
+            return self._int(e)
+        except Unsupported:
+            return None
+
     def _pow(self, e: ast.BinOp) -> str:
         base = self._expr(e.left)
-        if isinstance(e.right, ast.Constant) and isinstance(e.right.value, int) and not isinstance(e.right.value, bool) \
-                and 0 <= e.right.value <= 64:
-            k = e.right.value
+        k = self._exponent(e.right)
+        if k is not None and abs(k) <= 0x10000:
             if k == 0:
                 return "1.0"
-            # numba's integer power: repeated squaring, the result multiplied by the squares of set bits
-            square, acc = f"({base})", None
-            while k:
-                if k & 1:
+            # numba's integer power: repeated squaring, the result multiplied by the squares of
+            # set bits; a negative exponent the reciprocal of the positive one
+            m, square, acc = abs(k), f"({base})", None
+            while m:
+                if m & 1:
                     acc = square if acc is None else f"({acc} * {square})"
-                k >>= 1
-                if k:
+                m >>= 1
+                if m:
                     square = f"({square} * {square})"
-            return acc
+            return acc if k > 0 else f"(1.0 / (double)({acc}))"
         return f"pow((double)({base}), (double)({self._expr(e.right)}))"
 
     def _call(self, e: ast.Call) -> str:

@@ -86,6 +86,7 @@ def step(s, y, k, t0, dt, n_sub, method, g_min, P, off, work, held, ref_new, ref
             P[off[ref_slot] + i] = ref_new[i]
     for i in range(n):
         xm[i] = y[i]
+        s[B_x[0] + i] = y[i]  # the sample in the plant's block, for the signals of the sample (e_i)
     if DISCRETE:
         phi_prev = held[2]
         held[2] = phi_sample(xm, P, off)
