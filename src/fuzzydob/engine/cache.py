@@ -94,6 +94,11 @@ def _problem(folder: Path, private: bool) -> str | None:
     return None
 
 
+def why_unwritable(folder: Path) -> str | None:
+    """Why ``folder`` cannot be written, or None once it exists and is writable (created if missing)."""
+    return _problem(Path(folder), False)
+
+
 def _digest(*parts: bytes) -> str:
     h = hashlib.sha256()
     for part in parts:  # length-prefixed: no two lists of parts hash the same bytes

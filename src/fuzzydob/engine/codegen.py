@@ -25,12 +25,16 @@ from __future__ import annotations
 
 import functools
 import hashlib
+import importlib
 import inspect
+import logging
 import re
 import sys
 import threading
+import time
 import weakref
 from importlib import resources
+from pathlib import Path
 from types import ModuleType
 
 import numpy as np
@@ -40,6 +44,8 @@ from .._version import __version__
 from ..system.base import Sized
 from ..system.sensing.base import no_state_observer_kernels
 from . import cache, inline, specialise
+
+log = logging.getLogger("fuzzydob")
 
 #: The kernels a loop needs, by role, and the slot of the loop that provides each.
 ROLES = {
@@ -228,12 +234,55 @@ def _load_solver(key, loop, family: str) -> ModuleType:
     template = f"_{family}_template.py"
     line = (f"from {load(loop).__name__} import branch_at, discrete_update, evaluate, evaluate_held, guards, phi_sample, regime_of, wk_size"
             f"\n\n{_constants(loop)}")
-    source = _header(f"The {family} solver of a closed loop", f"solvers/{template}", loop) + _template(
+    what = "entries into the adaptive solver" if family == "adaptive" else f"{family} solver"
+    source = _header(f"The {what} of a closed loop", f"solvers/{template}", loop) + _template(
         "solvers", template).replace("# @@RHS@@", line)
+    name = _named(family, source)
+    if family == "adaptive":  # its entries compile on import, for their one signature each: under the lock
+        _LOADED[key] = _import_compiling(name, source)
+        return _LOADED[key]
     # the structure's constants folded, as in the right-hand side; named by the source before,
     # so a later process loads the file without folding again (40 to 80 ms of every start)
-    _LOADED[key] = cache.write_and_import(_named(family, source), lambda: specialise.fold(source))
+    _LOADED[key] = cache.write_and_import(name, lambda: specialise.fold(source))
     return _LOADED[key]
+
+
+def _import_compiling(name: str, source: str) -> ModuleType:
+    """Module ``name`` of ``source`` (:func:`.cache.write_and_import`), imported under the
+    cache's lock: its functions compile on import, or load from numba's cache.  Its first import
+    writes its file and says that it compiles."""
+    if name in sys.modules:
+        return sys.modules[name]
+    with cache.compile_lock(name):
+        first = not (cache.cache_dir() / f"{name}.py").is_file()
+        if first:
+            log.info("compiling %s (the first run of this structure; later runs load it from %s) ...", name, cache.cache_dir())
+        started = time.perf_counter()
+        module = cache.write_and_import(name, source)
+        if first:
+            log.info("compiled %s in %.1f s", name, time.perf_counter() - started)
+    return module
+
+
+#: The adaptive solver's module in the package: compiled once per installation (:func:`adaptive_solver`).
+ADAPTIVE_SOLVER = "fuzzydob.engine.solvers._adaptive_solver"
+
+
+def adaptive_solver() -> ModuleType:
+    """The adaptive solver (``solvers/_adaptive_solver.py``), the same for every structure.
+
+    numba caches its machine code beside the package (``__pycache__``), so an installation
+    compiles it once; where that folder cannot be written (a read-only site-packages), a copy of
+    it in the cache folder (:func:`.cache.cache_dir`), named by the package's fingerprint, is
+    compiled once per cache folder instead."""
+    with _LOCK:
+        if "adaptive_solver" not in _LOADED:
+            module = importlib.import_module(ADAPTIVE_SOLVER)
+            if cache.why_unwritable(Path(module.__file__).parent / "__pycache__") is not None:
+                source = Path(module.__file__).read_text(encoding="utf-8")
+                module = cache.write_and_import(_named("adaptive_solver", source), source)
+            _LOADED["adaptive_solver"] = module
+        return _LOADED["adaptive_solver"]
 
 
 def pack(loop) -> tuple[np.ndarray, np.ndarray]:

@@ -1,10 +1,14 @@
 """The adaptive solver: Dormand-Prince 5(4) with dense output, PI step-size control, and event
-location on the loop's guards (``_adaptive_template.py``).
+location on the loop's guards (``_adaptive_solver.py``).
 
 It records on the same uniform grid as the fixed-step solvers (rows ``k record_dt``, from the
 dense output), so runs compare across methods.  ``dt`` keeps one meaning here: the clock of what
 is discrete in time, the sliding-mode differentiator's update period and the unit of a sampled-data
 controller's sample time; steps end on those instants (time events).
+
+The solver is compiled once per installation (:func:`fuzzydob.engine.codegen.adaptive_solver`);
+a structure compiles only its entries (``_adaptive_template.py``), whose addresses and sizes
+:func:`structure_array` hands to it.
 """
 
 from __future__ import annotations
@@ -29,27 +33,55 @@ MAX_STEPS = 2_000_000
 EVENT_LOG = 100_000
 
 #: Chattering: this many events in a row, each within CHATTER_DT max(1, |t|) of the last (the
-#: template's constants of the same names).
+#: solver's constants of the same names).
 CHATTER_COUNT, CHATTER_DT = 50, 1e-9
 
 #: The kinds of a logged event, by code.
 EVENT_KINDS = ("crossing", "sliding-entry", "sliding-exit", "at-step-start")
 
 
+def _address(entry) -> int:
+    """The address of the machine code of ``entry`` (compiled for its one signature), in numba's
+    calling convention."""
+    compiled = entry.overloads[entry.signatures[0]]
+    return compiled.library.get_pointer_to_function(compiled.fndesc.llvm_func_name)
+
+
+def structure_array(module, solver) -> np.ndarray:
+    """What the solver reads of a structure (``lp``): the addresses of the entries of ``module``
+    (the structure's copy of ``_adaptive_template.py``), then its sizes, bounds and flags, at the
+    solver's indices.  Computed once per module."""
+    lp = getattr(module, "_STRUCTURE_ARRAY", None)
+    if lp is None:
+        lp = np.zeros(solver.N_LP, dtype=np.int64)
+        lp[: len(module.ENTRIES)] = [_address(entry) for entry in module.ENTRIES]
+        for index, value in ((solver.S_NS, module.N_S), (solver.S_NX, module.N_x), (solver.S_NSIG, module.N_SIG),
+                             (solver.S_NGUARD, module.N_GUARD), (solver.S_NGUARD_S, module.N_GUARD_S),
+                             (solver.S_BX0, module.B_x[0]), (solver.S_BETA1, module.B_eta[1]),
+                             (solver.S_MEASURED, module.MEASURED), (solver.S_DISCRETE, module.DISCRETE),
+                             (solver.S_SIG_U, module.SIG_u), (solver.S_SIG_G, module.SIG_g),
+                             (solver.S_SIG_BRANCH, module.SIG_branch)):
+            lp[index] = int(value)
+        module._STRUCTURE_ARRAY = lp
+    return lp
+
+
 def integrate(loop, settings) -> RawRun:
     """Integrate ``loop`` from ``t = 0`` to ``settings.t_final`` with ``dopri5``."""
     check_record(loop, settings)  # before compiling: a record too large is refused at once
     module = codegen.load_solver(loop, "adaptive")
+    solver = codegen.adaptive_solver()
     s0, rec, s_fail, work, sample_every, noise = buffers(loop, settings, module)
     events = np.empty((EVENT_LOG, 5))  # only the rows written are read: zeroing 4 MB cost a tenth of a run
     counts = np.zeros(4, dtype=np.int64)
     rtol = RTOL if settings.rtol is None else settings.rtol
     atol = ATOL if settings.atol is None else settings.atol
     h_max = math.inf if settings.max_step is None else settings.max_step
-    args = (s0, settings.n_steps, settings.record_every, rtol, atol, h_max, 0.0, settings.state_bound,
-            settings.g_min, *codegen.pack(loop), rec, s_fail, work, settings.dt, sample_every, noise,
-            settings.events is not False, settings.sliding != "stop", MAX_STEPS, events, counts)
-    status, n_rec, switches, t_fail, n_log = call(module, args)
+    args = (structure_array(module, solver), s0, settings.n_steps, settings.record_every, rtol, atol, h_max, 0.0,
+            settings.state_bound, settings.g_min, *codegen.pack(loop), rec, s_fail, work, settings.dt, sample_every,
+            noise, settings.events is not False, settings.sliding != "stop", MAX_STEPS, events, counts)
+    status, n_rec, switches, t_fail, n_log = call(solver, args,
+                                                   when="once per installation; later runs load it from numba's cache")
     stats = dict(zip(("n_rhs", "n_steps", "n_rejected", "n_events"), map(int, counts)))
     return RawRun(rec=rec[:n_rec], status=int(status), switches=int(switches), t_fail=float(t_fail), s_fail=s_fail,
                   counts=stats, events=events[: min(int(n_log), EVENT_LOG)].copy())

@@ -5,10 +5,12 @@ from __future__ import annotations
 
 import logging
 import time
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from numba.core.errors import NumbaExperimentalFeatureWarning
 
 from .. import cache
 
@@ -83,19 +85,22 @@ def buffers(loop, settings, module) -> tuple:
     return s0, rec, s_fail, work, sample_every, noise
 
 
-def call(module, args, entry: str = "integrate"):
+def call(module, args, entry: str = "integrate", when: str | None = None):
     """``module.integrate(*args)`` (or another compiled ``entry``); its first call in this process
-    compiles it (or loads it from the cache) under the cache's lock, and says so when it compiles."""
+    compiles it (or loads it from the cache) under the cache's lock, and says so when it compiles
+    (``when``: which runs compile it; by default the first of a structure)."""
     fn = getattr(module, entry)
     if fn.overloads:  # compiled or loaded already (a dict: cheaper than .signatures)
         return fn(*args)
     with cache.compile_lock(module.__name__):
         compiling = not _cached(fn)
         if compiling:
-            log.info("compiling %s (the first run of this structure; later runs load it from %s) ...",
-                     module.__name__, cache.cache_dir())
+            when = when or f"the first run of this structure; later runs load it from {cache.cache_dir()}"
+            log.info("compiling %s (%s) ...", module.__name__, when)
         started = time.perf_counter()
-        out = fn(*args)
+        with warnings.catch_warnings():  # the adaptive solver calls functions as values, a feature numba
+            warnings.simplefilter("ignore", NumbaExperimentalFeatureWarning)  # calls experimental, at its compile
+            out = fn(*args)
         if compiling:
             log.info("compiled %s in %.1f s", module.__name__, time.perf_counter() - started)
     return out
