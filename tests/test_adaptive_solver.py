@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 import fuzzydob
 from fuzzydob import simulate
@@ -58,3 +59,26 @@ def test_where_the_package_folder_is_read_only_the_solver_is_a_copy_in_the_cache
     assert Path(module.__file__).parent == cache.cache_dir()
     assert Path(module.__file__).read_text(encoding="utf-8") == package.read_text(encoding="utf-8")
     assert module.integrate is not sys.modules[codegen.ADAPTIVE_SOLVER].integrate
+
+
+_RUN = """
+import logging, sys
+import fuzzydob
+from fuzzydob.engine import cache
+if sys.argv[1] == "read-only":  # as where the package's folder cannot be written: the solver's copy in the cache
+    cache.why_unwritable = lambda folder: "read-only file system"
+logging.basicConfig(level=logging.INFO)  # says what it compiles, as fuzzydob run does
+assert fuzzydob.simulate(fuzzydob.paper_example(1, observer="state-gain"), t_final=0.5, method="dopri5").ok
+"""
+
+
+@pytest.mark.parametrize("package", ["writable", "read-only"])
+def test_a_second_process_on_a_warm_cache_compiles_nothing(tmp_path, package):
+    env = {**os.environ, "FUZZYDOB_CACHE_DIR": str(tmp_path)}
+    runs = [subprocess.run([sys.executable, "-c", _RUN, package], env=env, capture_output=True, text=True, check=True)
+            for _ in range(2)]
+    first, second = (run.stdout + run.stderr for run in runs)
+    assert "compiling fuzzydob_adaptive_" in first  # the structure's entries, in the empty cache
+    if package == "read-only":
+        assert "compiling fuzzydob_adaptive_solver_" in first  # the solver's copy, in the empty cache
+    assert "compiling" not in second, second
