@@ -1,0 +1,109 @@
+"""What compiling the adaptive solver once per installation saves and costs, against another checkout.
+
+The same measurements, as separate processes, on two source folders: this checkout's ``src``
+(``--tree``) and another one's (``--against``, e.g. a worktree of the commit before the change):
+
+* cold: an empty kernel cache (``FUZZYDOB_CACHE_DIR``), the first ``simulate(loop, 30.0,
+  method="dopri5")`` of Example 1 (state-gain observer) in a new process, then, in the same
+  process, the first of a second structure (Example 1 with the constant-gain observer).  For a
+  tree whose solver is compiled once (it has ``engine/solvers/_adaptive_solver.py``), twice: with
+  the solver's own cache absent (the process acts as where the package's folder is read-only, so
+  the solver's copy is compiled in the empty kernel cache: the same build as the first run after
+  installing) and present (the package's solver built beforehand);
+* warm: a new process on that cache, the same two first runs, then the per-run time of the
+  solver: the best of ``--repeat`` runs of Example 1 (``rtol = 1e-6``, recording every 0.01 s),
+  which shows what the calls through addresses cost against a solver with the right-hand side
+  inlined.  The warm processes alternate between the trees ``--rounds`` times.
+
+Needs nothing beyond fuzzydob.  Times are the wall time of each call (``time.perf_counter``).
+Run:  python bench/bench_compile_once.py --against OTHER/src [--tree src] [--repeat 15] [--rounds 2] [--json FILE]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+_CHILD = """
+import json, sys, time
+import fuzzydob
+from fuzzydob.engine import cache
+if {read_only}:  # the package's folder taken as read-only: the solver is a copy in the kernel cache
+    cache.why_unwritable = lambda folder: "as if read-only"
+loops = {{"example 1": fuzzydob.paper_example(1, observer="state-gain"),
+          "example 1, constant-gain": fuzzydob.paper_example(1, observer="constant-gain")}}
+out = {{}}
+for name, loop in loops.items():
+    t0 = time.perf_counter()
+    fuzzydob.simulate(loop, 30.0, method="dopri5")
+    out[name] = time.perf_counter() - t0
+times = []
+for _ in range({repeat}):
+    t0 = time.perf_counter()
+    fuzzydob.simulate(loops["example 1"], 30.0, method="dopri5", rtol=1e-6)
+    times.append(time.perf_counter() - t0)
+out["per run"] = min(times) if times else None
+print(json.dumps(out))
+"""
+
+
+def child(src: Path, cache_dir: str, read_only: bool = False, repeat: int = 0) -> dict:
+    env = {**os.environ, "PYTHONPATH": str(src), "FUZZYDOB_CACHE_DIR": cache_dir}
+    code = _CHILD.format(read_only=read_only, repeat=repeat)
+    done = subprocess.run([sys.executable, "-c", code], env=env, check=True, capture_output=True, text=True)
+    return json.loads(done.stdout.splitlines()[-1])
+
+
+def compiled_once(src: Path) -> bool:
+    return (src / "fuzzydob" / "engine" / "solvers" / "_adaptive_solver.py").is_file()
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--tree", type=Path, default=Path(__file__).resolve().parent.parent / "src")
+    p.add_argument("--against", type=Path, required=True, help="the src folder of the checkout to compare with")
+    p.add_argument("--repeat", type=int, default=15)
+    p.add_argument("--rounds", type=int, default=2)
+    p.add_argument("--json")
+    args = p.parse_args()
+    trees = {"against": args.against.resolve(), "tree": args.tree.resolve()}
+    print(f"Python {platform.python_version()}, {platform.machine()}, {os.cpu_count()} cores; "
+          f"--against {args.against}, --tree {args.tree}\n")
+    results: dict = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        caches = {}
+        for label, src in trees.items():
+            variants = [("solver's cache absent", True), ("solver's cache present", False)] if compiled_once(src) else [("", False)]
+            for variant, read_only in variants:
+                if variant == "solver's cache present":  # build the package's solver first, in a throwaway cache
+                    child(src, f"{tmp}/{label}-build")
+                name = f"{label} {variant}".strip()
+                caches[name] = (src, f"{tmp}/{name}", read_only)
+                results[name] = {"cold": child(src, caches[name][1], read_only)}
+        for r in range(args.rounds):
+            for name, (src, cache_dir, read_only) in caches.items():
+                results[name][f"warm {r + 1}"] = child(src, cache_dir, read_only, args.repeat)
+    print(f"| {'tree, cache':<36} | {'first example 1 [s]':>19} | {'then constant-gain [s]':>22} | {'per run [ms]':>12} |")
+    print(f"|{'-' * 38}|{'-' * 20}:|{'-' * 23}:|{'-' * 13}:|")
+    for name, res in results.items():
+        for when, t in res.items():
+            per = f"{t['per run'] * 1e3:.2f}" if t["per run"] is not None else ""
+            print(f"| {name + ', ' + when:<36} | {t['example 1']:>19.2f} | {t['example 1, constant-gain']:>22.2f} | {per:>12} |")
+    mine = [n for n in results if n.startswith("tree")][-1]
+    per = {n: min(t["per run"] for w, t in results[n].items() if w != "cold") for n in ("against", mine) if n in results}
+    if len(per) == 2:
+        print(f"\nper run, best of the warm rounds: tree {per[mine] * 1e3:.2f} ms / against {per['against'] * 1e3:.2f} ms "
+              f"= {per[mine] / per['against']:.3f}x")
+    if args.json:
+        Path(args.json).write_text(json.dumps(results, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
