@@ -15,12 +15,8 @@ Each is timed as the best of several interleaved repetitions after one untimed c
 error is the largest |y - y_ref| over the record grid, y_ref being dopri5 at rtol 1e-13, and
 |y(T) - y_ref(T)| at the end (the only common point of a run without a record grid).  Then
 Example 2 (its dead zone switches): dopri5 at rtol 1e-8 with event location against the same solve
-without it.  With ``--cli``, as separate processes: ``fuzzydob run --example 1 --method dopri5``
-on an empty kernel cache (``FUZZYDOB_CACHE_DIR``; the solver, compiled once per installation, is
-built) and warm, and the solver's own first build (its copy compiled in an empty cache folder, as
-where the package's folder is read-only).  Needs the bench extra (``pip install -e ".[bench]"``:
-CyRK, python-control).
-Run:  python bench/bench_adaptive.py [--repeat 20] [--cli] [--json FILE]
+without it.  Needs the bench extra (``pip install -e ".[bench]"``: CyRK, python-control).
+Run:  python bench/bench_adaptive.py [--repeat 20] [--json FILE]
 """
 
 from __future__ import annotations
@@ -29,9 +25,7 @@ import argparse
 import json
 import os
 import platform
-import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -120,47 +114,10 @@ def example2(repeat: int, t_final: float) -> dict:
     return out
 
 
-def run_commands(t_final: float) -> list[dict]:
-    """``fuzzydob run --example 1 --method dopri5`` on an empty kernel cache and warm (best of 3),
-    and the compile time on an empty cache (the first dopri5 ``simulate`` of a process minus a warm
-    one) with the solver to build (its copy in the cache folder, as where the package's folder is
-    read-only) and with the package's solver built: their difference is the solver's first build."""
-    exe = str(Path(sys.executable).with_name("fuzzydob"))
-    rows = []
-    with tempfile.TemporaryDirectory() as tmp:
-        env = {**os.environ, "FUZZYDOB_CACHE_DIR": f"{tmp}/cache"}
-        cmd = [exe, "run", "--example", "1", "--method", "dopri5", "--t-final", str(t_final), "--out", f"{tmp}/run"]
-        t0 = time.perf_counter()
-        subprocess.run(cmd, check=True, capture_output=True, env=env)  # an empty cache: compiles the entries
-        cold = time.perf_counter() - t0
-        times = []
-        for _ in range(3):
-            t0 = time.perf_counter()
-            subprocess.run(cmd, check=True, capture_output=True, env=env)
-            times.append(time.perf_counter() - t0)
-        rows.append({"name": "fuzzydob run --example 1 --method dopri5 (empty cache)", "seconds": cold, "target": 2.0 * min(times)})
-        rows.append({"name": "fuzzydob run --example 1 --method dopri5 (warm cache)", "seconds": min(times), "target": None})
-    code = ("import time, fuzzydob\nfrom fuzzydob.engine import cache\n"
-            "READ_ONLY\n"
-            "loop = fuzzydob.paper_example(1, observer='state-gain')\n"
-            "t0 = time.perf_counter(); fuzzydob.simulate(loop, t_final=0.1, method='dopri5'); cold = time.perf_counter() - t0\n"
-            "t0 = time.perf_counter(); fuzzydob.simulate(loop, t_final=0.1, method='dopri5'); warm = time.perf_counter() - t0\n"
-            "print(cold - warm)")
-    for name, read_only in (("the structure's entries and the solver", "cache.why_unwritable = lambda folder: 'as if read-only'"),
-                            ("the structure's entries only (the package's solver built)", "")):
-        with tempfile.TemporaryDirectory() as tmp:
-            out = subprocess.run([sys.executable, "-c", code.replace("READ_ONLY", read_only)], check=True, capture_output=True,
-                                 text=True, env={**os.environ, "FUZZYDOB_CACHE_DIR": tmp}).stdout
-        rows.append({"name": f"first dopri5 simulate on an empty cache minus a warm one: compiles {name}",
-                     "seconds": float(out.split()[-1]), "target": None})
-    return rows
-
-
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--repeat", type=int, default=20)
     p.add_argument("--t-final", type=float, default=30.0)
-    p.add_argument("--cli", action="store_true", help="also time the command-line processes and the solver's first build")
     p.add_argument("--json")
     args = p.parse_args()
     print(f"fuzzydob {fuzzydob.__version__}, CyRK {CyRK.__version__}, numba {numba.__version__}, numpy {np.__version__}, "
@@ -187,15 +144,8 @@ def main() -> int:
           f"{e['n_rejected']} rejected, {e['n_events']} events, error {e['error']:.2e}); without {n['seconds'] * 1e3:.3f} ms "
           f"({n['n_steps']} steps, {n['n_rejected']} rejected, error {n['error']:.2e}); ratio {e['seconds'] / n['seconds']:.2f}x "
           "(target <= 1.3x)")
-    cli = run_commands(args.t_final) if args.cli else []
-    if cli:
-        print()
-        for r in cli:
-            print(f"{r['name']}: {r['seconds']:.2f} s")
-        print(f"first run on an empty cache / warm run: {cli[0]['seconds'] / cli[1]['seconds']:.2f}x (target <= 2x); "
-              f"the solver's first build: {cli[2]['seconds'] - cli[3]['seconds']:.1f} s")
     if args.json:
-        Path(args.json).write_text(json.dumps({"example1": rows, "example2": ex2, "cli": cli}, indent=2) + "\n")
+        Path(args.json).write_text(json.dumps({"example1": rows, "example2": ex2}, indent=2) + "\n")
     return 0
 
 
