@@ -15,8 +15,10 @@ The same measurements, as separate processes, on two source folders: this checko
   which shows what the calls through addresses cost against a solver with the right-hand side
   inlined.  The warm processes alternate between the trees ``--rounds`` times.
 
-Needs nothing beyond fuzzydob.  Times are the wall time of each call (``time.perf_counter``).
-Run:  python bench/bench_compile_once.py --against OTHER/src [--tree src] [--repeat 15] [--rounds 2] [--json FILE]
+With ``--identical``, also the results of both trees, bit for bit: ``result.data`` and the events
+table of Example 1 (state-gain) and Example 2 (set-invariance), and the files of ``fuzzydob run
+--example 1|2 --method dopri5``.  Needs nothing beyond fuzzydob.  Times are the wall time of each call (``time.perf_counter``).
+Run:  python bench/bench_compile_once.py --against OTHER/src [--tree src] [--repeat 15] [--rounds 2] [--identical] [--json FILE]
 """
 
 from __future__ import annotations
@@ -25,10 +27,13 @@ import argparse
 import json
 import os
 import platform
+import re
 import subprocess
 import sys
 import tempfile
 from pathlib import Path
+
+import numpy as np
 
 _CHILD = """
 import json, sys, time
@@ -53,6 +58,56 @@ print(json.dumps(out))
 """
 
 
+_SAVE = """
+import os, subprocess, sys
+import numpy as np
+import fuzzydob
+out = sys.argv[1]
+arrays = {}
+for name, (example, observer) in {"example 1, state-gain": (1, "state-gain"), "example 2, set-invariance": (2, "set-invariance")}.items():
+    r = fuzzydob.simulate(fuzzydob.paper_example(example, observer), 30.0, method="dopri5")
+    arrays[name + ": data"] = np.asarray(r.data)
+    for key, column in r.events.items():
+        column = np.asarray(column)
+        arrays[f"{name}: events {key}"] = column.astype(str) if column.dtype == object else column
+np.savez(os.path.join(out, "api.npz"), **arrays)
+exe = os.path.join(os.path.dirname(sys.executable), "fuzzydob")
+for example in ("1", "2"):
+    subprocess.run([exe, "run", "--example", example, "--method", "dopri5", "--out", os.path.join(out, "run" + example)],
+                   check=True, capture_output=True)
+"""
+
+
+def identical(runs: dict[str, tuple[Path, str]], tmp: str) -> list[str]:
+    """What differs between the trees' results: ``result.data`` and the events table of Example 1
+    (state-gain) and Example 2 (set-invariance), bit for bit, and the files of ``fuzzydob run
+    --example 1|2 --method dopri5`` (a PDF but for its creation date)."""
+    folders = {}
+    for label, (src, cache_dir) in runs.items():
+        folders[label] = Path(tmp) / f"results-{label}"
+        folders[label].mkdir()
+        subprocess.run([sys.executable, "-c", _SAVE, str(folders[label])], check=True, capture_output=True,
+                       env={**os.environ, "PYTHONPATH": str(src), "FUZZYDOB_CACHE_DIR": cache_dir})
+    a, b = (folders[label] for label in runs)
+    differ = []
+    with np.load(a / "api.npz") as x, np.load(b / "api.npz") as y:
+        if sorted(x.files) != sorted(y.files):
+            differ.append(f"the arrays: {sorted(set(x.files) ^ set(y.files))}")
+        for key in sorted(set(x.files) & set(y.files)):
+            u, v = x[key], y[key]
+            same = u.shape == v.shape and (np.array_equal(u.view(np.uint64), v.view(np.uint64)) if u.dtype == np.float64
+                                           else np.array_equal(u, v))
+            if not same:
+                differ.append(key)
+    for f in sorted(p.relative_to(a) for p in a.rglob("*") if p.is_file() and p.name != "api.npz"):
+        one, two = (a / f).read_bytes(), (b / f).read_bytes() if (b / f).is_file() else None
+        if f.suffix == ".pdf" and two is not None:
+            one, two = (re.sub(rb"/CreationDate \(D:\d+Z\)", b"", data) for data in (one, two))
+        if one != two:
+            differ.append(str(f))
+    return differ
+
+
 def child(src: Path, cache_dir: str, read_only: bool = False, repeat: int = 0) -> dict:
     env = {**os.environ, "PYTHONPATH": str(src), "FUZZYDOB_CACHE_DIR": cache_dir}
     code = _CHILD.format(read_only=read_only, repeat=repeat)
@@ -70,6 +125,7 @@ def main() -> int:
     p.add_argument("--against", type=Path, required=True, help="the src folder of the checkout to compare with")
     p.add_argument("--repeat", type=int, default=15)
     p.add_argument("--rounds", type=int, default=2)
+    p.add_argument("--identical", action="store_true", help="also check that both trees' dopri5 results are the same, bit for bit")
     p.add_argument("--json")
     args = p.parse_args()
     trees = {"against": args.against.resolve(), "tree": args.tree.resolve()}
@@ -89,6 +145,10 @@ def main() -> int:
         for r in range(args.rounds):
             for name, (src, cache_dir, read_only) in caches.items():
                 results[name][f"warm {r + 1}"] = child(src, cache_dir, read_only, args.repeat)
+        if args.identical:
+            differ = identical({"against": caches["against"][:2], "tree": caches[[n for n in caches if n.startswith("tree")][-1]][:2]},
+                               tmp)
+            print("dopri5's results of both trees: " + (f"DIFFER in {', '.join(differ)}" if differ else "the same, bit for bit") + "\n")
     print(f"| {'tree, cache':<36} | {'first example 1 [s]':>19} | {'then constant-gain [s]':>22} | {'per run [ms]':>12} |")
     print(f"|{'-' * 38}|{'-' * 20}:|{'-' * 23}:|{'-' * 13}:|")
     for name, res in results.items():
