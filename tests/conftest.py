@@ -122,6 +122,28 @@ CATALOGUE["ex2-eso-measured-states-sampled"] = ClosedLoop(**{
 })
 
 
-@pytest.fixture(params=sorted(CATALOGUE), ids=sorted(CATALOGUE))
+#: The whole loops that the compiled-against-numpy checks of whole right-hand sides run on: between
+#: them they set every flag of the template (``engine/codegen.py`` ``_constants``: MEASURED,
+#: DISCRETE, STATE_OBSERVER, OBS_ESTIMATE, READS_OUTPUT, FUZZY both ways, ESTIMATED, STATE_GAIN) and
+#: have guards of the disturbance and of a state observer, or none (test_adaptive checks that they
+#: cover what the catalogue sets).  The guards of a plant and of a reference, and held rates, come
+#: from expression loops in test_adaptive.  Each component's kernels are checked against their
+#: numpy twins on every catalogue entry, without compiling its whole loop (test_adaptive).
+FULL_LOOPS = ("ex2-high-gain-saturated-full-model", "ex2-eso-measured-states-sampled", "ex1-eso",
+              "ex2-sampled-noisy", "smooth-n2-matrix-Gamma")
+
+
+def by_structure(name: str):
+    """``pytest.param(name)`` in the xdist group of its structure: the tests that compile one
+    loop run on one worker, which compiles it once (``--dist loadgroup``)."""
+    return pytest.param(name, marks=pytest.mark.xdist_group(name), id=name)
+
+
+@pytest.fixture(params=[by_structure(name) for name in sorted(CATALOGUE)])
 def any_loop(request) -> ClosedLoop:
+    return CATALOGUE[request.param]
+
+
+@pytest.fixture(params=[by_structure(name) for name in FULL_LOOPS])
+def full_loop(request) -> ClosedLoop:
     return CATALOGUE[request.param]

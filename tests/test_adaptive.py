@@ -17,7 +17,7 @@ from fuzzydob.front.cli import main
 from fuzzydob.io import config
 from fuzzydob.simulate import Settings
 
-from conftest import CATALOGUE, random_state
+from conftest import CATALOGUE, FULL_LOOPS, by_structure, random_state
 
 ROOT = Path(__file__).resolve().parents[1]
 FRICTION = ROOT / "examples" / "friction_mass.toml"
@@ -92,6 +92,7 @@ def _dopri5_numpy(loop, t_final, rtol, atol):
     return np.array(times), np.array(states)
 
 
+@pytest.mark.xdist_group("ex1-state-gain-diagonal")
 def test_compiled_steps_are_the_numpy_steps_of_the_same_method():
     loop = fuzzydob.paper_example(1, observer="state-gain")
     r = simulate(loop, t_final=2.0, dt=1e-3, record_dt=2.0, method="dopri5", rtol=1e-7, atol=1e-9, events=False)
@@ -100,6 +101,7 @@ def test_compiled_steps_are_the_numpy_steps_of_the_same_method():
     np.testing.assert_allclose(r.final_state, states[-1], rtol=1e-10, atol=1e-12)
 
 
+@pytest.mark.xdist_group("ex1-state-gain-diagonal")
 def test_dense_output_is_of_order_four():
     """Rows between steps come from the continuous extension: halving the step divides their error
     by at least 2^4 (steps held at max_step by a loose tolerance)."""
@@ -114,6 +116,7 @@ def test_dense_output_is_of_order_four():
     assert np.all(orders > 3.8), (errors, orders)
 
 
+@pytest.mark.xdist_group("ex1-state-gain-diagonal")
 def test_dopri5_matches_rk4_on_the_smooth_example_1():
     loop = fuzzydob.paper_example(1, observer="state-gain")
     rk4 = simulate(loop, t_final=10.0, dt=1e-4)
@@ -139,35 +142,169 @@ def test_tolerances_are_checked_and_belong_to_dopri5():
 # --- guards and events -----------------------------------------------------------------------
 
 
-def test_compiled_guards_and_regimes_equal_their_numpy_twins(any_loop, request):
-    d = any_loop.disturbance
-    module = codegen.load(any_loop)
-    P, off = codegen.pack(any_loop)
-    rng = np.random.default_rng(int.from_bytes(request.node.name.encode()[-8:], "little"))
-    n_g = any_loop.n_guards
-    so = () if any_loop.state_observer is None else any_loop.state_observer.guard_names(any_loop.n)
-    assert any_loop.guard_names == (*d.guard_names, *any_loop.plant.guard_names, *any_loop.reference.guard_names, *so)
+def _check_guards_and_regimes(loop, rng, compiled: bool):
+    """At 20 random states: the guard names in order, and in the mode the state is in the
+    disturbance's regime is its branch; ``compiled``: the compiled ``guards`` and ``regime_of``
+    equal their numpy twins, and the held evaluation is the live one (regime, derivative, signals)."""
+    d = loop.disturbance
+    n_g = loop.n_guards
+    so = () if loop.state_observer is None else loop.state_observer.guard_names(loop.n)
+    assert loop.guard_names == (*d.guard_names, *loop.plant.guard_names, *loop.reference.guard_names, *so)
+    if compiled:
+        module = codegen.load(loop)
+        P, off = codegen.pack(loop)
     for _ in range(20):
-        s = random_state(any_loop, rng)
+        s = random_state(loop, rng)
         t = float(rng.uniform(0, 10))
-        x, _, _, _, _ = any_loop.split(s)
-        eta = any_loop.split(s)[1]
-        out = np.zeros(max(1, n_g))
-        module.guards(t, s, P, off, out)
-        np.testing.assert_allclose(out[:n_g], any_loop.guards(t, s), rtol=1e-13, atol=1e-13)
+        x, eta = loop.split(s)[:2]
         mode = rng.choice([-1.0, 1.0], size=max(1, n_g))
-        assert module.regime_of(mode, P, off) == d.regime(mode[: d.n_guards])
-        # in the mode the state is in, the held evaluation is the live one: regime, derivative, signals
-        g = any_loop.guards(t, s)
+        g = loop.guards(t, s)
+        if compiled:
+            out = np.zeros(max(1, n_g))
+            module.guards(t, s, P, off, out)
+            np.testing.assert_allclose(out[:n_g], g, rtol=1e-13, atol=1e-13)
+            assert module.regime_of(mode, P, off) == d.regime(mode[: d.n_guards])
         if n_g and np.all(np.abs(g) > 1e-9):
             live = np.where(g >= 0, 1.0, -1.0)
             assert d.regime(live[: d.n_guards]) == d.branch(x, t, eta)
-            st_live, ds_live, sig_live = codegen.evaluate(any_loop, t, s)
-            st_held, ds_held, sig_held = codegen.evaluate(any_loop, t, s, mode=live)
+            if not compiled:
+                continue
+            st_live, ds_live, sig_live = codegen.evaluate(loop, t, s)
+            st_held, ds_held, sig_held = codegen.evaluate(loop, t, s, mode=live)
             assert st_live == st_held
             if st_live == 0:
                 np.testing.assert_allclose(ds_held, ds_live, rtol=1e-12, atol=1e-12)
                 np.testing.assert_allclose(sig_held, sig_live, rtol=1e-12, atol=1e-12, equal_nan=True)
+
+
+def _seed(request) -> np.random.Generator:
+    return np.random.default_rng(int.from_bytes(request.node.name.encode()[-8:], "little"))
+
+
+def test_guard_names_and_regimes_of_every_catalogued_loop(any_loop, request):
+    """The numpy half of the check, on every catalogue entry.  Its compiled half (the compiled
+    ``guards``, ``regime_of`` and held evaluation against numpy) ran here on all of them, a whole
+    right-hand side compiled for each; it now runs on whole loops in
+    test_compiled_guards_and_regimes_equal_their_numpy_twins (conftest.FULL_LOOPS, which set every
+    flag of the template) and, for every component of every entry, on its own kernels in
+    test_guard_and_held_kernels_equal_their_numpy_twins."""
+    _check_guards_and_regimes(any_loop, _seed(request), compiled=False)
+
+
+@pytest.fixture(params=[*map(by_structure, FULL_LOOPS), by_structure("friction-in-the-plant")])
+def guarded_loop(request):
+    """The whole loops of conftest.FULL_LOOPS, and the friction mass with a kink in its plant and
+    in a rate (guards of the plant, held rates: no catalogue entry has them)."""
+    return _friction_in_the_plant()[0] if request.param == "friction-in-the-plant" else CATALOGUE[request.param]
+
+
+def test_compiled_guards_and_regimes_equal_their_numpy_twins(guarded_loop, request):
+    _check_guards_and_regimes(guarded_loop, _seed(request), compiled=True)
+
+
+def _with_guards(loops):
+    """``(slot, component, loop)`` for each distinct component of ``loops`` that has guards."""
+    seen = {}
+    for loop in loops:
+        for slot in ("disturbance", "plant", "reference", "state_observer"):
+            c = getattr(loop, slot)
+            if c is not None and (c.guard_names(loop.n) if slot == "state_observer" else c.guard_names):
+                seen.setdefault((slot, repr(c), loop.n), (slot, c, loop))
+    return list(seen.values())
+
+
+def _guarded_components():
+    """The catalogue's, and those of the expression loops below (a plant's guards, a reference's,
+    held rates)."""
+    expression = [_friction_in_the_plant()[0], _expression_reference()[0], _with_disturbance(CROSSINGS)[0]]
+    return _with_guards([*CATALOGUE.values(), *expression])
+
+
+def test_guard_and_held_kernels_equal_their_numpy_twins():
+    """Each component with guards, its kernels called alone (a small compile each, shared by
+    components of one class), at random states: the guards, the regime of random signs and of
+    the live ones (the branch), and on the live sides every held kernel equals the live kernel and
+    the numpy twin.  This is the per-component half of what
+    test_compiled_guards_and_regimes_equal_their_numpy_twins checked on every catalogue entry's
+    whole compiled loop; that test keeps the whole-loop half on conftest.FULL_LOOPS."""
+    components = _guarded_components()
+    assert {slot for slot, _, _ in components} == {"disturbance", "plant", "reference", "state_observer"}
+    rng = np.random.default_rng(21)
+    close = dict(rtol=1e-12, atol=1e-12)
+    for slot, c, loop in components:
+        k = codegen.structure(loop)
+        n = loop.n
+        for _ in range(20):
+            s = random_state(loop, rng)
+            t = float(rng.uniform(0, 10))
+            x, eta, _, _, x_hat = loop.split(s)
+            if slot == "disturbance":
+                dp, g = c.params(), c.guards(x, t, eta)
+                out = np.zeros(len(g))
+                k["dist_guards"](x, t, eta, dp, out)
+                np.testing.assert_allclose(out, g, rtol=1e-13, atol=1e-13)
+                mode = rng.choice([-1.0, 1.0], size=len(g))
+                assert k["dist_regime"](mode, dp) == c.regime(mode)
+            elif slot == "plant":
+                pp, g = c.params(), c.guards(x)
+                out = np.zeros(len(g))
+                k["plant_guards"](x, pp, out)
+                np.testing.assert_allclose(out, g, rtol=1e-13, atol=1e-13)
+            elif slot == "reference":
+                rp, g = c.params(), c.guards(t)
+                out = np.zeros(len(g))
+                k["reference_guards"](t, rp, out)
+                np.testing.assert_allclose(out, g, rtol=1e-13, atol=1e-13)
+            else:
+                sp, g = c.params(n), c.guards(x_hat)
+                out = np.zeros(len(g))
+                k["so_guards"](x_hat, sp, out)
+                np.testing.assert_allclose(out, g, rtol=1e-13, atol=1e-13)
+            if not np.all(np.abs(g) > 1e-9):
+                continue
+            live = np.where(g >= 0, 1.0, -1.0)
+            if slot == "disturbance":
+                assert c.regime(live) == c.branch(x, t, eta) == k["dist_branch"](x, t, eta, dp) == k["dist_regime"](live, dp)
+                np.testing.assert_allclose(k["dist_d_held"](live, x, t, eta, dp), k["dist_d"](x, t, eta, dp), **close)
+                np.testing.assert_allclose(k["dist_d"](x, t, eta, dp), c.d(x, t, eta), **close)
+                np.testing.assert_allclose(k["dist_phi_held"](live, x, dp), k["dist_phi"](x, dp), **close)
+                np.testing.assert_allclose(k["dist_phi_dot_held"](live, x, dp), k["dist_phi_dot"](x, dp), **close)
+                if c.held_rates:
+                    held, rates = np.zeros(eta.size), np.zeros(eta.size)
+                    k["dist_eta_dot_held"](live, x, t, eta, dp, held)
+                    k["dist_eta_dot"](x, t, eta, dp, rates)
+                    np.testing.assert_allclose(held, rates, **close)
+                    np.testing.assert_allclose(rates, c.eta_dot(x, t, eta), **close)
+            elif slot == "plant":
+                for role, twin in (("plant_f", c.f), ("plant_g", c.g)):
+                    np.testing.assert_allclose(k[f"{role}_held"](live, x, pp), k[role](x, pp), **close)
+                    np.testing.assert_allclose(k[role](x, pp), twin(x), **close)
+            elif slot == "reference":
+                held, yd = np.zeros(n + 1), np.zeros(n + 1)
+                k["reference_held"](live, t, rp, held)
+                k["reference"](t, rp, yd)
+                np.testing.assert_allclose(held, yd, **close)
+                # numpy's y_d'' of |sin| has a Dirac delta at the kinks, which lambdify cannot evaluate
+                np.testing.assert_allclose(yd[:2], c.derivatives(t, 1), **close)
+            else:
+                held, seen = np.zeros(n), np.zeros(n)
+                k["so_seen_held"](live, x_hat, sp, held)
+                k["so_seen"](x_hat, sp, seen)
+                np.testing.assert_allclose(held, seen, **close)
+                np.testing.assert_allclose(seen, c.seen(x_hat), **close)
+
+
+def test_full_loops_set_every_flag_the_catalogue_sets():
+    """conftest.FULL_LOOPS, where whole compiled loops are checked, take every value of every
+    template flag that the catalogue takes, and have guards of every kind the catalogue has."""
+    def flags(loop):
+        text = codegen._constants(loop).split("MEASURED = ", 1)[1]
+        values = dict(line.split(" = ") for line in ("MEASURED = " + text).splitlines())
+        return {k: (v if not k.startswith("N_GUARD") else v != "0") for k, v in values.items()}
+
+    every = {(k, v) for loop in CATALOGUE.values() for k, v in flags(loop).items()}
+    full = {(k, v) for name in FULL_LOOPS for k, v in flags(CATALOGUE[name]).items()}
+    assert every <= full, sorted(every - full)
 
 
 #: s' = s from s(0) = 1 crosses 3 at t = ln 3; c = sin t exceeds 0.999 only for 0.089 s around
@@ -176,6 +313,7 @@ CROSSINGS = {"states": ["s", "c"], "rates": ["s", "cos(t)"], "initial": [1.0, 0.
              "regimes": [{"when": "c > 0.999", "d": "0.5"}, {"when": "s < 3", "d": "0.2"}, {"when": "otherwise", "d": "-0.5"}]}
 
 
+@pytest.mark.xdist_group("crossings")
 def test_crossings_are_located_to_1e_10_seconds():
     loop, st = _with_disturbance(CROSSINGS, t_final=3.0, rtol=1e-12, atol=1e-14)
     r = simulate(loop, t_final=3.0, dt=1e-3, method="dopri5", rtol=1e-12, atol=1e-14)
@@ -207,6 +345,7 @@ def test_a_run_folder_names_the_guards_in_their_documented_order(tmp_path, capsy
     np.testing.assert_allclose([float(e[0]) for e in events], [0.355, 0.855, 1.155], rtol=0, atol=1e-9)
 
 
+@pytest.mark.xdist_group("crossings")
 def test_two_crossings_inside_one_step_are_both_found():
     """Steps of up to 0.3 s: the 0.089 s excursion of c above 0.999 starts and ends inside one of
     them, and the checks between a step's ends find it."""
@@ -234,6 +373,7 @@ def test_an_event_at_the_start_of_a_step():
     assert len(_events(r, "t")["t"]) == 0 and r["branch"][0] == 1 and r["branch"][-1] == 0
 
 
+@pytest.mark.xdist_group("ex2-state-gain-diagonal")
 def test_example_2_keeps_its_order_across_switches_where_rk4_does_not():
     loop = fuzzydob.paper_example(2, observer="state-gain")
     ref = simulate(loop, t_final=30.0, dt=1e-3, method="dopri5", rtol=1e-12, atol=1e-14)
@@ -268,6 +408,7 @@ def _friction_in_the_plant():
     return config.from_dict(data)
 
 
+@pytest.mark.xdist_group("friction-mass")
 def test_kinks_of_the_plant_and_of_the_rates_are_guards():
     """Friction in f is located and slid on as in the disturbance: the same trajectory; the rate's
     kinks are located at k pi, and its state follows the closed form."""
@@ -292,14 +433,19 @@ def test_kinks_of_the_plant_and_of_the_rates_are_guards():
     assert plant.switch_events == sum(1 for k, _ in kinds(plant) if k != "crossing")
 
 
-def test_kinks_of_an_expression_reference_are_guards():
-    """y_d = 0.3 |sin 0.8 t| (outside Assumption 2, which wants it smooth): its kinks at
-    t = k pi / 0.8 are located, and on each side the held derivatives are the live ones."""
+def _expression_reference():
+    """The friction mass tracking y_d = 0.3 |sin 0.8 t|, with dopri5."""
     data = config.read(FRICTION)
     data["reference"] = {"type": "expression", "y_d": "0.3*abs(sin(0.8*t))"}
     data["observer"] = {"type": "set-invariance", "c2": 4.0}
     data["simulation"].update({"method": "dopri5", "rtol": 1e-10, "atol": 1e-12})
-    loop, st = config.from_dict(data)
+    return config.from_dict(data)
+
+
+def test_kinks_of_an_expression_reference_are_guards():
+    """y_d = 0.3 |sin 0.8 t| (outside Assumption 2, which wants it smooth): its kinks at
+    t = k pi / 0.8 are located, and on each side the held derivatives are the live ones."""
+    loop, st = _expression_reference()
     assert loop.reference.guard_names == ("sin(0.8*t)",) and loop.guard_names[-1] == "sin(0.8*t)"
     r = simulate(loop, t_final=20.0, dt=1e-3, method="dopri5", rtol=1e-10, atol=1e-12)
     assert r.status.value == "ok"
@@ -313,6 +459,7 @@ def test_kinks_of_an_expression_reference_are_guards():
         np.testing.assert_allclose(codegen.evaluate(loop, t, s, mode=live)[1], codegen.evaluate(loop, t, s)[1], rtol=1e-12, atol=1e-12)
 
 
+@pytest.mark.xdist_group("ex2-eso-measured-states-with-high-gain-none-model")
 def test_the_edges_of_a_state_observers_saturation_are_guards():
     """The high-gain observer's clip of x_hat at +-M: the estimate is a state, so its edges are
     located on the dense output of x_hat, and the run stays with RK4 at a tenth of the step.  The
@@ -337,6 +484,7 @@ def _applied_force(r, p):
     return -p["k"] * x1 - p["c"] * x2 + u - p["kc"] * x1**3
 
 
+@pytest.mark.xdist_group("friction-mass")
 def test_the_friction_mass_sticks_inside_the_coulomb_band_and_is_released_at_its_edge():
     loop, st = _friction(method="dopri5", rtol=1e-9, atol=1e-11)
     r = simulate(loop, **{k: getattr(st, k) for k in ("t_final", "dt", "record_dt", "method", "rtol", "atol")})
@@ -365,6 +513,7 @@ def test_the_friction_mass_sticks_inside_the_coulomb_band_and_is_released_at_its
     assert rk4.switch_events > 3 * r.switch_events
 
 
+@pytest.mark.xdist_group("friction-mass")
 def test_sliding_stop_ends_the_run_with_a_clear_status():
     loop, st = _friction(method="dopri5", sliding="stop")
     r = simulate(loop, t_final=st.t_final, dt=st.dt, method="dopri5", sliding="stop")
@@ -376,6 +525,7 @@ def test_sliding_stop_ends_the_run_with_a_clear_status():
 # --- files and the command line ----------------------------------------------------------------
 
 
+@pytest.mark.xdist_group("friction-mass")
 def test_run_folder_has_events_and_counts(tmp_path, capsys):
     out = tmp_path / "friction"
     assert main(["run", "--config", str(FRICTION), "--method", "dopri5", "--rtol", "1e-7", "--out", str(out)]) == 0
@@ -392,7 +542,7 @@ def test_run_folder_has_events_and_counts(tmp_path, capsys):
     assert not (tmp_path / "no").exists()
 
 
-@pytest.mark.parametrize("name", ["ex2-state-gain-levant-explicit", "ex2-sampled-noisy"])
+@pytest.mark.parametrize("name", [by_structure("ex2-state-gain-levant-explicit"), by_structure("ex2-sampled-noisy")])
 def test_other_components_run_with_dopri5_close_to_rk4(name):
     """Each structure compiles the adaptive solver once (tens of seconds), so two: a
     differentiator (time events every dt) and sampled-data control with noise."""

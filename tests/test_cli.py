@@ -142,20 +142,9 @@ def test_console_script_is_installed(tmp_path):
     assert (tmp_path / "r" / "trajectory.csv").exists()
 
 
-def test_a_first_run_of_a_structure_says_it_compiles(tmp_path):
-    import os
-    import subprocess
-    import sys
-
-    env = {**os.environ, "FUZZYDOB_CACHE_DIR": str(tmp_path / "cache")}
-    cmd = [sys.executable, "-m", "fuzzydob.front.cli", "run", "--example", "2", "--observer", "none", "--t-final", "0.5"]
-    first = subprocess.run([*cmd, "--out", str(tmp_path / "a")], env=env, capture_output=True, text=True)
-    second = subprocess.run([*cmd, "--out", str(tmp_path / "b")], env=env, capture_output=True, text=True)
-    assert first.returncode == second.returncode == 0
-    lines = first.stderr.splitlines()
-    assert lines[0].startswith("fuzzydob: compiling fuzzydob_fixed_") and "(the first run of this structure" in lines[0]
-    assert lines[1].startswith("fuzzydob: compiled fuzzydob_fixed_") and lines[1].endswith(" s")
-    assert second.stderr == ""
+# test_a_first_run_of_a_structure_says_it_compiles (a first `run` prints "fuzzydob: compiling ...",
+# "fuzzydob: compiled ... s", a second nothing) is part of test_engine.py's test_a_cold_start, the
+# suite's one run on an empty kernel cache.
 
 
 def test_no_writable_folder_for_compiled_code_is_one_line(tmp_path):

@@ -156,24 +156,6 @@ def test_generated_code_imports_only_what_the_cache_key_covers():
                 assert top in cache.KERNEL_SOURCES, f"{path.relative_to(PACKAGE)} imports {top} from outside the hashed sources"
 
 
-_COMPILE_ONCE = textwrap.dedent("""
-    import fuzzydob
-    from fuzzydob.engine import codegen
-    loop = fuzzydob.paper_example(2, observer="set-invariance", basis="grid")
-    fuzzydob.simulate(loop, t_final=0.2)
-    m = codegen.load_solver(loop, "fixed").integrate
-    print(sum(m.stats.cache_misses.values()))
-""")
-
-
-def test_concurrent_processes_on_an_empty_cache_compile_once(tmp_path):
-    env = {**os.environ, "FUZZYDOB_CACHE_DIR": str(tmp_path)}
-    procs = [subprocess.Popen([sys.executable, "-c", _COMPILE_ONCE], env=env, stdout=subprocess.PIPE, text=True) for _ in range(3)]
-    misses = [int(p.communicate(timeout=600)[0]) for p in procs]
-    assert all(p.returncode == 0 for p in procs)
-    assert sorted(misses) == [0, 0, 1]
-
-
 _USER_MODULE = """
 import math
 
@@ -284,32 +266,48 @@ def test_a_gain_that_changes_sign_between_steps_stops_the_run():
     assert abs(loop.plant.g(r.final_state[:3])) > 1e-9  # |g| never below g_min: only its sign says it
 
 
-def test_a_first_run_says_it_compiles_and_how_long_it_took(tmp_path):
-    code = ("import logging, fuzzydob; logging.basicConfig(level=logging.INFO, format='%(message)s'); "
-            "fuzzydob.simulate(fuzzydob.paper_example(2, observer='constant-gain'), t_final=0.1)")
-    env = {**os.environ, "FUZZYDOB_CACHE_DIR": str(tmp_path)}
-    first = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True).stderr
-    second = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True).stderr
-    assert "compiling fuzzydob_fixed_" in first and "(the first run of this structure" in first
-    assert "compiled fuzzydob_fixed_" in first and " s\n" in first
-    assert "compil" not in second
-
-
-def test_the_solver_runs_evaluate_inlined_not_called(tmp_path):
-    # evaluate is forceinline: LLVM inlines it at the solver's four stages (a call cost 7% of
-    # Example 1's run).  Only machine code compiled in this process can be inspected, so an
-    # empty cache in a new process; a call would name evaluate's symbol, not only its NumbaEnv.
-    code = textwrap.dedent("""
-        import fuzzydob
-        from fuzzydob.engine import codegen
-        loop = fuzzydob.paper_example(2, observer="constant-gain")
-        fuzzydob.simulate(loop, t_final=0.01)
-        integrate = codegen.load_solver(loop, "fixed").integrate
+_COLD_START = textwrap.dedent("""
+    import sys
+    from fuzzydob.engine import codegen
+    from fuzzydob.front.cli import main
+    assert main(["run", "--example", "2", "--observer", "constant-gain", "--t-final", "0.1", "--out", sys.argv[1]]) == 0
+    (integrate,) = [m.integrate for (_, family), m in codegen._LOADED.items() if family == "fixed"]
+    misses, mentions, calls = sum(integrate.stats.cache_misses.values()), -1, -1
+    if misses:  # only machine code compiled in this process can be inspected
         lines = integrate.inspect_asm(integrate.signatures[0]).splitlines()
-        print(sum("8evaluate" in line for line in lines), sum("8evaluate" in line and "NumbaEnv" not in line for line in lines))
-    """)
-    env = {**os.environ, "FUZZYDOB_CACHE_DIR": str(tmp_path)}
-    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True).stdout
-    mentions, calls = map(int, out.split())
+        mentions = sum("8evaluate" in line for line in lines)
+        calls = sum("8evaluate" in line and "NumbaEnv" not in line for line in lines)
+    print(misses, mentions, calls)
+""")
+
+
+def test_a_cold_start(tmp_path):
+    """The suite's one scenario on an empty kernel cache, in new processes.  Three processes
+    started together compile the structure once: the one that compiles says so on stderr (and how
+    long it took), as ``fuzzydob run`` prints it; its solver runs evaluate inlined, not called
+    (evaluate is forceinline: LLVM inlines it at the solver's four stages, a call cost 7% of
+    Example 1's run; a call would name evaluate's symbol, not only its NumbaEnv).  A later run
+    loads it and says nothing.
+
+    It gathers four tests that each paid a cold start, with all their assertions:
+    test_concurrent_processes_on_an_empty_cache_compile_once, test_a_first_run_says_it_compiles_and_
+    how_long_it_took, test_the_solver_runs_evaluate_inlined_not_called (here) and test_cli's
+    test_a_first_run_of_a_structure_says_it_compiles."""
+    env = {**os.environ, "FUZZYDOB_CACHE_DIR": str(tmp_path / "cache")}
+    procs = [subprocess.Popen([sys.executable, "-c", _COLD_START, str(tmp_path / f"run{i}")], env=env,
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for i in range(3)]
+    done = [(p, *p.communicate(timeout=600)) for p in procs]
+    assert all(p.returncode == 0 for p, _, _ in done), [err for _, _, err in done]
+    counts = [tuple(map(int, out.splitlines()[-1].split())) for _, out, _ in done]
+    assert sorted(misses for misses, _, _ in counts) == [0, 0, 1]
+    compiler = [misses for misses, _, _ in counts].index(1)
+    _, mentions, calls = counts[compiler]
+    lines = done[compiler][2].splitlines()
+    assert lines[0].startswith("fuzzydob: compiling fuzzydob_fixed_") and "(the first run of this structure" in lines[0]
+    assert lines[1].startswith("fuzzydob: compiled fuzzydob_fixed_") and lines[1].endswith(" s")
     assert mentions > 0  # the symbol's environment is there: the check looks at the right name
     assert calls == 0
+    cmd = [sys.executable, "-m", "fuzzydob.front.cli", "run", "--example", "2", "--observer", "constant-gain", "--t-final", "0.5"]
+    second = subprocess.run([*cmd, "--out", str(tmp_path / "later")], env=env, capture_output=True, text=True)
+    assert second.returncode == 0 and second.stderr == ""
+    assert (tmp_path / "later" / "trajectory.csv").exists()
