@@ -128,7 +128,8 @@ CATALOGUE["ex2-eso-measured-states-sampled"] = ClosedLoop(**{
 #: have guards of the disturbance and of a state observer, or none (test_adaptive checks that they
 #: cover what the catalogue sets).  The guards of a plant and of a reference, and held rates, come
 #: from expression loops in test_adaptive.  Each component's kernels are checked against their
-#: numpy twins on every catalogue entry, without compiling its whole loop (test_adaptive).
+#: numpy twins on every catalogue entry, without compiling its whole loop (test_compiled, and
+#: test_adaptive for the guards and held kernels), on the kernels of :func:`engine_kernels`.
 FULL_LOOPS = ("ex2-high-gain-saturated-full-model", "ex2-eso-measured-states-sampled", "ex1-eso",
               "ex2-sampled-noisy", "smooth-n2-matrix-Gamma")
 
@@ -147,3 +148,19 @@ def any_loop(request) -> ClosedLoop:
 @pytest.fixture(params=[by_structure(name) for name in FULL_LOOPS])
 def full_loop(request) -> ClosedLoop:
     return CATALOGUE[request.param]
+
+
+def engine_kernels(loop) -> dict:
+    """The kernels of ``loop`` by role, as the engine compiles them: ``codegen.structure``, and
+    each is the very function that the loop's generated right-hand side imports and whose
+    source it pastes in (the module is written and imported here; nothing is compiled).  So a
+    kernel checked alone against its numpy twin is the code the whole loop runs."""
+    from fuzzydob.engine import codegen
+    from fuzzydob.system.base import Sized
+
+    kernels = codegen.structure(loop)
+    module = codegen.load(loop)
+    for role, k in kernels.items():
+        imported = getattr(module, f"_{role}_sized") if isinstance(k, Sized) else getattr(module, role)
+        assert imported is (k.kernel if isinstance(k, Sized) else k), role
+    return kernels

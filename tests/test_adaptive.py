@@ -17,7 +17,7 @@ from fuzzydob.front.cli import main
 from fuzzydob.io import config
 from fuzzydob.simulate import Settings
 
-from conftest import CATALOGUE, FULL_LOOPS, by_structure, random_state
+from conftest import CATALOGUE, FULL_LOOPS, by_structure, engine_kernels, random_state
 
 ROOT = Path(__file__).resolve().parents[1]
 FRICTION = ROOT / "examples" / "friction_mass.toml"
@@ -222,9 +222,10 @@ def _guarded_components():
 
 def test_guard_and_held_kernels_equal_their_numpy_twins():
     """Each component with guards, its kernels called alone (a small compile each, shared by
-    components of one class), at random states: the guards, the regime of random signs and of
-    the live ones (the branch), and on the live sides every held kernel equals the live kernel and
-    the numpy twin.  This is the per-component half of what
+    components of one class; the functions its loop's generated right-hand side imports and
+    pastes in, conftest.engine_kernels), at random states: the guards, the regime of random signs
+    and of the live ones (the branch), and on the live sides every held kernel equals the live
+    kernel and the numpy twin.  This is the per-component half of what
     test_compiled_guards_and_regimes_equal_their_numpy_twins checked on every catalogue entry's
     whole compiled loop; that test keeps the whole-loop half on conftest.FULL_LOOPS."""
     components = _guarded_components()
@@ -232,7 +233,7 @@ def test_guard_and_held_kernels_equal_their_numpy_twins():
     rng = np.random.default_rng(21)
     close = dict(rtol=1e-12, atol=1e-12)
     for slot, c, loop in components:
-        k = codegen.structure(loop)
+        k = engine_kernels(loop)
         n = loop.n
         for _ in range(20):
             s = random_state(loop, rng)

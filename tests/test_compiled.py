@@ -9,7 +9,7 @@ from fuzzydob import simulate
 from fuzzydob.engine import codegen as _compile
 from fuzzydob.closed_loop import ClosedLoop
 
-from conftest import CATALOGUE, random_state
+from conftest import CATALOGUE, engine_kernels, random_state
 
 
 def test_compiled_right_hand_side_equals_numpy_at_random_states(full_loop: ClosedLoop, request):
@@ -49,9 +49,12 @@ def _components(loops):
 def test_kernels_of_every_catalogued_component_equal_their_numpy_twins():
     """Every kernel of every component of every catalogue entry, called alone (a small compile,
     shared by the components of one class), against the numpy method it is the twin of, at 20
-    random states and inputs each.  With the whole loops of conftest.FULL_LOOPS (above) this is
-    what the whole-loop check on every catalogue entry covered.  The guards and held kernels:
-    test_adaptive's test_guard_and_held_kernels_equal_their_numpy_twins."""
+    random states and inputs each, to the tolerance of the whole-loop check.  The kernels are the
+    functions each entry's generated right-hand side imports and pastes in (conftest.engine_kernels
+    checks it), so this is the same code compared.  With the whole loops of conftest.FULL_LOOPS
+    (above), which check the assembly and the pasting of kernels for every flag of the template,
+    this is what the whole-loop check on every catalogue entry covered.  The guards and held
+    kernels: test_adaptive's test_guard_and_held_kernels_equal_their_numpy_twins."""
     components = _components(CATALOGUE.values())
     assert {slot for slot, _, _ in components} == {"plant", "disturbance", "reference", "basis", "filtered_error",
                                                    "controller", "observer", "state_observer"}
@@ -61,7 +64,7 @@ def test_kernels_of_every_catalogued_component_equal_their_numpy_twins():
         np.testing.assert_allclose(compiled, numpy, rtol=1e-12, atol=1e-12, err_msg=what)
 
     for slot, c, loop in components:
-        k = _compile.structure(loop)
+        k = engine_kernels(loop)
         n = loop.n
         for _ in range(20):
             s = random_state(loop, rng)
