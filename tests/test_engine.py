@@ -267,9 +267,12 @@ def test_a_gain_that_changes_sign_between_steps_stops_the_run():
 
 
 _COLD_START = textwrap.dedent("""
-    import sys
+    import logging, sys
+    logging.basicConfig(level=logging.INFO, format="%(message)s", stream=sys.stdout)  # as a user of the library would
     from fuzzydob.engine import codegen
+    from fuzzydob.engine.solvers import common
     from fuzzydob.front.cli import main
+    print("heard at INFO:", common.log.isEnabledFor(logging.INFO))  # before the command line sets its own level
     assert main(["run", "--example", "2", "--observer", "constant-gain", "--t-final", "0.1", "--out", sys.argv[1]]) == 0
     (integrate,) = [m.integrate for (_, family), m in codegen._LOADED.items() if family == "fixed"]
     misses, mentions, calls = sum(integrate.stats.cache_misses.values()), -1, -1
@@ -287,7 +290,8 @@ def test_a_cold_start(tmp_path):
     long it took), as ``fuzzydob run`` prints it; its solver runs evaluate inlined, not called
     (evaluate is forceinline: LLVM inlines it at the solver's four stages, a call cost 7% of
     Example 1's run; a call would name evaluate's symbol, not only its NumbaEnv).  A later run
-    loads it and says nothing.
+    loads it and says nothing.  The notes are log records: a program that sets up logging at INFO
+    (as ``logging.basicConfig`` does) hears them too, from the process that compiled only.
 
     It gathers four tests that each paid a cold start, with all their assertions:
     test_concurrent_processes_on_an_empty_cache_compile_once, test_a_first_run_says_it_compiles_and_
@@ -305,6 +309,12 @@ def test_a_cold_start(tmp_path):
     lines = done[compiler][2].splitlines()
     assert lines[0].startswith("fuzzydob: compiling fuzzydob_fixed_") and "(the first run of this structure" in lines[0]
     assert lines[1].startswith("fuzzydob: compiled fuzzydob_fixed_") and lines[1].endswith(" s")
+    # the same notes reach a user's own logging (stdout here), and only from the process that compiled
+    assert all(out.splitlines()[0] == "heard at INFO: True" for _, out, _ in done)
+    first = done[compiler][1]
+    assert "compiling fuzzydob_fixed_" in first and "(the first run of this structure" in first
+    assert "compiled fuzzydob_fixed_" in first and " s\n" in first
+    assert all("compil" not in out for i, (_, out, _) in enumerate(done) if i != compiler)
     assert mentions > 0  # the symbol's environment is there: the check looks at the right name
     assert calls == 0
     cmd = [sys.executable, "-m", "fuzzydob.front.cli", "run", "--example", "2", "--observer", "constant-gain", "--t-final", "0.5"]
