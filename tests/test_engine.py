@@ -110,14 +110,24 @@ def test_a_component_of_the_wrong_kind_is_refused_by_slot():
         dataclasses.replace(fuzzydob.paper_example(2), observer=fuzzydob.LinearPlant(a=(1.0,), b=1.0))
 
 
-@pytest.mark.parametrize("name", ["math", "njit", "out", "x", "pp", "dp", "eta", "v_x1"])
-def test_user_names_that_the_generated_code_also_uses_work(name):
-    """A parameter called like a name of the generated code is mangled, not a numba traceback."""
+#: Names that the generated code also uses (its imports, its arguments and slices, a state's
+#: block, the expression printer's own prefix).
+GENERATED_NAMES = ("math", "njit", "out", "x", "pp", "dp", "eta", "v_x1")
+
+
+def test_user_names_that_the_generated_code_also_uses_work():
+    """A parameter called like a name of the generated code is mangled, not a numba traceback.
+
+    All the names in one loop, one compile: each was a case of its own, a loop compiled for each,
+    with the same checks.  Each name is a parameter of the plant (1.0, in f) and of the
+    disturbance (1.5, in D as their mean), and the compiled signals (D among them) are compared
+    with numpy's too."""
+    names = GENERATED_NAMES
     loop, settings = config.load(experiment_file(1), [
-        f"plant.parameters={{{name} = 1.0}}",
-        f"plant.f={name}*x2**3*x3 + sin(x1**2*x2)",
-        f"disturbance.parameters.{name}=1.5",
-        f"disturbance.D={name}*g_x1",
+        f"plant.parameters={{{', '.join(f'{name} = 1.0' for name in names)}}}",
+        f"plant.f={'*'.join(names)}*x2**3*x3 + sin(x1**2*x2)",
+        *(f"disturbance.parameters.{name}=1.5" for name in names),
+        f"disturbance.D=({' + '.join(names)})/{len(names)}*g_x1",
     ])
     rng = np.random.default_rng(7)
     for _ in range(20):
@@ -126,6 +136,7 @@ def test_user_names_that_the_generated_code_also_uses_work(name):
         status, ds_c, sig_c = codegen.evaluate(loop, 1.3, s)
         assert status == 0
         np.testing.assert_allclose(ds_c, ds, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(sig_c, [sig[k] for k in loop.signal_names], rtol=1e-12, atol=1e-12, equal_nan=True)
     reference = simulate(fuzzydob.paper_example(1), t_final=1.0)
     np.testing.assert_allclose(simulate(loop, t_final=1.0)["x1"], reference["x1"], rtol=1e-12, atol=1e-13)
 
