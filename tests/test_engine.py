@@ -286,12 +286,14 @@ _COLD_START = textwrap.dedent("""
     print("heard at INFO:", common.log.isEnabledFor(logging.INFO))  # before the command line sets its own level
     assert main(["run", "--example", "2", "--observer", "constant-gain", "--t-final", "0.1", "--out", sys.argv[1]]) == 0
     (integrate,) = [m.integrate for (_, family), m in codegen._LOADED.items() if family == "fixed"]
+    (rhs,) = [m for (_, what), m in codegen._LOADED.items() if what == "rhs"]
     misses, mentions, calls = sum(integrate.stats.cache_misses.values()), -1, -1
+    hits, variants = sum(integrate.stats.cache_hits.values()), len(rhs.evaluate.signatures)
     if misses:  # only machine code compiled in this process can be inspected
         lines = integrate.inspect_asm(integrate.signatures[0]).splitlines()
         mentions = sum("8evaluate" in line for line in lines)
         calls = sum("8evaluate" in line and "NumbaEnv" not in line for line in lines)
-    print(misses, mentions, calls)
+    print(misses, mentions, calls, hits, variants)
 """)
 
 
@@ -300,23 +302,27 @@ def test_a_cold_start(tmp_path):
     started together compile the structure once: the one that compiles says so on stderr (and how
     long it took), as ``fuzzydob run`` prints it; its solver runs evaluate inlined, not called
     (evaluate is forceinline: LLVM inlines it at the solver's four stages, a call cost 7% of
-    Example 1's run; a call would name evaluate's symbol, not only its NumbaEnv).  A later run
-    loads it and says nothing.  The notes are log records: a program that sets up logging at INFO
+    Example 1's run; a call would name evaluate's symbol, not only its NumbaEnv), and it compiled one
+    variant of the right-hand side's evaluate; the two others load the solver from the cache and
+    compile no evaluate.  A later run loads it and says nothing.  The notes are log records: a program that sets up logging at INFO
     (as ``logging.basicConfig`` does) hears them too, from the process that compiled only.
 
-    It gathers four tests that each paid a cold start, with all their assertions:
+    It gathers five tests that each paid a cold start, with all their assertions:
     test_concurrent_processes_on_an_empty_cache_compile_once, test_a_first_run_says_it_compiles_and_
-    how_long_it_took, test_the_solver_runs_evaluate_inlined_not_called (here) and test_cli's
-    test_a_first_run_of_a_structure_says_it_compiles."""
+    how_long_it_took, test_the_solver_runs_evaluate_inlined_not_called (here), test_cli's
+    test_a_first_run_of_a_structure_says_it_compiles and test_simulate's
+    test_a_second_process_loads_the_compiled_loop_from_the_cache."""
     env = {**os.environ, "FUZZYDOB_CACHE_DIR": str(tmp_path / "cache")}
     procs = [subprocess.Popen([sys.executable, "-c", _COLD_START, str(tmp_path / f"run{i}")], env=env,
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for i in range(3)]
     done = [(p, *p.communicate(timeout=600)) for p in procs]
     assert all(p.returncode == 0 for p, _, _ in done), [err for _, _, err in done]
     counts = [tuple(map(int, out.splitlines()[-1].split())) for _, out, _ in done]
-    assert sorted(misses for misses, _, _ in counts) == [0, 0, 1]
-    compiler = [misses for misses, _, _ in counts].index(1)
-    _, mentions, calls = counts[compiler]
+    assert sorted(misses for misses, *_ in counts) == [0, 0, 1]
+    compiler = [misses for misses, *_ in counts].index(1)
+    _, mentions, calls, hits, variants = counts[compiler]
+    assert (hits, variants) == (0, 1)  # one compiled variant of the right-hand side per structure
+    assert all(c[3:] == (1, 0) for i, c in enumerate(counts) if i != compiler)  # loaded, nothing compiled
     lines = done[compiler][2].splitlines()
     assert lines[0].startswith("fuzzydob: compiling fuzzydob_fixed_") and "(the first run of this structure" in lines[0]
     assert lines[1].startswith("fuzzydob: compiled fuzzydob_fixed_") and lines[1].endswith(" s")

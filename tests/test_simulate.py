@@ -1,7 +1,4 @@
-import os
-import subprocess
 import sys
-import textwrap
 
 import numpy as np
 import pytest
@@ -63,20 +60,9 @@ def test_numbers_never_trigger_a_compilation():
     assert len(module.integrate.signatures) == 1
 
 
-def test_a_second_process_loads_the_compiled_loop_from_the_cache(tmp_path):
-    code = textwrap.dedent("""
-        import fuzzydob
-        from fuzzydob.engine import codegen as _compile
-        loop = fuzzydob.paper_example(2, observer="constant-gain")
-        fuzzydob.simulate(loop, t_final=0.5)
-        m = _compile.load_solver(loop, "fixed").integrate
-        print(sum(m.stats.cache_hits.values()), sum(m.stats.cache_misses.values()), len(_compile.load(loop).evaluate.signatures))
-    """)
-    env = {**os.environ, "FUZZYDOB_CACHE_DIR": str(tmp_path)}
-    first = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True).stdout.split()
-    second = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True).stdout.split()
-    assert first == ["0", "1", "1"]  # one compiled variant of the right-hand side per structure
-    assert second == ["1", "0", "0"]
+# test_a_second_process_loads_the_compiled_loop_from_the_cache (a first process compiles the
+# solver and one variant of evaluate, a second loads the solver from the cache and compiles
+# nothing) is part of test_engine.py's test_a_cold_start, the suite's one run on an empty cache.
 
 
 def test_euler_and_rk4_agree_on_a_fine_step():
