@@ -557,17 +557,22 @@ def test_other_components_run_with_dopri5_close_to_rk4(name):
     assert np.max(np.abs(d5.data[:n, 1 : 1 + any_loop.n] - rk4.data[:n, 1 : 1 + any_loop.n])) < 1e-4 * scale
 
 
+@pytest.mark.xdist_group("friction-mass")
 def test_a_study_may_choose_the_method_and_its_rows_are_the_single_runs(tmp_path, capsys):
+    """On the friction mass, whose solvers the tests above compile (it ran on Example 2, which
+    compiled an adaptive solver for this test alone)."""
     import pandas as pd
 
     out = tmp_path / "S"
-    assert main(["study", "--example", "2", "--vary", "simulation.method=rk4,dopri5", "--set", "simulation.t_final=12",
-                 "--out", str(out), "--quiet"]) == 0
+    study = tmp_path / "methods.toml"
+    study.write_text(f'[study]\nbase = {str(FRICTION)!r}\nset = {{ "simulation.t_final" = 12.0 }}\n\n'
+                     '[[study.vary]]\nkey = "simulation.method"\nvalues = ["rk4", "dopri5"]\n')
+    assert main(["study", str(study), "--out", str(out), "--quiet"]) == 0
     df = pd.read_csv(out / "runs.csv")
     assert list(df["simulation.method"]) == ["rk4", "dopri5"]
     assert np.isnan(df["n_rhs"][0]) and df["n_rhs"][1] > 0
     single = tmp_path / "single"
-    assert main(["run", "--example", "2", "--method", "dopri5", "--t-final", "12", "--out", str(single)]) in (0, 3)
+    assert main(["run", "--config", str(FRICTION), "--method", "dopri5", "--t-final", "12", "--out", str(single)]) in (0, 3)
     m = json.loads((single / "metrics.json").read_text())
     for key in ("rms_e1_last10s", "max_abs_u", "switch_events", "n_rhs", "n_steps", "n_events"):
         assert df[key][1] == pytest.approx(m[key], rel=1e-12, abs=0), key
