@@ -199,6 +199,8 @@ def guarded_loop(request):
 
 
 def test_compiled_guards_and_regimes_equal_their_numpy_twins(guarded_loop, request):
+    """The whole-loop half: it ran on every catalogue entry; the kernels of every entry's
+    components are checked alone in test_guard_and_held_kernels_equal_their_numpy_twins."""
     _check_guards_and_regimes(guarded_loop, _seed(request), compiled=True)
 
 
