@@ -561,8 +561,8 @@ def test_other_components_run_with_dopri5_close_to_rk4(name):
 
 @pytest.mark.xdist_group("friction-mass")
 def test_a_study_may_choose_the_method_and_its_rows_are_the_single_runs(tmp_path, capsys):
-    """On the friction mass, whose solvers the tests above compile (it ran on Example 2, which
-    compiled an adaptive solver for this test alone)."""
+    """On the friction mass, whose loop the tests above compile (it ran on Example 2's file form,
+    a structure compiled for this test alone)."""
     import pandas as pd
 
     out = tmp_path / "S"
