@@ -284,17 +284,11 @@ def _cmd_theory(args) -> int:
     from ..studies import StudyError
     from ..io import config
     from .. import theory
-    from ..io.examples import example_data
     from .report import OutputError, staged
     from ..simulate import run
 
     try:
-        if args.config:
-            if args.observer is not None:
-                raise UsageError("argument --observer: not allowed with --config (edit the file or use --set)")
-            data = config.read(args.config)
-        else:
-            data = example_data(args.example, args.observer)
+        data, _ = _experiment(args)
         loop, settings = config.from_dict(config.apply_overrides(data, args.set))
         theory.check_feedback(loop)
     except ValueError as exc:
@@ -344,21 +338,28 @@ def _cmd_theory(args) -> int:
     return 0
 
 
-def _cmd_export(args) -> int:
+def _experiment(args) -> tuple[dict, str]:
+    """The experiment of ``--config FILE`` or ``--example N [--observer O]`` as tables, and a
+    name for it (the file's stem, or ``exampleN``)."""
     from pathlib import Path
 
-    from ..export import c as export_c
     from ..io import config
     from ..io.examples import example_data
+
+    if args.config:
+        if args.observer is not None:
+            raise UsageError("argument --observer: not allowed with --config (edit the file or use --set)")
+        return config.read(args.config), Path(args.config).stem
+    return example_data(args.example, args.observer), f"example{args.example}"
+
+
+def _cmd_export(args) -> int:
+    from ..export import c as export_c
+    from ..io import config
     from .report import OutputError, staged
 
     try:
-        if args.config:
-            if args.observer is not None:
-                raise UsageError("argument --observer: not allowed with --config (edit the file or use --set)")
-            data, stem = config.read(args.config), Path(args.config).stem
-        else:
-            data, stem = example_data(args.example, args.observer), f"example{args.example}"
+        data, stem = _experiment(args)
         loop, _ = config.from_dict(config.apply_overrides(data, args.set))
     except ValueError as exc:
         raise UsageError(str(exc)) from None
