@@ -130,40 +130,42 @@ def evaluate(t, s, P, off, wk, ds, sig, full, deriv, xm, tc, sees, u_held, g_min
     else:
         u = control(e_f, W_phi, D_hat, Y_d, g, cp)
     sig[SIG_u] = u  # always: a sampled-data controller holds it
-    if not (MEASURED or ESTIMATED):  # the plant's gain is the one the controller saw
-        g_plant = g
-    elif sees == SEES_TRUE_STATE and not ESTIMATED:
-        g_plant = g
-    elif mode is None:
-        g_plant = plant_g(x, pp)
-    elif N_GUARD_P > 0 and held:
-        g_plant = plant_g_held(mode[N_GUARD_D : N_GUARD_D + N_GUARD_P], x, pp)
-    else:
-        g_plant = plant_g(x, pp)
-    sig[SIG_g] = g_plant  # always: the solver stops where it changes sign
-    if mode is None:
-        d = dist_d(x, t, eta, dp)
-    elif N_GUARD_D > 0 and held:
-        d = dist_d_held(mode[:N_GUARD_D], x, t, eta, dp)
-    else:
-        d = dist_d(x, t, eta, dp)
-    if deriv:
-        # plant (1), with the true state
-        for i in range(n - 1):
-            ds[B_x[0] + i] = x[i + 1]
-        if mode is None:
-            f = plant_f(x, pp)
+    if PLANT:  # the plant's side (False only in the source the C controller is printed from)
+        if not (MEASURED or ESTIMATED):  # the plant's gain is the one the controller saw
+            g_plant = g
+        elif sees == SEES_TRUE_STATE and not ESTIMATED:
+            g_plant = g
+        elif mode is None:
+            g_plant = plant_g(x, pp)
         elif N_GUARD_P > 0 and held:
-            f = plant_f_held(mode[N_GUARD_D : N_GUARD_D + N_GUARD_P], x, pp)
+            g_plant = plant_g_held(mode[N_GUARD_D : N_GUARD_D + N_GUARD_P], x, pp)
         else:
-            f = plant_f(x, pp)
-        ds[B_x[0] + n - 1] = f + g_plant * u + d
+            g_plant = plant_g(x, pp)
+        sig[SIG_g] = g_plant  # always: the solver stops where it changes sign
         if mode is None:
-            dist_eta_dot(x, t, eta, dp, ds[B_eta[0] : B_eta[1]])
-        elif HELD_RATES and held:
-            dist_eta_dot_held(mode[:N_GUARD_D], x, t, eta, dp, ds[B_eta[0] : B_eta[1]])
+            d = dist_d(x, t, eta, dp)
+        elif N_GUARD_D > 0 and held:
+            d = dist_d_held(mode[:N_GUARD_D], x, t, eta, dp)
         else:
-            dist_eta_dot(x, t, eta, dp, ds[B_eta[0] : B_eta[1]])
+            d = dist_d(x, t, eta, dp)
+    if deriv:
+        if PLANT:
+            # plant (1), with the true state
+            for i in range(n - 1):
+                ds[B_x[0] + i] = x[i + 1]
+            if mode is None:
+                f = plant_f(x, pp)
+            elif N_GUARD_P > 0 and held:
+                f = plant_f_held(mode[N_GUARD_D : N_GUARD_D + N_GUARD_P], x, pp)
+            else:
+                f = plant_f(x, pp)
+            ds[B_x[0] + n - 1] = f + g_plant * u + d
+            if mode is None:
+                dist_eta_dot(x, t, eta, dp, ds[B_eta[0] : B_eta[1]])
+            elif HELD_RATES and held:
+                dist_eta_dot_held(mode[:N_GUARD_D], x, t, eta, dp, ds[B_eta[0] : B_eta[1]])
+            else:
+                dist_eta_dot(x, t, eta, dp, ds[B_eta[0] : B_eta[1]])
         if FUZZY:
             adaptation(e_f, ph, W, cp, Gm, ds[B_W_hat[0] : B_W_hat[1]])
         else:
@@ -186,12 +188,13 @@ def evaluate(t, s, P, off, wk, ds, sig, full, deriv, xm, tc, sees, u_held, g_min
 
     # the regime at every evaluation: the fixed solvers count its changes from step to step
     # (a comparison or two, where calling branch_at between recorded steps cost 0.1 s of compile)
-    if mode is None:
-        sig[SIG_branch] = dist_branch(x, t, eta, dp)
-    elif N_GUARD_D > 0 and held:
-        sig[SIG_branch] = dist_regime(mode[:N_GUARD_D], dp)
-    else:
-        sig[SIG_branch] = dist_branch(x, t, eta, dp)
+    if PLANT:
+        if mode is None:
+            sig[SIG_branch] = dist_branch(x, t, eta, dp)
+        elif N_GUARD_D > 0 and held:
+            sig[SIG_branch] = dist_regime(mode[:N_GUARD_D], dp)
+        else:
+            sig[SIG_branch] = dist_branch(x, t, eta, dp)
     if not full:  # the intermediate Runge-Kutta stages need no other signals
         return OK
     if not MEASURED or ESTIMATED or sees == SEES_TRUE_STATE:
@@ -204,8 +207,9 @@ def evaluate(t, s, P, off, wk, ds, sig, full, deriv, xm, tc, sees, u_held, g_min
         w2 += W[j] * W[j]
     sig[SIG_y_d] = yd_true[0]
     sig[SIG_e_f] = e_f
-    sig[SIG_d] = d
-    sig[SIG_D] = dist_D(x, t, eta, dp)
+    if PLANT:
+        sig[SIG_d] = d
+        sig[SIG_D] = dist_D(x, t, eta, dp)
     sig[SIG_d_hat] = D_hat
     sig[SIG_w_norm] = math.sqrt(w2)
     if STATE_GAIN:

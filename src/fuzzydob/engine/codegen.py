@@ -136,8 +136,8 @@ def _header(what: str, template: str, loop) -> str:
             f"# Structure: {kinds}; sizes {sizes}; {sampled}.\n")
 
 
-def _constants(loop) -> str:
-    return "\n".join([layout.constants(loop.sizes), f"MEASURED = {loop.measurement is not None}",
+def _constants(loop, plant: bool = True) -> str:
+    return "\n".join([layout.constants(loop.sizes), f"PLANT = {plant}", f"MEASURED = {loop.measurement is not None}",
                       f"DISCRETE = {loop.observer.discrete}", f"N_GUARD_D = {loop.disturbance.n_guards}",
                       f"N_GUARD_P = {loop.plant.n_guards}", f"N_GUARD_R = {loop.reference.n_guards}",
                       f"N_GUARD_S = {0 if loop.state_observer is None else len(loop.state_observer.guard_names(loop.n))}",
@@ -175,11 +175,15 @@ _LOADED: dict[tuple, ModuleType] = {}  # per process: (structure, what) -> modul
 _LOCK = threading.RLock()  # threads of one process (a study's) never import one module twice at once
 
 
-def load(loop) -> ModuleType:
-    """The compiled right-hand side (``evaluate``, ``evaluate_held``, ``branch_at``, ``guards``, ...) of ``loop``."""
-    key = (structure_key(loop), "rhs")
+def load(loop, plant: bool = True) -> ModuleType:
+    """The compiled right-hand side (``evaluate``, ``evaluate_held``, ``branch_at``, ``guards``, ...) of ``loop``.
+
+    ``plant=False``: its controller's side alone (``PLANT = False`` folded: no plant derivative,
+    disturbance, plant gain or the plant's signals), the source the C controller is printed
+    from; the engine never compiles it."""
+    key = (structure_key(loop), "rhs" if plant else "rhs-controller")
     with _LOCK:
-        return _LOADED[key] if key in _LOADED else _load_rhs(key, loop)
+        return _LOADED[key] if key in _LOADED else _load_rhs(key, loop, plant)
 
 
 #: The functions of the right-hand side whose kernel calls are pasted in as source (:mod:`.inline`).
@@ -206,7 +210,7 @@ def _pasted_and_folded(source: str, kernels: dict) -> str:
     return specialise.fold(source, _INLINED_INTO, known={"evaluate": {"mode": None}})
 
 
-def _load_rhs(key, loop) -> ModuleType:
+def _load_rhs(key, loop, plant: bool = True) -> ModuleType:
     kernels = structure(loop)
     imports = "\n".join(_import_line(r, k) for r, k in kernels.items())
     sized = "".join(_sized_role(r, k) for r, k in kernels.items() if isinstance(k, Sized))
@@ -214,7 +218,7 @@ def _load_rhs(key, loop) -> ModuleType:
                   lambda m: m[1] + layout.unpack_params(indent=m[1], names=tuple(m[2].split()) or None),
                   _template("_rhs_template.py"))
     source = _header("The right-hand side of a closed loop", "_rhs_template.py", loop) + body.replace(
-        "# @@STRUCTURE@@", f"{imports}\n{sized}\n{_constants(loop)}")
+        "# @@STRUCTURE@@", f"{imports}\n{sized}\n{_constants(loop, plant)}")
     # named by the source before the kernels are pasted in: the pasting follows from it, from the
     # package (in the name, engine/inline.py too) and from the kernels' modules (the expression
     # and function ones are named by their content), so a later process need not paste again

@@ -53,8 +53,13 @@ def _params(n: int, n_s: int, n_sig: int, n_wk: int, n_p: int) -> list[tuple[str
 
 
 def render(loop: ClosedLoop, name: str, sample_time: float, dt: float | None = None, method: str = "rk4",
-           g_min: float = 1e-9) -> dict[str, str]:
-    """``{file name: text}`` of the C controller: ``<name>.h``, ``<name>.c``, ``main.c``, ``Makefile``."""
+           g_min: float = 1e-9, plant: bool = False) -> dict[str, str]:
+    """``{file name: text}`` of the C controller: ``<name>.h``, ``<name>.c``, ``main.c``, ``Makefile``.
+
+    Its right-hand side is the controller's side of the loop alone (``codegen.load(...,
+    plant=False)``: what the controller's states need, without the plant's derivative, the
+    disturbance or the plant's signals); ``plant=True`` prints the whole loop, as the plant FMU
+    integrates it."""
     check_exportable(loop)
     if method not in ("rk4", "euler"):
         raise ExportError(f"--method: must be rk4 or euler for a controller, got {method!r}")
@@ -65,7 +70,7 @@ def render(loop: ClosedLoop, name: str, sample_time: float, dt: float | None = N
         n_sub = sampled.measurement.steps_per_sample(h)
     except ValueError as exc:
         raise ExportError(f"--sample-time: {str(exc).removeprefix('measurement.sample_time: ')}") from None
-    module = codegen.load(sampled)
+    module = codegen.load(sampled, plant=plant)
     printer = Printer(module, name)
     n = loop.n
     P, off = codegen.pack(sampled)

@@ -521,10 +521,10 @@ def build(loop: ClosedLoop, out: str | Path, name: str, sample_time: float, dt: 
     """``<out>/<name>.fmu``: the FMU of ``part`` (``"controller"`` or ``"plant"``), its library
     compiled here; :class:`ExportError` without a C compiler or for what cannot be exported."""
     cc = check_buildable(loop, part)
-    files = export_c.render(loop, name, sample_time, dt, method, g_min)
+    files = export_c.render(loop, name, sample_time, dt, method, g_min, plant=part == "plant")
     T = float(sample_time)
     sampled = dataclasses.replace(loop, measurement=Measurement(sample_time=T))
-    module = codegen.load(sampled)
+    module = codegen.load(sampled, plant=part == "plant")
     n = loop.n
     ny = 1 if loop.state_observer is not None else n
     P, off = codegen.pack(sampled)
