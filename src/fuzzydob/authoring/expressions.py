@@ -362,6 +362,20 @@ _MAX_PRODUCT_POWER = 4
 _MODE = "@mode"
 
 
+
+def power_as_products(a: str, k: int) -> str:
+    """``a ** k`` (``k >= 1``) as the products numba computes an integer power by: repeated
+    squaring, the result multiplied by the squares of the exponent's set bits, in that order (so
+    the same numbers). Used by the SymPy printer here and by the C printer (``export/pyc.py``)."""
+    r = None
+    while k:
+        if k & 1:
+            r = a if r is None else f"({r}*{a})"
+        k >>= 1
+        if k:
+            a = f"({a}*{a})"
+    return r
+
 class _Printer(PythonCodePrinter):
     def _print_Symbol(self, expr):
         if expr.name.startswith(_MODE):  # the held sign of a guard: the kernel's argument mode[k]
@@ -381,14 +395,7 @@ class _Printer(PythonCodePrinter):
         base, e = expr.args
         if not (base.is_Symbol and e.is_Integer and 2 <= e <= _MAX_PRODUCT_POWER):
             return super()._print_Pow(expr, rational=rational)
-        a, r, k = self._print(base), None, int(e)
-        while k:
-            if k & 1:
-                r = a if r is None else f"({r}*{a})"
-            k >>= 1
-            if k:
-                a = f"({a}*{a})"
-        return r
+        return power_as_products(self._print(base), int(e))
 
     # numba refuses integer literals beyond int64 (2**70, or a derivative's coefficient): floats
     def _print_Integer(self, expr):

@@ -25,6 +25,8 @@ import textwrap
 import types
 from dataclasses import dataclass, field
 
+from ..authoring.expressions import power_as_products
+
 #: ``math`` functions and their C99 names.
 MATH = {name: name for name in ("sin", "cos", "tan", "asin", "acos", "atan", "atan2", "sinh", "cosh", "tanh", "exp",
                                 "log", "log10", "sqrt", "copysign", "floor", "ceil", "fabs", "pow", "hypot", "expm1",
@@ -487,15 +489,8 @@ class _Body:
         if k is not None and abs(k) <= 0x10000:
             if k == 0:
                 return "1.0"
-            # numba's integer power: repeated squaring, the result multiplied by the squares of
-            # set bits; a negative exponent the reciprocal of the positive one
-            m, square, acc = abs(k), f"({base})", None
-            while m:
-                if m & 1:
-                    acc = square if acc is None else f"({acc} * {square})"
-                m >>= 1
-                if m:
-                    square = f"({square} * {square})"
+            # numba's integer power; a negative exponent the reciprocal of the positive one
+            acc = power_as_products(f"({base})", abs(k))
             return acc if k > 0 else f"(1.0 / (double)({acc}))"
         return f"pow((double)({base}), (double)({self._expr(e.right)}))"
 
