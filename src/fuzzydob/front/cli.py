@@ -52,6 +52,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--version", action="version", version=f"fuzzydob {__version__}")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser, metavar="{run,example,study,tune,theory,export,reproduce}")
 
+    def experiment_options(q, config_help):
+        """--example N or --config FILE, with --observer and --set (what _experiment reads)."""
+        source = q.add_mutually_exclusive_group(required=True)
+        source.add_argument("--example", type=int, choices=(1, 2), help="the paper's Example 1 or 2")
+        source.add_argument("--config", metavar="FILE", help=config_help)
+        q.add_argument("--observer", choices=tuple(OBSERVERS), default=None, help="with --example: the observer (default state-gain)")
+        q.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a field (repeatable)")
+
     def sim_options(q):
         q.add_argument("--t-final", type=_positive_float("t_final"), default=None, metavar="S", help="horizon in seconds (default 30)")
         q.add_argument("--dt", type=_positive_float("dt"), default=None, metavar="S", help="integration step (default 0.001)")
@@ -102,11 +110,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="refuse a tuning of more runs, candidates x scenarios x generations (default 10^7)")
 
     th = sub.add_parser("theory", help="the constants and conditions of Theorems 1 and 2 for a design, against one run")
-    tsrc = th.add_mutually_exclusive_group(required=True)
-    tsrc.add_argument("--example", type=int, choices=(1, 2), help="the paper's Example 1 or 2")
-    tsrc.add_argument("--config", metavar="FILE", help="an experiment file")
-    th.add_argument("--observer", choices=tuple(OBSERVERS), default=None, help="with --example: the observer (default state-gain)")
-    th.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a field (repeatable)")
+    experiment_options(th, "an experiment file")
     th.add_argument("--p", type=_positive_float("p"), default=None, metavar="P",
                     help="the level p of (36) (default: the smallest the theorem allows for the run)")
     th.add_argument("--region", default=None, metavar="LO:HI,LO:HI,...",
@@ -119,11 +123,7 @@ def build_parser() -> argparse.ArgumentParser:
     th.add_argument("--out", required=True, metavar="DIR", help="output folder (theory.json, index.html)")
 
     xp = sub.add_parser("export", help="the loop's controller as standalone C (docs/deployment.md)")
-    xsrc = xp.add_mutually_exclusive_group(required=True)
-    xsrc.add_argument("--example", type=int, choices=(1, 2), help="the paper's Example 1 or 2")
-    xsrc.add_argument("--config", metavar="FILE", help="an experiment file (a tuned best.toml, say)")
-    xp.add_argument("--observer", choices=tuple(OBSERVERS), default=None, help="with --example: the observer (default state-gain)")
-    xp.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a field (repeatable)")
+    experiment_options(xp, "an experiment file (a tuned best.toml, say)")
     xp.add_argument("--format", choices=("c", "fmu"), required=True,
                     help="c: a C99 header and source, an example main.c and a Makefile; fmu: an FMI 2.0 co-simulation FMU")
     xp.add_argument("--part", choices=("controller", "plant"), default="controller",
