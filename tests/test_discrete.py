@@ -96,6 +96,14 @@ def test_bad_use_is_refused_with_the_reason():
         fuzzydob.controller(loop)
     with pytest.raises(ValueError, match="noise_std"):
         fuzzydob.controller(dataclasses.replace(loop, measurement=fuzzydob.Measurement(sample_time=0.01, noise_std=0.1)))
+    with pytest.raises(ValueError, match="reference: must be built-in or input, got 'given'"):
+        fuzzydob.controller(loop, sample_time=0.01, reference="given")
+    with pytest.raises(ValueError, match="g_min: must be >= 0"):
+        fuzzydob.controller(loop, sample_time=0.01, g_min=-1.0)
+    with pytest.raises(KeyError, match="'d': a signal of the plant, which the controller does not see"):
+        ctl.signal("d")
+    with pytest.raises(KeyError, match="'x9': the signals are"):
+        ctl.signal("x9")
     singular = fuzzydob.controller(dataclasses.replace(
         fuzzydob.paper_example(2), plant=fuzzydob.LinearPlant(a0=0.0, a=(0.0, 0.0), b=1e-12)), sample_time=0.01)
     with pytest.raises(ControllerError, match="fell below g_min"):

@@ -95,6 +95,14 @@ def test_what_cannot_be_exported_is_refused_in_one_line(tmp_path, capsys):
         (["--example", "1", "--format", "c", "--sample-time", "0.01", "--dt", "0.003"],
          "--sample-time: must be a whole number of steps dt = 0.003, got 0.01"),
         (["--example", "1", "--format", "xml", "--sample-time", "0.01"], "argument --format: invalid choice: 'xml'"),
+        (["--example", "1", "--format", "c", "--part", "plant", "--sample-time", "0.01"],
+         "argument --part: only with --format fmu"),
+        (["--example", "1", "--format", "fmu", "--part", "plant", "--observer", "eso", "--sample-time", "0.01"],
+         "--part plant: the plant of a loop with a state observer or the ESO computes u from the estimates"),
+        (["--example", "1", "--format", "c"],
+         "argument --sample-time: the experiment has no measurement.sample_time; give the controller's"),
+        (["--example", "1", "--format", "c", "--method", "dopri5", "--sample-time", "0.01"],
+         "argument --method: invalid choice: 'dopri5'"),
     ]
     for argv, expected in cases:
         out = tmp_path / "x"
