@@ -140,6 +140,46 @@ def test_noise_seeds_are_columns_and_runs_with_them_are_the_single_run():
     assert df["rms_e1_last10s"][2] != df["rms_e1_last10s"][0]  # another draw of the noise
 
 
+@pytest.mark.parametrize("base, vary, set_", [
+    ("example-1", [{"key": "controller.c1", "range": [2.0, 5.0]}, {"key": "initial.x0[0]", "range": [0.0, 1.0]},
+                   {"key": "simulation.t_final", "values": [2.0, 3.0]}], {}),
+    ("example-2", [{"key": "initial.x0", "values": [[0.1, 0.0], [0.2, -0.1]]}, {"key": "observer.c2", "range": [5.0, 9.0]},
+                   {"key": "measurement.noise_std", "range": [0.0, 0.01]}, {"key": "filtered_error.lambdas[0]", "range": [1.0, 3.0]}],
+     {"simulation.t_final": 2.0, "observer": "set-invariance", "measurement.sample_time": 0.002}),
+])
+def test_a_run_built_by_replacing_numbers_is_the_run_built_from_its_tables(base, vary, set_):
+    """Runs that differ in numbers only are the first run with those numbers replaced
+    (studies/variants.py); each equals the run built from its tables, component by component,
+    number by number, in its structure."""
+    from fuzzydob.engine import codegen
+    from fuzzydob.studies import variants
+
+    table = {"study": {"base": base, "design": "random", "samples": 6, "seed": 3, "set": set_, "vary": vary}}
+    st = load(table)
+    memo: dict = {}
+    design = spec.runs(st, noise=True)
+    replaced = [build(st, r, memo) for r in design]
+    base_run = variants._base(st, memo)
+    assert base_run is not None and base_run.on and base_run.checked  # the runs after the first were replaced
+    for r, (loop, settings) in zip(design, replaced):
+        loop_t, settings_t = build(st, r)  # no memo: from the tables
+        assert loop == loop_t and settings == settings_t
+        for a, b in zip(codegen.pack(loop), codegen.pack(loop_t)):
+            np.testing.assert_array_equal(a, b)
+        np.testing.assert_array_equal(loop.initial_state(), loop_t.initial_state())
+        assert codegen.structure_key(loop) == codegen.structure_key(loop_t)
+    assert len({(codegen.pack(loop)[0].tobytes(), loop.x0, settings) for loop, settings in replaced}) == len(design)
+
+
+def test_a_replaced_run_whose_number_is_refused_has_the_message_of_its_tables():
+    st = load(_study([{"key": "controller.c1", "values": [2.0, -1.0]}]))
+    memo: dict = {}
+    first, bad = spec.runs(st, noise=False)
+    build(st, first, memo)
+    with pytest.raises(StudyError, match=r"^run 1 \(controller.c1 = -1.0\): controller.c1: must be > 0, got -1.0$"):
+        build(st, bad, memo)
+
+
 # --- the folder: refusals, resume ---------------------------------------------------------
 
 

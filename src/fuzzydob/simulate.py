@@ -216,10 +216,16 @@ def simulate(loop: ClosedLoop, t_final: float = 30.0, dt: float = 1e-3, **settin
     return run(loop, cfg)
 
 
-def run(loop: ClosedLoop, cfg: Settings) -> Result:
-    """:func:`simulate` with its settings already gathered."""
-    check_consistency(loop, cfg)
-    raw = (fixed if cfg.method in fixed.METHODS else adaptive).integrate(loop, cfg)
+def run(loop: ClosedLoop, cfg: Settings, *, checked: bool = False, scratch: dict | None = None) -> Result:
+    """:func:`simulate` with its settings already gathered.
+
+    For a caller that runs many loops (a study): ``checked`` says that :func:`check_consistency`
+    has passed for this loop and these settings already; ``scratch`` is a dict the caller keeps
+    across the runs of one thread, in which the solver keeps its record, so that the returned
+    result's ``data`` is overwritten by the next run with the same ``scratch`` (reduce it first)."""
+    if not checked:
+        check_consistency(loop, cfg)
+    raw = (fixed if cfg.method in fixed.METHODS else adaptive).integrate(loop, cfg, scratch)
     rec = raw.rec
     reason = list(layout.STATUS)[raw.status]
     if reason in ("singular-gain", "gain-sign-change") and not np.all(np.isfinite(raw.s_fail)):

@@ -91,17 +91,26 @@ def structure(loop) -> dict:
     """The kernel of each role: with the block sizes, what compilation depends on."""
     kernels: dict = {}
     for slot in _SLOTS:
-        component = getattr(loop, slot)
-        if component is not None and slot in ("observer", "disturbance", "plant", "reference", "state_observer"):
-            kernels.update(component.default_kernels())
-        if component is None:
-            kernels.update(no_state_observer_kernels())
-        else:  # the reference is asked for the derivatives the loop reads, up to y_d^(n)
-            kernels.update(component.kernels_up_to(loop.n) if slot == "reference" else component.kernels())
+        kernels.update(_kernels_of(getattr(loop, slot), slot, loop.n))
     missing = [r for r in ROLES if r not in kernels]
     if missing:
         raise ValueError(f"loop: components provide no kernel for {', '.join(missing)}")
     return {r: kernels[r] for r in ROLES}
+
+
+def _kernels_of(component, slot: str, n: int) -> dict:
+    """The kernels that ``component`` gives the roles of ``slot`` (once per component object)."""
+    if component is None:
+        return no_state_observer_kernels()
+
+    def compute():
+        kernels = {}
+        if slot in ("observer", "disturbance", "plant", "reference", "state_observer"):
+            kernels.update(component.default_kernels())
+        # the reference is asked for the derivatives the loop reads, up to y_d^(n)
+        kernels.update(component.kernels_up_to(n) if slot == "reference" else component.kernels())
+        return kernels
+    return _OF_COMPONENT.get((component,), compute, f"kernels of {slot}, n = {n}")
 
 
 def _import_line(role: str, kernel) -> str:
@@ -137,7 +146,7 @@ def _header(what: str, template: str, loop) -> str:
 
 
 def _constants(loop, plant: bool = True) -> str:
-    return "\n".join([layout.constants(loop.sizes), f"PLANT = {plant}", f"MEASURED = {loop.measurement is not None}",
+    return "\n".join([_block_constants(tuple(loop.sizes.items())), f"PLANT = {plant}", f"MEASURED = {loop.measurement is not None}",
                       f"DISCRETE = {loop.observer.discrete}", f"N_GUARD_D = {loop.disturbance.n_guards}",
                       f"N_GUARD_P = {loop.plant.n_guards}", f"N_GUARD_R = {loop.reference.n_guards}",
                       f"N_GUARD_S = {0 if loop.state_observer is None else len(loop.state_observer.guard_names(loop.n))}",
@@ -149,26 +158,57 @@ def _constants(loop, plant: bool = True) -> str:
                       f"ESTIMATED = {loop.state_observer is not None or loop.observer.estimates_state}"])
 
 
+@functools.lru_cache(maxsize=256)
+def _block_constants(sizes: tuple) -> str:
+    return layout.constants(dict(sizes))
+
+
 def _named(prefix: str, source: str) -> str:
     h = hashlib.sha256(source.encode())
     h.update(cache.package_fingerprint().encode())
     return f"fuzzydob_{prefix}_{h.hexdigest()[:16]}"
 
 
+class _PerObjects:
+    """Values computed once per combination of objects (frozen components), held while they
+    live: looked up by the objects' ids and checked against weak references to them (an id is
+    reused once its object is gone); entries whose objects are gone are dropped when the table
+    has doubled.  Safe under threads: a race computes a value twice, never a wrong one."""
+
+    def __init__(self):
+        self._table: dict[tuple, tuple] = {}
+        self._prune_at = 1024
+
+    def get(self, objects: tuple, compute, tag: str = ""):
+        """The value for ``objects`` (and ``tag``, which names one of several values of theirs)."""
+        ids = (tag, *map(id, objects))
+        hit = self._table.get(ids)
+        if hit is not None and all((ref is None) if obj is None else (ref is not None and ref() is obj)
+                                   for ref, obj in zip(hit[0], objects)):
+            return hit[1]
+        value = compute()
+        if len(self._table) >= self._prune_at:
+            for stale, (refs, _) in list(self._table.items()):
+                if any(ref is not None and ref() is None for ref in refs):
+                    self._table.pop(stale, None)
+            self._prune_at = max(1024, 2 * len(self._table))
+        self._table[ids] = (tuple(None if obj is None else weakref.ref(obj) for obj in objects), value)
+        return value
+
+
+_KEYS = _PerObjects()  # a loop's components -> its structure key
+_OF_COMPONENT = _PerObjects()  # a component -> its numbers (params, Gamma_param) and its kernels
+
+
 def structure_key(loop) -> tuple:
     """What decides the compiled code of ``loop`` (loops with equal keys share it): hashable, per process.
 
-    Computed once per loop object (a loop is frozen, and so are its components): it cost a
-    tenth of a millisecond, on every run."""
-    key = _KEYS.get(id(loop))
-    if key is None or key[0]() is not loop:
-        key = (weakref.ref(loop), (tuple(structure(loop).values()), _constants(loop)))  # the constants: the sizes and every flag
-        _KEYS[id(loop)] = key
-        weakref.finalize(loop, _KEYS.pop, id(loop), None)
-    return key[1]
-
-
-_KEYS: dict[int, tuple] = {}  # id(loop) -> (a weak reference to it, its key), dropped with the loop
+    It depends on the components alone (not on ``x0`` or ``W_hat0``), which are frozen: it is
+    computed once per combination of component objects, so that the thousands of loops of a
+    study that share their components, or differ in one component only, do not compute it
+    again for each (it costs a tenth of a millisecond)."""
+    return _KEYS.get(tuple(getattr(loop, slot) for slot in _SLOTS),
+                     lambda: (tuple(structure(loop).values()), _constants(loop)))  # the constants: sizes and flags
 
 
 _LOADED: dict[tuple, ModuleType] = {}  # per process: (structure, what) -> module
@@ -289,21 +329,31 @@ def adaptive_solver() -> ModuleType:
         return _LOADED["adaptive_solver"]
 
 
+def _numbers(component, method: str) -> np.ndarray:
+    """``component.method()`` as a read-only float vector, computed once per component object."""
+    def compute():
+        v = np.array(getattr(component, method)(), dtype=float).ravel()
+        v.flags.writeable = False
+        return v
+    return _OF_COMPONENT.get((component,), compute, method)
+
+
 def pack(loop) -> tuple[np.ndarray, np.ndarray]:
     """The run-time data of ``loop``: ``(P, off)``, the numbers of every entry of
-    :data:`fuzzydob.layout.PARAMS` one after the other (a matrix row by row) and their offsets."""
+    :data:`fuzzydob.layout.PARAMS` one after the other (a matrix row by row) and their offsets.
+    Each component's numbers are computed once per component object (they are frozen)."""
     arrays = {
-        "plant": loop.plant.params(),
-        "disturbance": loop.disturbance.params(),
-        "reference": loop.reference.params(),
-        "basis": loop.basis.params(),
-        "controller": loop.controller.params(),
-        "Gamma": loop.controller.Gamma_param(),
-        "filtered_error": loop.filtered_error.params(),
-        "observer": loop.observer.params(),
+        "plant": _numbers(loop.plant, "params"),
+        "disturbance": _numbers(loop.disturbance, "params"),
+        "reference": _numbers(loop.reference, "params"),
+        "basis": _numbers(loop.basis, "params"),
+        "controller": _numbers(loop.controller, "params"),
+        "Gamma": _numbers(loop.controller, "Gamma_param"),
+        "filtered_error": _numbers(loop.filtered_error, "params"),
+        "observer": _numbers(loop.observer, "params"),
         "state_observer": np.zeros(0) if loop.state_observer is None else loop.state_observer.params(loop.n),
     }
-    parts = [np.asarray(arrays[slot], dtype=float).ravel() for slot, _ in layout.PARAMS]
+    parts = [arrays[slot] for slot, _ in layout.PARAMS]
     off = np.concatenate([[0], np.cumsum([p.size for p in parts])]).astype(np.int64)
     return np.concatenate(parts), off
 

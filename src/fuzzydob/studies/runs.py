@@ -22,6 +22,7 @@ from ..io import config
 from ..metrics import metrics
 from ..simulate import run as simulate_run
 from ..system.dob import ALL_OBSERVERS as OBSERVERS
+from . import variants
 from .spec import Run, Study, StudyError
 
 _INDEX = re.compile(r"^(.*)\[(\d+)\]$")
@@ -115,9 +116,16 @@ def _describe(run: Run) -> str:
 
 def build(study: Study, run: Run, memo: dict | None = None):
     """``(loop, settings)`` of ``run``, checked as an experiment file is; a :class:`StudyError`
-    names the run, its values and the field."""
+    names the run, its values and the field.
+
+    With a ``memo`` kept across the runs of a study, a run that differs from the first one only in
+    numbers is that run with its numbers replaced (:mod:`.variants`): the same loop, built in a
+    fifth of the time."""
     try:
-        loop, settings = config.from_dict(experiment(study, run), memo=memo)
+        replaced = None if memo is None else variants.build(study, run, memo, lambda r: _from_tables(study, r, memo))
+        loop, settings = replaced or _from_tables(study, run, memo)
+        if memo is not None and replaced is None:
+            variants.remember(study, run, loop, settings, memo)
         if study.keep:
             _check_keep(study, loop, settings)
         return loop, settings
@@ -125,6 +133,10 @@ def build(study: Study, run: Run, memo: dict | None = None):
         raise StudyError(f"run {run.index} ({_describe(run)}): {exc}") from None
     except ValueError as exc:
         raise StudyError(f"run {run.index} ({_describe(run)}): {exc}") from None
+
+
+def _from_tables(study: Study, run: Run, memo: dict | None):
+    return config.from_dict(experiment(study, run), memo=memo)
 
 
 def _check_keep(study: Study, loop, settings) -> None:
@@ -162,10 +174,14 @@ def row(study: Study, run: Run, result) -> dict:
 
 def execute(study: Study, built: list[tuple[Run, Any, Any]]) -> list[dict]:
     """Simulate each ``(run, loop, settings)`` (the compiled loop releases the GIL, so threads run
-    side by side) and return their rows; a run that fails is a row with its status."""
+    side by side) and return their rows; a run that fails is a row with its status.
+
+    Every run was checked when it was built (:func:`build`), and each is reduced to its row before
+    the next one starts, so the runs of a call share one record (``scratch``)."""
     rows, signals = [], []
+    scratch: dict = {}
     for r, loop, settings in built:
-        result = simulate_run(loop, settings)
+        result = simulate_run(loop, settings, checked=True, scratch=scratch)
         rows.append(row(study, r, result))
         signals.append(kept(study, result) if study.keep else None)
     rows = json.loads(json.dumps(rows))  # as a chunk file holds them: a resumed table equals a whole one

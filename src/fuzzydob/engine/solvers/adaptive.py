@@ -66,13 +66,18 @@ def structure_array(module, solver) -> np.ndarray:
     return lp
 
 
-def integrate(loop, settings) -> RawRun:
-    """Integrate ``loop`` from ``t = 0`` to ``settings.t_final`` with ``dopri5``."""
+def integrate(loop, settings, scratch: dict | None = None) -> RawRun:
+    """Integrate ``loop`` from ``t = 0`` to ``settings.t_final`` with ``dopri5`` (``scratch``: see
+    :func:`.common.buffers`; the event log is kept there too)."""
     check_record(loop, settings)  # before compiling: a record too large is refused at once
     module = codegen.load_solver(loop, "adaptive")
     solver = codegen.adaptive_solver()
-    s0, rec, s_fail, work, sample_every, noise = buffers(loop, settings, module)
-    events = np.empty((EVENT_LOG, 5))  # only the rows written are read: zeroing 4 MB cost a tenth of a run
+    s0, rec, s_fail, work, sample_every, noise = buffers(loop, settings, module, scratch)
+    events = None if scratch is None else scratch.get("events")
+    if events is None:  # only the rows written are read: zeroing 4 MB cost a tenth of a run
+        events = np.empty((EVENT_LOG, 5))
+        if scratch is not None:
+            scratch["events"] = events
     counts = np.zeros(4, dtype=np.int64)
     rtol = RTOL if settings.rtol is None else settings.rtol
     atol = ATOL if settings.atol is None else settings.atol

@@ -66,15 +66,25 @@ class RawRun:
     events: np.ndarray | None = None
 
 
-def buffers(loop, settings, module) -> tuple:
+def buffers(loop, settings, module, scratch: dict | None = None) -> tuple:
     """What a solver writes into, allocated once per run: ``(s0, rec, s_fail, work, sample_every,
     noise)``: the initial state, the record (NaN until written), the failure state, the workspace,
     and for a sampled-data controller the steps ``dt`` per sample and every sample's noise (drawn
     beforehand; 0 and one row of zeros without sampling).  The driver has called
-    :func:`check_record` before compiling."""
+    :func:`check_record` before compiling.
+
+    ``scratch``: a dict kept by one thread across its runs (a study's), in which the record is
+    allocated once per shape and reused as it is, not set to NaN (a solver hands back only the
+    rows it wrote); the next run with the same ``scratch`` overwrites it."""
     s0 = loop.initial_state()
     n_rows = settings.n_steps // settings.record_every + 1
-    rec = np.full((n_rows, 1 + s0.size + len(loop.signal_names)), np.nan)
+    shape = (n_rows, 1 + s0.size + len(loop.signal_names))
+    if scratch is None:
+        rec = np.full(shape, np.nan)
+    else:
+        rec = scratch.get(("rec", shape))
+        if rec is None:
+            rec = scratch[("rec", shape)] = np.full(shape, np.nan)
     s_fail = np.full_like(s0, np.nan)
     work = np.zeros(module.work_shape(module.wk_size(loop.basis.scratch_size())))
     if loop.measurement is None:

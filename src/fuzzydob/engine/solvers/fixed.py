@@ -14,11 +14,12 @@ from .common import RawRun, buffers, call, check_record
 METHODS = {"rk4": 0, "euler": 1}
 
 
-def integrate(loop, settings) -> RawRun:
-    """Integrate ``loop`` from ``t = 0`` with the fixed step and method of ``settings``."""
+def integrate(loop, settings, scratch: dict | None = None) -> RawRun:
+    """Integrate ``loop`` from ``t = 0`` with the fixed step and method of ``settings``
+    (``scratch``: see :func:`.common.buffers`)."""
     check_record(loop, settings)  # before compiling: a record too large is refused at once
     module = codegen.load_solver(loop, "fixed")
-    s0, rec, s_fail, work, sample_every, noise = buffers(loop, settings, module)
+    s0, rec, s_fail, work, sample_every, noise = buffers(loop, settings, module, scratch)
     args = (s0, 0.0, settings.dt, settings.n_steps, settings.record_every, METHODS[settings.method], settings.state_bound,
             settings.g_min,
             *codegen.pack(loop), rec, s_fail, work, sample_every, noise)
