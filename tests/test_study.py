@@ -13,6 +13,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st_
 
 from fuzzydob.front.cli import main
 from fuzzydob.studies import StudyError, load, study
@@ -178,6 +180,32 @@ def test_a_replaced_run_whose_number_is_refused_has_the_message_of_its_tables():
     build(st, first, memo)
     with pytest.raises(StudyError, match=r"^run 1 \(controller.c1 = -1.0\): controller.c1: must be > 0, got -1.0$"):
         build(st, bad, memo)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st_.data())
+def test_the_rows_kept_chunk_by_chunk_are_the_table_of_every_row(data):
+    """A study keeps its rows as one DataFrame per chunk (studies/__init__.py, _Rows): assembled,
+    they are `table` of every row, columns, order, types and values, whatever the chunks and the
+    order they finish in, with keys that only some rows have, ints and floats in one column, NaN,
+    strings and booleans."""
+    from fuzzydob.studies import _Rows, table
+
+    n = data.draw(st_.integers(1, 12))
+    rows = []
+    for run in range(n):
+        row = {"run": run, "controller.c1": data.draw(st_.sampled_from([1, 2.5, 3])),
+               "status": data.draw(st_.sampled_from(["ok", "diverged"])), "rms": data.draw(st_.floats(allow_nan=True)),
+               "tracking": data.draw(st_.booleans())}
+        if data.draw(st_.booleans()):  # an adaptive run's counts, or an output-feedback run's error
+            row[data.draw(st_.sampled_from(["n_rhs", "max_abs_x_hat_error"]))] = data.draw(st_.integers(0, 9))
+        rows.append(row)
+    order = data.draw(st_.permutations(rows))
+    cuts = sorted(data.draw(st_.lists(st_.integers(0, n), max_size=4)))
+    kept = _Rows()
+    for a, b in zip([0, *cuts], [*cuts, n]):
+        kept.add(list(order[a:b]))
+    pd.testing.assert_frame_equal(kept.table(), table(rows), check_exact=True)
 
 
 # --- the folder: refusals, resume ---------------------------------------------------------

@@ -197,7 +197,7 @@ class _PerObjects:
 
 
 _KEYS = _PerObjects()  # a loop's components -> its structure key
-_OF_COMPONENT = _PerObjects()  # a component -> its numbers (params, Gamma_param) and its kernels
+_OF_COMPONENT = _PerObjects()  # a component -> its kernels
 
 
 def structure_key(loop) -> tuple:
@@ -329,31 +329,21 @@ def adaptive_solver() -> ModuleType:
         return _LOADED["adaptive_solver"]
 
 
-def _numbers(component, method: str) -> np.ndarray:
-    """``component.method()`` as a read-only float vector, computed once per component object."""
-    def compute():
-        v = np.array(getattr(component, method)(), dtype=float).ravel()
-        v.flags.writeable = False
-        return v
-    return _OF_COMPONENT.get((component,), compute, method)
-
-
 def pack(loop) -> tuple[np.ndarray, np.ndarray]:
     """The run-time data of ``loop``: ``(P, off)``, the numbers of every entry of
-    :data:`fuzzydob.layout.PARAMS` one after the other (a matrix row by row) and their offsets.
-    Each component's numbers are computed once per component object (they are frozen)."""
+    :data:`fuzzydob.layout.PARAMS` one after the other (a matrix row by row) and their offsets."""
     arrays = {
-        "plant": _numbers(loop.plant, "params"),
-        "disturbance": _numbers(loop.disturbance, "params"),
-        "reference": _numbers(loop.reference, "params"),
-        "basis": _numbers(loop.basis, "params"),
-        "controller": _numbers(loop.controller, "params"),
-        "Gamma": _numbers(loop.controller, "Gamma_param"),
-        "filtered_error": _numbers(loop.filtered_error, "params"),
-        "observer": _numbers(loop.observer, "params"),
+        "plant": loop.plant.params(),
+        "disturbance": loop.disturbance.params(),
+        "reference": loop.reference.params(),
+        "basis": loop.basis.params(),
+        "controller": loop.controller.params(),
+        "Gamma": loop.controller.Gamma_param(),
+        "filtered_error": loop.filtered_error.params(),
+        "observer": loop.observer.params(),
         "state_observer": np.zeros(0) if loop.state_observer is None else loop.state_observer.params(loop.n),
     }
-    parts = [arrays[slot] for slot, _ in layout.PARAMS]
+    parts = [np.asarray(arrays[slot], dtype=float).ravel() for slot, _ in layout.PARAMS]
     off = np.concatenate([[0], np.cumsum([p.size for p in parts])]).astype(np.int64)
     return np.concatenate(parts), off
 

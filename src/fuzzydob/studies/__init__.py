@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Callable
 
 from . import execute, runs, spec, store
+from ..engine.codegen import structure_key
 from .spec import Study, StudyError
 
 __all__ = ["Study", "StudyError", "study", "load"]
@@ -81,6 +82,38 @@ def table(rows: list[dict]):
     return pd.DataFrame.from_records(sorted(rows, key=lambda r: r["run"]))
 
 
+class _Rows:
+    """The rows of a study as they come, one small DataFrame per chunk: 8 bytes a number, where a
+    row kept as a dict took about 5 KiB (a million runs: 5 GiB).  :meth:`table` is
+    :func:`table` of every row added: the same columns in the same order (each key where it first
+    appears in design order), the same types, the same values."""
+
+    def __init__(self):
+        self.frames: list = []
+        self.first: dict[str, tuple[int, int]] = {}  # key -> (the first run that has it, its place in that row)
+
+    def add(self, rows: list[dict]) -> None:
+        import pandas as pd
+
+        if not rows:
+            return
+        for r in rows:
+            run = r["run"]
+            for i, key in enumerate(r):
+                seen = self.first.get(key)
+                if seen is None or run < seen[0]:
+                    self.first[key] = (run, i)
+        self.frames.append(pd.DataFrame.from_records(rows))
+
+    def table(self):
+        import pandas as pd
+
+        if not self.frames:
+            return table([])
+        df = pd.concat(self.frames, ignore_index=True, sort=False).sort_values("run", kind="stable")
+        return df[sorted(self.first, key=self.first.get)].reset_index(drop=True)
+
+
 def plan(built: list[tuple], workers: int, chunk: int | None = None) -> tuple[list[list[tuple]], int, int]:
     """``(chunks, runs per chunk, structures)``: built runs ``(run, loop, settings)`` grouped by
     compiled structure and cut into chunks, each structure compiled (or loaded) here, before any
@@ -92,19 +125,30 @@ def plan(built: list[tuple], workers: int, chunk: int | None = None) -> tuple[li
     return [c for items in groups.values() for c in execute.chunked(items, size)], size, len(groups)
 
 
-def run_chunks(st: Study, chunks: list[list[tuple]], workers: int, scheduler: str | None = None):
+def run_chunks(st: Study, chunks: list[list], workers: int, scheduler: str | None = None, memo: dict | None = None):
     """The rows of each chunk as it finishes: on ``workers`` threads, or on the Dask cluster at
-    ``scheduler`` (which rebuilds the runs from their values)."""
+    ``scheduler`` (which rebuilds the runs from their values).  A chunk holds built runs
+    ``(run, loop, settings)``, or runs (:class:`~.spec.Run`) that the threads build with ``memo``
+    as they take them.  ``chunks`` is emptied as its chunks are handed out, so that a run's loop
+    lives no longer than its chunk."""
     if scheduler:
-        return execute.dask(st, [[r for r, _, _ in c] for c in chunks], scheduler)
-    return execute.local(st, chunks, workers)
+        return execute.dask(st, [[item[0] if isinstance(item, tuple) else item for item in c] for c in _handed_out(chunks)],
+                            scheduler)
+    return execute.local(st, _handed_out(chunks), workers, memo)
 
 
-def _keep_dt(st: Study, built: list[tuple]) -> float | None:
+def _handed_out(chunks: list):
+    """Each of ``chunks`` in order, removed from the list as it is handed out."""
+    chunks.reverse()
+    while chunks:
+        yield chunks.pop()
+
+
+def _keep_dt(st: Study, record_dts: set[float]) -> float | None:
     """The interval of the kept signals: ``study.keep_dt``, else the runs' common ``record_dt``."""
     if not st.keep or st.keep_dt is not None:
         return st.keep_dt
-    steps = sorted({settings.record_dt for _, _, settings in built})
+    steps = sorted(record_dts)
     if len(steps) > 1:
         raise StudyError(f"study.keep_dt: the runs record every {', '.join(f'{v:g}' for v in steps)} s; "
                          "give the interval of the kept signals")
@@ -161,38 +205,52 @@ def study(source: str | Path | dict | Study, out: str | Path | None = None, *, w
     if st.keep and importlib.util.find_spec("zarr") is None:
         raise StudyError("study.keep: writing the kept signals needs zarr: pip install 'fuzzydob[zarr]'")
     memo: dict = {}
-    built = [(r, *runs.build(st, r, memo)) for r in design]  # every run checked before anything is written
-    keep_dt = _keep_dt(st, built)
-    todo = [b for b in built if b[0].index not in done]
+    firsts: dict = {}  # structure -> its first run's (loop, settings): compiled here before the workers start
+    groups: dict = {}  # structure -> the runs still to run, in design order
+    record_dts: set = set()
+    for r in design:  # every run checked before anything is written; of its loop only the structure is kept
+        loop, settings = runs.build(st, r, memo)
+        key = structure_key(loop)
+        firsts.setdefault(key, (loop, settings))
+        record_dts.add(settings.record_dt)
+        if r.index not in done:
+            groups.setdefault(key, []).append(r)
+    keep_dt = _keep_dt(st, record_dts)
+    n_todo, n_design = sum(map(len, groups.values())), len(design)
     if folder is not None:
         folder.open(restart)
-    chunks, size, n_structures = plan(todo, workers, chunk)
+    size = chunk or _chunk_size(n_todo, workers)
+    for key in groups:
+        execute.warm(*firsts[key])
+    chunks = [c for todo in groups.values() for c in execute.chunked(todo, size)]
     where = f"the Dask cluster at {scheduler}" if scheduler else f"{workers} thread(s)"
-    say(f"study: {len(design)} runs, {len(done)} already done; {len(todo)} to run in {n_structures} structure(s) "
+    say(f"study: {n_design} runs, {len(done)} already done; {n_todo} to run in {len(groups)} structure(s) "
         f"on {where}, {size} per chunk")
-    bar = _Progress(len(design), len(done), sum(r["status"] != "ok" for r in done.values()), quiet, say)
-    rows = list(done.values())
+    bar = _Progress(n_design, len(done), sum(r["status"] != "ok" for r in done.values()), quiet, say)
+    rows = _Rows()
+    rows.add(list(done.values()))
+    del done, design, groups, firsts  # from here on, the chunks hold the runs (until each is handed out), the table its rows
     t0 = time.perf_counter()
     try:
-        for chunk_rows in run_chunks(st, chunks, workers, scheduler):
+        for chunk_rows in run_chunks(st, chunks, workers, scheduler, memo):
             kept = {r["run"]: r.pop(runs.KEPT) for r in chunk_rows} if st.keep else None
             if folder is not None:
                 folder.write_chunk(chunk_rows, kept)
-            rows.extend(chunk_rows)
+            rows.add(chunk_rows)
             bar.update(chunk_rows)
     finally:
         bar.close()
-    df = table(rows)
+    df = rows.table()
     if folder is not None:
         say(f"study: writing runs.parquet, runs.csv{' and the report' if report else ''} into {out} ...")
         folder.write_tables(df)
         if st.keep:
-            path = folder.write_signals(st.keep, keep_dt, len(design))
+            path = folder.write_signals(st.keep, keep_dt, n_design)
             say(f"study: kept {', '.join(st.keep)} of every run every {keep_dt:g} s in {path}")
         if report:
             from . import report as report_mod
 
             report_mod.write(folder.out, st, df)
     failed = int((df["status"] != "ok").sum())
-    say(f"study: {len(todo)} runs in {time.perf_counter() - t0:.1f} s; {failed} of {len(df)} did not complete")
+    say(f"study: {n_todo} runs in {time.perf_counter() - t0:.1f} s; {failed} of {len(df)} did not complete")
     return df

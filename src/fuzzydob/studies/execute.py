@@ -29,7 +29,7 @@ from .spec import Run, Study, StudyError
 
 log = logging.getLogger("fuzzydob")
 
-#: A chunk of built runs: (run, loop, settings) triples of one structure.
+#: A chunk of runs of one structure: built, as (run, loop, settings) triples, or runs to build.
 Chunk = list
 
 
@@ -39,9 +39,11 @@ def warm(loop, settings) -> None:
     simulate_run(loop, short)
 
 
-def local(study: Study, chunks: list[Chunk], workers: int) -> Iterator[list[dict]]:
+def local(study: Study, chunks: Iterable[Chunk], workers: int, memo: dict | None = None) -> Iterator[list[dict]]:
     """Run ``chunks`` on ``workers`` threads; yields each chunk's rows as it finishes (at most
-    ``2 * workers`` chunks are in flight, so a Ctrl-C leaves little to wait for)."""
+    ``2 * workers`` chunks are in flight, so a Ctrl-C leaves little to wait for).  A chunk holds
+    built runs, or runs that its thread builds with ``memo`` (shared by the threads)."""
+    memo = {} if memo is None else memo
     pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="fuzzydob-study")
     todo = iter(chunks)
     running = set()
@@ -51,7 +53,7 @@ def local(study: Study, chunks: list[Chunk], workers: int) -> Iterator[list[dict
                 chunk = next(todo, None)
                 if chunk is None:
                     break
-                running.add(pool.submit(runs_mod.execute, study, chunk))
+                running.add(pool.submit(_built_and_executed, study, chunk, memo))
             if not running:
                 return
             finished, running = wait(running, return_when=FIRST_COMPLETED)
@@ -59,6 +61,13 @@ def local(study: Study, chunks: list[Chunk], workers: int) -> Iterator[list[dict
                 yield fut.result()
     finally:
         pool.shutdown(wait=False, cancel_futures=True)
+
+
+def _built_and_executed(study: Study, chunk: list, memo: dict) -> list[dict]:
+    """The rows of a chunk of built runs ``(run, loop, settings)`` or of runs, built here first
+    (each was checked when the study started: building it again gives the same loop)."""
+    return runs_mod.execute(study, [item if isinstance(item, tuple) else (item, *runs_mod.build(study, item, memo))
+                                    for item in chunk])
 
 
 # --- Dask ---------------------------------------------------------------------------------
