@@ -338,3 +338,37 @@ def test_a_cold_start(tmp_path):
     second = subprocess.run([*cmd, "--out", str(tmp_path / "later")], env=env, capture_output=True, text=True)
     assert second.returncode == 0 and second.stderr == ""
     assert (tmp_path / "later" / "trajectory.csv").exists()
+
+
+def test_a_structure_key_is_kept_per_components_and_never_outlives_them():
+    """codegen keeps a loop's structure key per combination of its component objects: loops that
+    share their components share it, a loop with another component gets its own, and an entry
+    whose component is gone never answers for a new object that reuses its id."""
+    import dataclasses
+    import gc
+
+    from fuzzydob.engine.codegen import _PerObjects
+
+    loop = fuzzydob.paper_example(1, observer="state-gain")
+    same = dataclasses.replace(loop, x0=(0.1, 0.0, 0.0))  # other numbers, the same components
+    assert codegen.structure_key(same) is codegen.structure_key(loop)
+    matrix = dataclasses.replace(loop, controller=dataclasses.replace(loop.controller, Gamma=np.eye(5).tolist()))
+    assert codegen.structure_key(matrix) != codegen.structure_key(loop)  # (9) with a matrix: another kernel
+
+    class Part:
+        pass
+
+    table, calls = _PerObjects(), []
+    for _ in range(200):  # ids of dead objects are reused: each new object is computed afresh
+        part = Part()
+        assert table.get((part,), lambda: calls.append(1) or len(calls)) == len(calls)
+        assert table.get((part,), lambda: -1) == len(calls)  # and then kept while it lives
+        del part
+        gc.collect()
+    assert len(calls) == 200
+
+    class Slotted:  # no weak references: computed every time, never kept
+        __slots__ = ()
+
+    s = Slotted()
+    assert [table.get((s,), lambda v=v: v) for v in (1, 2)] == [1, 2]

@@ -192,7 +192,11 @@ class _PerObjects:
                 if any(ref is not None and ref() is None for ref in refs):
                     self._table.pop(stale, None)
             self._prune_at = max(1024, 2 * len(self._table))
-        self._table[ids] = (tuple(None if obj is None else weakref.ref(obj) for obj in objects), value)
+        try:
+            refs = tuple(None if obj is None else weakref.ref(obj) for obj in objects)
+        except TypeError:  # an object without weak references (a class with __slots__): not kept
+            return value
+        self._table[ids] = (refs, value)
         return value
 
 
