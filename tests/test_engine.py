@@ -354,6 +354,10 @@ def test_a_structure_key_is_kept_per_components_and_never_outlives_them():
     assert codegen.structure_key(same) is codegen.structure_key(loop)
     matrix = dataclasses.replace(loop, controller=dataclasses.replace(loop.controller, Gamma=np.eye(5).tolist()))
     assert codegen.structure_key(matrix) != codegen.structure_key(loop)  # (9) with a matrix: another kernel
+    sampled = dataclasses.replace(loop, measurement=fuzzydob.Measurement())  # no kernel, but MEASURED
+    assert codegen.structure_key(sampled) != codegen.structure_key(loop)
+    initial = {"x0", "W_hat0"}  # every other field of a loop is a component its key is kept by
+    assert {f.name for f in dataclasses.fields(loop)} - initial == set(codegen._COMPONENTS)
 
     class Part:
         pass

@@ -2,6 +2,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import fuzzydob
 from fuzzydob import Result, Status, metrics
@@ -70,3 +72,54 @@ def test_metrics_of_an_empty_record_and_of_one_row():
     assert list(m) == list(metrics(_synthetic(np.ones(3), np.ones(3), np.arange(3.0))))  # the same keys
     one = metrics(_synthetic(np.array([0.5]), np.array([-2.0]), np.array([0.0])))
     assert one["rms_e1_last10s"] == 0.5 and one["iae_e1"] == 0.0 and one["control_energy"] == 0.0 and one["max_abs_u"] == 2.0
+
+
+def _same(a: dict, b: dict) -> bool:
+    """Equal dicts, key order included, NaN equal to NaN, numbers to the bit."""
+    def same(x, y):
+        if isinstance(x, float) and isinstance(y, float):
+            return (math.isnan(x) and math.isnan(y)) or x == y
+        return type(x) is type(y) and x == y
+    return list(a) == list(b) and all(same(a[k], b[k]) for k in a)
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.data())
+def test_the_compiled_reduction_is_numpys_to_the_bit(data):
+    """metrics.reduce_record, which studies use, against metrics() on the same record: every
+    measure to the bit, on records of any length (numpy's pairwise sums change form at 8 and 128
+    numbers), uniform or not in time, with any window."""
+    from fuzzydob.metrics import RECORD_MEASURES, reduce_record
+
+    n = data.draw(st.integers(1, 700))
+    scale = data.draw(st.floats(1e-6, 1e6))
+    rng = np.random.default_rng(data.draw(st.integers(0, 2**32 - 1)))
+    t = np.cumsum(rng.uniform(0.001, 0.02, n)) if data.draw(st.booleans()) else np.linspace(0.0, 0.01 * (n - 1), n)
+    r = _synthetic(scale * rng.standard_normal(n), scale * rng.standard_normal(n), t)
+    r.data[:, r.names.index("y_d")] = rng.standard_normal(n)
+    r.data[:, r.names.index("d_hat")] = rng.standard_normal(n)
+    window = data.draw(st.sampled_from([10.0, 1.0, 0.05, 1e3]))
+    expected = metrics(r, window)
+    out, work = np.empty(len(RECORD_MEASURES)), np.empty(n)
+    reduce_record(r.data, *(r.names.index(k) for k in ("e1", "u", "y_d", "d_hat", "D")), window, work, out)
+    got = dict(zip(RECORD_MEASURES, out.tolist()))
+    for key in RECORD_MEASURES[:-1]:
+        assert got[key] == expected[key], key
+    assert got["peak_y_d"] == float(np.max(np.abs(r["y_d"])))
+
+
+@pytest.mark.xdist_group("ex1-state-gain-diagonal")
+@pytest.mark.parametrize("method, window", [("rk4", 10.0), ("rk4", 0.5), ("dopri5", 10.0)])
+def test_run_metrics_is_metrics_of_the_run(method, window):
+    """simulate.run_metrics, what a study runs, is metrics(run(...)) key for key and to the bit,
+    for a run that completes (compiled reduction) and for one that stops (through the result)."""
+    import dataclasses
+
+    from fuzzydob.simulate import Settings, run, run_metrics
+
+    loop = fuzzydob.paper_example(1, observer="state-gain")
+    cfg = Settings(t_final=3.0, method=method)
+    assert _same(run_metrics(loop, cfg, window), metrics(run(loop, cfg), window))
+    stops = dataclasses.replace(cfg, state_bound=10.5)  # the observer state zeta_hat leaves |s_i| <= 10.5 on the way
+    assert run(loop, stops).status is not Status.OK
+    assert _same(run_metrics(loop, stops, window, scratch={}), metrics(run(loop, stops), window))

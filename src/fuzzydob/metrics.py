@@ -9,6 +9,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 import numpy as np
+from numba import njit
 
 if TYPE_CHECKING:
     from .result import Result
@@ -58,33 +59,161 @@ def metrics(result: Result, window: float = 10.0) -> dict[str, float | int | str
     measure but ``switch_events``.  ``tracking`` is the verdict of :func:`tracks`.  Every key is
     described in ``docs/outputs.md``.
     """
-    if not (np.isfinite(window) and window > 0):
-        raise ValueError(f"window: must be > 0, got {window}")
+    _check_window(window)
     t, e1, u = result.t, result["e1"], result["u"]
-    out: dict[str, float | int | str] = {"status": result.status.value, "message": result.message, "t_end": result.t_end}
     if len(t) == 0:
         nan = float("nan")
-        out.update(window=window, rms_e1_last10s=nan, max_abs_e1_last10s=nan, iae_e1=nan, max_abs_u=nan,
-                   control_energy=nan, switch_events=result.switch_events, final_D_error=nan)
-        if getattr(result.loop, "state_observer", None) is not None:
-            out.update(max_abs_x_hat_error=nan, max_abs_x_hat_error_last10s=nan)
-        out.update(result.stats or {})
-        out["tracking"] = False
-        return out
+        measures = dict(rms_e1_last10s=nan, max_abs_e1_last10s=nan, iae_e1=nan, max_abs_u=nan, control_energy=nan,
+                        final_D_error=nan)
+        x_hat = None if getattr(result.loop, "state_observer", None) is None else (nan, nan)
+        return _assembled(result, window, measures, x_hat, peak_y_d=nan, tracking=False)
     last = t >= t[-1] - window - 1e-12
-    out.update(
-        window=window,
+    measures = dict(
         rms_e1_last10s=float(np.sqrt(np.mean(e1[last] ** 2))),
         max_abs_e1_last10s=float(np.max(np.abs(e1[last]))),
         iae_e1=_trapz(np.abs(e1), t),
         max_abs_u=float(np.max(np.abs(u))),
         control_energy=_trapz(u**2, t),
-        switch_events=result.switch_events,
         final_D_error=float(result["d_hat"][-1] - result["D"][-1]),
     )
+    x_hat = None
     if getattr(result.loop, "state_observer", None) is not None:  # output feedback: how far the estimate is from the state
         err = np.max([np.abs(result[f"x{i + 1}_hat"] - result[f"x{i + 1}"]) for i in range(result.loop.n)], axis=0)
-        out.update(max_abs_x_hat_error=float(np.max(err)), max_abs_x_hat_error_last10s=float(np.max(err[last])))
-    out.update(result.stats or {})  # the adaptive solver's work: n_rhs, n_steps, n_rejected, n_events
-    out["tracking"] = tracks(result.ok, out["max_abs_e1_last10s"], float(np.max(np.abs(result["y_d"]))))
+        x_hat = (float(np.max(err)), float(np.max(err[last])))
+    return _assembled(result, window, measures, x_hat, peak_y_d=float(np.max(np.abs(result["y_d"]))))
+
+
+def _check_window(window: float) -> None:
+    if not (np.isfinite(window) and window > 0):
+        raise ValueError(f"window: must be > 0, got {window}")
+
+
+def _assembled(run, window: float, measures: dict, x_hat: tuple | None, peak_y_d: float,
+               tracking: bool | None = None) -> dict[str, float | int | str]:
+    """The dict of :func:`metrics`, in its order, from a run's ``status``, ``message``, ``t_end``,
+    ``switch_events``, ``stats`` and ``ok`` (a :class:`~fuzzydob.result.Result`, or what stands
+    for one) and the measures of its record."""
+    out: dict[str, float | int | str] = {"status": run.status.value, "message": run.message, "t_end": run.t_end,
+                                         "window": window}
+    out.update((k, measures[k]) for k in ("rms_e1_last10s", "max_abs_e1_last10s", "iae_e1", "max_abs_u", "control_energy"))
+    out["switch_events"] = run.switch_events
+    out["final_D_error"] = measures["final_D_error"]
+    if x_hat is not None:
+        out.update(max_abs_x_hat_error=x_hat[0], max_abs_x_hat_error_last10s=x_hat[1])
+    out.update(run.stats or {})  # the adaptive solver's work: n_rhs, n_steps, n_rejected, n_events
+    out["tracking"] = tracks(run.ok, out["max_abs_e1_last10s"], peak_y_d) if tracking is None else tracking
     return out
+
+
+# --- the compiled twin, for studies ----------------------------------------------------------
+
+#: What :func:`reduce_record` writes, in order.
+RECORD_MEASURES = ("rms_e1_last10s", "max_abs_e1_last10s", "iae_e1", "max_abs_u", "control_energy", "final_D_error",
+                   "peak_y_d")
+
+
+@njit(cache=True, nogil=True)
+def _block_sum(a, lo, n):
+    """The sum of ``a[lo : lo + n]``, ``n <= 128``, as numpy's pairwise summation does a block: a
+    plain sum under 8 numbers, else 8 running sums combined pairwise and the rest added."""
+    if n < 8:
+        res = 0.0
+        for i in range(n):
+            res += a[lo + i]
+        return res
+    r0, r1, r2, r3 = a[lo], a[lo + 1], a[lo + 2], a[lo + 3]
+    r4, r5, r6, r7 = a[lo + 4], a[lo + 5], a[lo + 6], a[lo + 7]
+    i = 8
+    whole = n - n % 8
+    while i < whole:
+        r0 += a[lo + i]
+        r1 += a[lo + i + 1]
+        r2 += a[lo + i + 2]
+        r3 += a[lo + i + 3]
+        r4 += a[lo + i + 4]
+        r5 += a[lo + i + 5]
+        r6 += a[lo + i + 6]
+        r7 += a[lo + i + 7]
+        i += 8
+    res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    while i < n:
+        res += a[lo + i]
+        i += 1
+    return res
+
+
+@njit(cache=True, nogil=True)
+def _pairwise_sum(a, lo, n):
+    """``a[lo : lo + n].sum()`` as numpy sums a contiguous float64 array, to the bit: blocks of up
+    to 128 numbers (:func:`_block_sum`), a longer range the sum of its two halves (the first a
+    multiple of 8 long).  The halving is unrolled with a stack of pending ranges, since numba
+    loads a recursive function from its cache into a crash."""
+    los, ns, stage = np.empty(64, np.int64), np.empty(64, np.int64), np.empty(64, np.int64)
+    left = np.empty(64)
+    top = 0
+    los[0], ns[0], stage[0] = lo, n, 0
+    value = 0.0
+    while top >= 0:
+        m = ns[top]
+        if m <= 128:  # a block: its value goes to the range above
+            value = _block_sum(a, los[top], m)
+            top -= 1
+            continue
+        half = m // 2
+        half -= half % 8
+        if stage[top] == 0:  # the first half first
+            stage[top] = 1
+            top += 1
+            los[top], ns[top], stage[top] = los[top - 1], half, 0
+        elif stage[top] == 1:  # the first half's value is in: the second half
+            left[top] = value
+            stage[top] = 2
+            top += 1
+            los[top], ns[top], stage[top] = los[top - 1] + half, m - half, 0
+        else:  # both halves are in
+            value = left[top] + value
+            top -= 1
+    return value
+
+
+@njit(cache=True, nogil=True)
+def _max_abs(rec, col, first):
+    """``max |rec[first:, col]|``, NaN if any is NaN (as ``np.max``)."""
+    m = -np.inf
+    for i in range(first, rec.shape[0]):
+        v = abs(rec[i, col])
+        if v != v:
+            return v
+        if v > m:
+            m = v
+    return m
+
+
+@njit(cache=True, nogil=True)
+def reduce_record(rec, i_e1, i_u, i_yd, i_dhat, i_D, window, work, out):
+    """The measures of :func:`metrics` from a record of at least one row (``t`` in column 0), into
+    ``out`` in the order of :data:`RECORD_MEASURES`, each equal to numpy's to the bit (a test
+    compares them); ``work`` holds at least as many numbers as rows."""
+    n = rec.shape[0]
+    threshold = rec[n - 1, 0] - window - 1e-12
+    first = 0
+    while rec[first, 0] < threshold:  # the rows of the window, t >= threshold: the last ones
+        first += 1
+    m = n - first
+    for i in range(m):
+        e = rec[first + i, i_e1]
+        work[i] = e * e
+    out[0] = np.sqrt(_pairwise_sum(work, 0, m) / m)
+    out[1] = _max_abs(rec, i_e1, first)
+    for k, col in ((2, i_e1), (4, i_u)):  # the trapezoidal rule of np.trapezoid: (dt (y1 + y0)) / 2 summed
+        if n < 2:
+            out[k] = 0.0
+            continue
+        for i in range(n - 1):
+            a, b = rec[i, col], rec[i + 1, col]
+            y0, y1 = (abs(a), abs(b)) if k == 2 else (a * a, b * b)
+            work[i] = (rec[i + 1, 0] - rec[i, 0]) * (y1 + y0) / 2.0
+        out[k] = _pairwise_sum(work, 0, n - 1)
+    out[3] = _max_abs(rec, i_u, 0)
+    out[5] = rec[n - 1, i_dhat] - rec[n - 1, i_D]
+    out[6] = _max_abs(rec, i_yd, 0)

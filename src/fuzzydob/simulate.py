@@ -10,6 +10,7 @@ from typing import ClassVar
 import numpy as np
 
 from . import layout
+from . import metrics as metrics_mod
 from .engine.solvers import adaptive, fixed
 from .closed_loop import ClosedLoop
 from .result import Result, Status
@@ -225,7 +226,53 @@ def run(loop: ClosedLoop, cfg: Settings, *, checked: bool = False, scratch: dict
     result's ``data`` is overwritten by the next run with the same ``scratch`` (reduce it first)."""
     if not checked:
         check_consistency(loop, cfg)
-    raw = (fixed if cfg.method in fixed.METHODS else adaptive).integrate(loop, cfg, scratch)
+    return _result(loop, cfg, _integrate(loop, cfg, scratch))
+
+
+def run_metrics(loop: ClosedLoop, cfg: Settings, window: float = 10.0, *, checked: bool = False,
+                scratch: dict | None = None) -> dict:
+    """``metrics(run(loop, cfg), window)`` (:func:`fuzzydob.metrics.metrics`), the same dict to the
+    bit, for a caller that wants the measures only (a study): a run that completes is reduced by
+    compiled code (:func:`fuzzydob.metrics.reduce_record`), without a :class:`Result`; one that
+    stops early, or an output-feedback loop, goes through the result.  ``checked`` and
+    ``scratch`` as in :func:`run`."""
+    metrics_mod._check_window(window)
+    if not checked:
+        check_consistency(loop, cfg)
+    raw = _integrate(loop, cfg, scratch)
+    if raw.status != 0 or len(raw.rec) == 0 or loop.state_observer is not None:
+        return metrics_mod.metrics(_result(loop, cfg, raw), window)
+    names = ("t", *loop.state_names, *loop.signal_names)
+    out = np.empty(len(metrics_mod.RECORD_MEASURES))
+    work = np.empty(len(raw.rec)) if scratch is None else scratch.get(("work", len(raw.rec)))
+    if work is None:
+        work = scratch[("work", len(raw.rec))] = np.empty(len(raw.rec))
+    metrics_mod.reduce_record(raw.rec, names.index("e1"), names.index("u"), names.index("y_d"), names.index("d_hat"),
+                              names.index("D"), float(window), work, out)
+    measures = dict(zip(metrics_mod.RECORD_MEASURES, map(float, out)))
+    done = _Completed(status=Status.OK, message="completed", t_end=float(raw.rec[-1, 0]), switch_events=raw.switches,
+                      stats=raw.counts)
+    return metrics_mod._assembled(done, window, measures, None, peak_y_d=measures["peak_y_d"])
+
+
+@dataclass(frozen=True)
+class _Completed:
+    """What :func:`fuzzydob.metrics.metrics` reads of a completed run besides its record."""
+
+    status: Status
+    message: str
+    t_end: float
+    switch_events: int
+    stats: dict | None
+    ok: bool = True
+
+
+def _integrate(loop: ClosedLoop, cfg: Settings, scratch: dict | None):
+    return (fixed if cfg.method in fixed.METHODS else adaptive).integrate(loop, cfg, scratch)
+
+
+def _result(loop: ClosedLoop, cfg: Settings, raw) -> Result:
+    """The :class:`Result` of a solver's raw run."""
     rec = raw.rec
     reason = list(layout.STATUS)[raw.status]
     if reason in ("singular-gain", "gain-sign-change") and not np.all(np.isfinite(raw.s_fail)):

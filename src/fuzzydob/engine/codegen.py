@@ -211,8 +211,13 @@ def structure_key(loop) -> tuple:
     computed once per combination of component objects, so that the thousands of loops of a
     study that share their components, or differ in one component only, do not compute it
     again for each (it costs a tenth of a millisecond)."""
-    return _KEYS.get(tuple(getattr(loop, slot) for slot in _SLOTS),
+    return _KEYS.get(tuple(getattr(loop, slot) for slot in _COMPONENTS),
                      lambda: (tuple(structure(loop).values()), _constants(loop)))  # the constants: sizes and flags
+
+
+#: Every component of a loop (its fields but the initial values): the slots with kernels, and
+#: the measurement, which has none but decides the constants (``MEASURED``).
+_COMPONENTS = (*_SLOTS, "measurement")
 
 
 _LOADED: dict[tuple, ModuleType] = {}  # per process: (structure, what) -> module

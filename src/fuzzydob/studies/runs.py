@@ -21,6 +21,7 @@ from .. import paper
 from ..io import config
 from ..metrics import metrics
 from ..simulate import run as simulate_run
+from ..simulate import run_metrics
 from ..system.dob import ALL_OBSERVERS as OBSERVERS
 from . import variants
 from .spec import Run, Study, StudyError
@@ -159,6 +160,15 @@ def kept(study: Study, result) -> dict[str, np.ndarray]:
 
 def row(study: Study, run: Run, result) -> dict:
     """The table row of a finished run: ``run``, the varied keys, ``seed`` (with noise), its metrics."""
+    out = _head(run)
+    out.update(metrics(result))
+    if study.reduce is not None:
+        out.update(study.reduce(result))
+    return out
+
+
+def _head(run: Run) -> dict[str, Any]:
+    """What a row says of its run: ``run``, the varied keys, ``seed`` (with noise)."""
     out: dict[str, Any] = {"run": run.index}
     for key, value in run.values:
         if isinstance(value, dict):  # an observer given as a table
@@ -166,9 +176,6 @@ def row(study: Study, run: Run, result) -> dict:
         out[key] = list(value) if isinstance(value, tuple) else value
     if run.seed is not None:
         out["seed"] = run.seed
-    out.update(metrics(result))
-    if study.reduce is not None:
-        out.update(study.reduce(result))
     return out
 
 
@@ -177,10 +184,15 @@ def execute(study: Study, built: list[tuple[Run, Any, Any]]) -> list[dict]:
     side by side) and return their rows; a run that fails is a row with its status.
 
     Every run was checked when it was built (:func:`build`), and each is reduced to its row before
-    the next one starts, so the runs of a call share one record (``scratch``)."""
+    the next one starts, so the runs of a call share one record (``scratch``).  Without kept
+    signals or a ``reduce``, a row's metrics are :func:`fuzzydob.simulate.run_metrics`, the same
+    numbers as :func:`fuzzydob.metrics.metrics` of the run's result, reduced by compiled code."""
     rows, signals = [], []
     scratch: dict = {}
     for r, loop, settings in built:
+        if not study.keep and study.reduce is None:  # the metrics only: reduced by compiled code
+            rows.append({**_head(r), **run_metrics(loop, settings, checked=True, scratch=scratch)})
+            continue
         result = simulate_run(loop, settings, checked=True, scratch=scratch)
         rows.append(row(study, r, result))
         signals.append(kept(study, result) if study.keep else None)
