@@ -66,7 +66,7 @@ def metrics(result: Result, window: float = 10.0) -> dict[str, float | int | str
         measures = dict(rms_e1_last10s=nan, max_abs_e1_last10s=nan, iae_e1=nan, max_abs_u=nan, control_energy=nan,
                         final_D_error=nan)
         x_hat = None if getattr(result.loop, "state_observer", None) is None else (nan, nan)
-        return _assembled(result, window, measures, x_hat, peak_y_d=nan, tracking=False)
+        return _assembled(*_told(result), window, measures, x_hat, peak_y_d=nan, tracking=False)
     last = t >= t[-1] - window - 1e-12
     measures = dict(
         rms_e1_last10s=float(np.sqrt(np.mean(e1[last] ** 2))),
@@ -80,7 +80,12 @@ def metrics(result: Result, window: float = 10.0) -> dict[str, float | int | str
     if getattr(result.loop, "state_observer", None) is not None:  # output feedback: how far the estimate is from the state
         err = np.max([np.abs(result[f"x{i + 1}_hat"] - result[f"x{i + 1}"]) for i in range(result.loop.n)], axis=0)
         x_hat = (float(np.max(err)), float(np.max(err[last])))
-    return _assembled(result, window, measures, x_hat, peak_y_d=float(np.max(np.abs(result["y_d"]))))
+    return _assembled(*_told(result), window, measures, x_hat, peak_y_d=float(np.max(np.abs(result["y_d"]))))
+
+
+def _told(result: Result) -> tuple:
+    """What :func:`_assembled` takes of a result besides its record."""
+    return result.status.value, result.message, result.t_end, result.switch_events, result.stats, result.ok
 
 
 def _check_window(window: float) -> None:
@@ -88,20 +93,20 @@ def _check_window(window: float) -> None:
         raise ValueError(f"window: must be > 0, got {window}")
 
 
-def _assembled(run, window: float, measures: dict, x_hat: tuple | None, peak_y_d: float,
+def _assembled(status: str, message: str, t_end: float, switch_events: int, stats: dict | None, ok: bool,
+               window: float, measures: dict, x_hat: tuple | None, peak_y_d: float,
                tracking: bool | None = None) -> dict[str, float | int | str]:
-    """The dict of :func:`metrics`, in its order, from a run's ``status``, ``message``, ``t_end``,
-    ``switch_events``, ``stats`` and ``ok`` (a :class:`~fuzzydob.result.Result`, or what stands
-    for one) and the measures of its record."""
-    out: dict[str, float | int | str] = {"status": run.status.value, "message": run.message, "t_end": run.t_end,
-                                         "window": window}
+    """The dict of :func:`metrics`, in its order, from what a run says of itself (its status's
+    value, message, end, switches, solver counts, whether it completed) and the measures of its
+    record."""
+    out: dict[str, float | int | str] = {"status": status, "message": message, "t_end": t_end, "window": window}
     out.update((k, measures[k]) for k in ("rms_e1_last10s", "max_abs_e1_last10s", "iae_e1", "max_abs_u", "control_energy"))
-    out["switch_events"] = run.switch_events
+    out["switch_events"] = switch_events
     out["final_D_error"] = measures["final_D_error"]
     if x_hat is not None:
         out.update(max_abs_x_hat_error=x_hat[0], max_abs_x_hat_error_last10s=x_hat[1])
-    out.update(run.stats or {})  # the adaptive solver's work: n_rhs, n_steps, n_rejected, n_events
-    out["tracking"] = tracks(run.ok, out["max_abs_e1_last10s"], peak_y_d) if tracking is None else tracking
+    out.update(stats or {})  # the adaptive solver's work: n_rhs, n_steps, n_rejected, n_events
+    out["tracking"] = tracks(ok, out["max_abs_e1_last10s"], peak_y_d) if tracking is None else tracking
     return out
 
 

@@ -12,10 +12,14 @@ import numpy as np
 from . import layout
 from . import metrics as metrics_mod
 from .engine.solvers import adaptive, fixed
+from .engine.solvers.common import reused
 from .closed_loop import ClosedLoop
 from .result import Result, Status
 
 METHODS = (*fixed.METHODS, *adaptive.METHODS)
+
+#: The message of a run that completed.
+COMPLETED = "completed"
 
 #: The settings only the adaptive method reads.
 ADAPTIVE_ONLY = ("rtol", "atol", "max_step", "events", "sliding")
@@ -244,27 +248,12 @@ def run_metrics(loop: ClosedLoop, cfg: Settings, window: float = 10.0, *, checke
         return metrics_mod.metrics(_result(loop, cfg, raw), window)
     names = ("t", *loop.state_names, *loop.signal_names)
     out = np.empty(len(metrics_mod.RECORD_MEASURES))
-    work = np.empty(len(raw.rec)) if scratch is None else scratch.get(("work", len(raw.rec)))
-    if work is None:
-        work = scratch[("work", len(raw.rec))] = np.empty(len(raw.rec))
+    work = reused(scratch, ("work", len(raw.rec)), lambda: np.empty(len(raw.rec)))
     metrics_mod.reduce_record(raw.rec, names.index("e1"), names.index("u"), names.index("y_d"), names.index("d_hat"),
                               names.index("D"), float(window), work, out)
     measures = dict(zip(metrics_mod.RECORD_MEASURES, map(float, out)))
-    done = _Completed(status=Status.OK, message="completed", t_end=float(raw.rec[-1, 0]), switch_events=raw.switches,
-                      stats=raw.counts)
-    return metrics_mod._assembled(done, window, measures, None, peak_y_d=measures["peak_y_d"])
-
-
-@dataclass(frozen=True)
-class _Completed:
-    """What :func:`fuzzydob.metrics.metrics` reads of a completed run besides its record."""
-
-    status: Status
-    message: str
-    t_end: float
-    switch_events: int
-    stats: dict | None
-    ok: bool = True
+    return metrics_mod._assembled(Status.OK.value, COMPLETED, float(raw.rec[-1, 0]), raw.switches, raw.counts, True,
+                                  window, measures, None, peak_y_d=measures["peak_y_d"])
 
 
 def _integrate(loop: ClosedLoop, cfg: Settings, scratch: dict | None):
@@ -283,7 +272,7 @@ def _result(loop: ClosedLoop, cfg: Settings, raw) -> Result:
     names = ("t", *state_names, *loop.signal_names)
     n = loop.n
     if status is Status.OK:
-        message, t_end, final = "completed", float(rec[-1, 0]), rec[-1, 1 : 1 + len(state_names)].copy()
+        message, t_end, final = COMPLETED, float(rec[-1, 0]), rec[-1, 1 : 1 + len(state_names)].copy()
     else:
         t_end, final = raw.t_fail, raw.s_fail
         x = "[" + ", ".join(f"{v:.6g}" for v in final[:n]) + "]"

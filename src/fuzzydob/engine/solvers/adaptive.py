@@ -18,7 +18,7 @@ import math
 import numpy as np
 
 from .. import codegen
-from .common import RawRun, buffers, call, check_record
+from .common import RawRun, buffers, call, check_record, reused
 
 METHODS = ("dopri5",)
 
@@ -73,11 +73,7 @@ def integrate(loop, settings, scratch: dict | None = None) -> RawRun:
     module = codegen.load_solver(loop, "adaptive")
     solver = codegen.adaptive_solver()
     s0, rec, s_fail, work, sample_every, noise = buffers(loop, settings, module, scratch)
-    events = None if scratch is None else scratch.get("events")
-    if events is None:  # only the rows written are read: zeroing 4 MB cost a tenth of a run
-        events = np.empty((EVENT_LOG, 5))
-        if scratch is not None:
-            scratch["events"] = events
+    events = reused(scratch, "events", lambda: np.empty((EVENT_LOG, 5)))  # only the rows written are read: zeroing 4 MB cost a tenth of a run
     counts = np.zeros(4, dtype=np.int64)
     rtol = RTOL if settings.rtol is None else settings.rtol
     atol = ATOL if settings.atol is None else settings.atol

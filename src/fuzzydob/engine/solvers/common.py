@@ -79,12 +79,7 @@ def buffers(loop, settings, module, scratch: dict | None = None) -> tuple:
     s0 = loop.initial_state()
     n_rows = settings.n_steps // settings.record_every + 1
     shape = (n_rows, 1 + s0.size + len(loop.signal_names))
-    if scratch is None:
-        rec = np.full(shape, np.nan)
-    else:
-        rec = scratch.get(("rec", shape))
-        if rec is None:
-            rec = scratch[("rec", shape)] = np.full(shape, np.nan)
+    rec = reused(scratch, ("rec", shape), lambda: np.full(shape, np.nan))
     s_fail = np.full_like(s0, np.nan)
     work = np.zeros(module.work_shape(module.wk_size(loop.basis.scratch_size())))
     if loop.measurement is None:
@@ -93,6 +88,17 @@ def buffers(loop, settings, module, scratch: dict | None = None) -> tuple:
         sample_every = loop.measurement.steps_per_sample(settings.dt)
         noise = loop.measurement.noise(settings.n_steps // sample_every + 1, loop.n)
     return s0, rec, s_fail, work, sample_every, noise
+
+
+def reused(scratch: dict | None, key, allocate):
+    """``allocate()``, or with a ``scratch`` dict (one thread's, across its runs) the array kept
+    there under ``key``, allocated on first use and handed back as the last run left it."""
+    if scratch is None:
+        return allocate()
+    array = scratch.get(key)
+    if array is None:
+        array = scratch[key] = allocate()
+    return array
 
 
 def call(module, args, entry: str = "integrate", when: str | None = None):
