@@ -119,9 +119,15 @@ def plan(built: list[tuple], workers: int, chunk: int | None = None) -> tuple[li
     compiled structure and cut into chunks, each structure compiled (or loaded) here, before any
     worker starts."""
     groups = execute.group_by_structure(built)
-    size = chunk or _chunk_size(len(built), workers)
-    for items in groups.values():
-        execute.warm(items[0][1], items[0][2])
+    return _cut(groups, {key: items[0][1:] for key, items in groups.items()}, len(built), workers, chunk)
+
+
+def _cut(groups: dict, firsts: dict, n: int, workers: int, chunk: int | None) -> tuple[list[list], int, int]:
+    """:func:`plan` of ``n`` runs already grouped by structure (``groups``), with a ``(loop,
+    settings)`` of each structure (``firsts``) to compile it by."""
+    size = chunk or _chunk_size(n, workers)
+    for key in groups:
+        execute.warm(*firsts[key])
     return [c for items in groups.values() for c in execute.chunked(items, size)], size, len(groups)
 
 
@@ -219,12 +225,9 @@ def study(source: str | Path | dict | Study, out: str | Path | None = None, *, w
     n_todo, n_design = sum(map(len, groups.values())), len(design)
     if folder is not None:
         folder.open(restart)
-    size = chunk or _chunk_size(n_todo, workers)
-    for key in groups:
-        execute.warm(*firsts[key])
-    chunks = [c for todo in groups.values() for c in execute.chunked(todo, size)]
+    chunks, size, n_structures = _cut(groups, firsts, n_todo, workers, chunk)
     where = f"the Dask cluster at {scheduler}" if scheduler else f"{workers} thread(s)"
-    say(f"study: {n_design} runs, {len(done)} already done; {n_todo} to run in {len(groups)} structure(s) "
+    say(f"study: {n_design} runs, {len(done)} already done; {n_todo} to run in {n_structures} structure(s) "
         f"on {where}, {size} per chunk")
     bar = _Progress(n_design, len(done), sum(r["status"] != "ok" for r in done.values()), quiet, say)
     rows = _Rows()
