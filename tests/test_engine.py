@@ -345,7 +345,6 @@ def test_a_structure_key_is_kept_per_components_and_never_outlives_them():
     share their components share it, a loop with another component gets its own, and an entry
     whose component is gone never answers for a new object that reuses its id."""
     import dataclasses
-    import gc
 
     from fuzzydob.engine.codegen import _PerObjects
 
@@ -367,8 +366,7 @@ def test_a_structure_key_is_kept_per_components_and_never_outlives_them():
         part = Part()
         assert table.get((part,), lambda: calls.append(1) or len(calls)) == len(calls)
         assert table.get((part,), lambda: -1) == len(calls)  # and then kept while it lives
-        del part
-        gc.collect()
+        del part  # freed at once (no cycle): its id is free to be reused
     assert len(calls) == 200
 
     class Slotted:  # no weak references: computed every time, never kept
