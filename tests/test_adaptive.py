@@ -240,7 +240,7 @@ def test_guard_and_held_kernels_equal_their_numpy_twins():
         for _ in range(20):
             s = random_state(loop, rng)
             t = float(rng.uniform(0, 10))
-            x, eta, _, _, x_hat = loop.split(s)
+            x, eta, _, _, x_hat, _, _ = loop.split(s)
             if slot == "disturbance":
                 dp, g = c.params(), c.guards(x, t, eta)
                 out = np.zeros(len(g))

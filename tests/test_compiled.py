@@ -68,7 +68,7 @@ def test_kernels_of_every_catalogued_component_equal_their_numpy_twins():
         n = loop.n
         for _ in range(20):
             s = random_state(loop, rng)
-            x, eta, W, z, x_hat = loop.split(s)
+            x, eta, W, z, x_hat, _, _ = loop.split(s)
             t = float(rng.uniform(0.0, 40.0))
             e_f, W_phi, D_hat, Y_d, phi, phi_dot, gu, h = rng.normal(size=8)
             g = float(rng.uniform(0.5, 2.0)) * rng.choice([-1.0, 1.0])

@@ -73,6 +73,14 @@ def test_an_expression_file_a_differentiator_and_a_state_observer_in_c(tmp_path)
     assert _gap(observed, 1e-3, 1e-4, "rk4", tmp_path / "hg", "hg", t_final=2.0) <= 1e-12
 
 
+def test_a_loop_with_an_actuator_in_c(tmp_path):
+    """The controller's model of its actuator (a rate-limited state, saturation, dead zone,
+    quantiser) is printed with it: fed the run's samples, it gives the run's u and D_hat."""
+    loop = dataclasses.replace(fuzzydob.paper_example(1), actuator=fuzzydob.Actuator(
+        u_max=6.0, tau=0.02, rate_max=150.0, dead_zone=(-0.2, 0.3), quantum=0.01))
+    assert _gap(loop, 0.01, 1e-3, "rk4", tmp_path, "act", t_final=5.0) <= 1e-12
+
+
 def test_the_command_writes_the_files_and_its_example_builds_and_runs(tmp_path, capsys):
     out = tmp_path / "c"
     assert main(["export", "--example", "1", "--format", "c", "--sample-time", "0.01", "--dt", "0.001",
@@ -149,6 +157,23 @@ def _slave(path: Path, name: str = "i", before_init=None):
     return slave, vr, md
 
 
+def _stepped_together(ctl, cv, plant, pv, run, n, T) -> float:
+    """A Python master: the controller FMU and the plant FMU stepped together over the samples of
+    ``run``; the largest gap to its state, ``u`` and ``D_hat``."""
+    names = [f"x{i + 1}" for i in range(n)]
+    gap = 0.0
+    for k in range(len(run.t)):
+        x = plant.getReal([pv[v] for v in names])
+        ctl.setReal([cv[v] for v in names], x)
+        u, d_hat = ctl.getReal([cv["u"], cv["D_hat"]])
+        gap = max(gap, abs(u - run["u"][k]), abs(d_hat - run["d_hat"][k]),
+                  *(abs(a - run[v][k]) for a, v in zip(x, names)))
+        plant.setReal([pv["u"]], [u])
+        ctl.doStep(k * T, T)
+        plant.doStep(k * T, T)
+    return gap
+
+
 @pytest.mark.parametrize("example", [1, 2])
 def test_two_fmus_stepped_by_a_python_master_reproduce_the_sampled_run(example, tmp_path):
     from fmpy.validation import validate_fmu
@@ -172,18 +197,7 @@ def test_two_fmus_stepped_by_a_python_master_reproduce_the_sampled_run(example, 
     loop, _ = config.from_dict(__import__("fuzzydob.io.examples", fromlist=["example_data"]).example_data(example))
     run = fuzzydob.simulate(dataclasses.replace(loop, measurement=fuzzydob.Measurement(sample_time=T)), t_final=5.0,
                             dt=dt, record_dt=T)
-    names = [f"x{i + 1}" for i in range(loop.n)]
-    gap = 0.0
-    for k in range(len(run.t)):
-        x = plant.getReal([pv[v] for v in names])
-        ctl.setReal([cv[v] for v in names], x)
-        u, d_hat = ctl.getReal([cv["u"], cv["D_hat"]])
-        gap = max(gap, abs(u - run["u"][k]), abs(d_hat - run["d_hat"][k]),
-                  *(abs(a - run[v][k]) for a, v in zip(x, names)))
-        plant.setReal([pv["u"]], [u])
-        ctl.doStep(k * T, T)
-        plant.doStep(k * T, T)
-    assert gap <= 1e-9
+    assert _stepped_together(ctl, cv, plant, pv, run, loop.n, T) <= 1e-9
     for s in (ctl, plant):
         s.terminate()
         s.freeInstance()
@@ -276,3 +290,31 @@ def test_the_plant_fmu_takes_its_parameters(tmp_path):
         return slave.getReal([vr["x1"], vr["x2"]])
 
     assert after(1.0) != after(2.0)
+
+
+def test_two_fmus_with_an_actuator_reproduce_the_sampled_run(tmp_path):
+    """The plant FMU applies the actuator to the u it is given (its parameters by name, a stage
+    that is off as INF), the controller FMU carries its model; stepped together they are the run."""
+    from fmpy import read_model_description
+    from fmpy.validation import validate_fmu
+
+    from fuzzydob.export import fmu
+
+    loop = dataclasses.replace(fuzzydob.paper_example(1), actuator=fuzzydob.Actuator(
+        u_max=6.0, tau=0.02, dead_zone=(-0.2, 0.3)))
+    T, dt = 0.01, 1e-3
+    ctl_fmu = fmu.build(loop, tmp_path / "c", "actctl", T, dt)
+    plant_fmu = fmu.build(loop, tmp_path / "p", "actplant", T, dt, part="plant")
+    for path in (ctl_fmu, plant_fmu):
+        assert validate_fmu(str(path)) == []
+    pars = {v.name: v.start for v in read_model_description(str(plant_fmu)).modelVariables if v.causality == "parameter"}
+    assert pars["actuator.u_max"] == "6.0" and pars["actuator.rate_max"] == "INF"
+    ctl, cv, _ = _slave(ctl_fmu, "actctl")
+    plant, pv, _ = _slave(plant_fmu, "actplant")
+    run = fuzzydob.simulate(dataclasses.replace(loop, measurement=fuzzydob.Measurement(sample_time=T)), t_final=2.0,
+                            dt=dt, record_dt=T)
+    assert run.ok, run.message
+    assert _stepped_together(ctl, cv, plant, pv, run, loop.n, T) <= 1e-9
+    for s in (ctl, plant):
+        s.terminate()
+        s.freeInstance()

@@ -30,7 +30,7 @@ def test_estimate_obeys_D_hat_dot_equals_k_times_d_minus_D_hat_plus_f_minus_W_ph
         s = random_state(loop, rng, scale=0.8)
         t = rng.uniform(0, 20)
         _, sig = loop.evaluate(t, s)
-        x, _, W, _, _ = loop.split(s)
+        x, _, W, _, _, _, _ = loop.split(s)
         W_phi = W @ loop.basis.evaluate(x)
         k = loop.observer.gain(loop.disturbance.phi(x))  # the signal k is left empty for a constant gain
         expected = k * (sig["d"] - sig["d_hat"]) + k * (loop.plant.f(x) - W_phi)
@@ -77,7 +77,7 @@ def test_16_is_algebraic_and_29_uses_W_hat():
     s = random_state(loop, rng)
     ds, sig = loop.evaluate(0.7, s)
     assert sig["d_hat"] == pytest.approx(s[-1] + loop.observer.c2 * sig["e_f"])
-    x, _, W, z, _ = loop.split(s)
+    x, _, W, z, _, _, _ = loop.split(s)
     obs = loop.observer
     assert isinstance(obs, SetInvarianceObserver)
     W_phi = W @ loop.basis.evaluate(x)

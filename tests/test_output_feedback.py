@@ -279,7 +279,7 @@ def test_the_eso_turns_the_fuzzy_system_off_and_the_controller_sees_its_estimate
     s = loop.initial_state() + 0.1
     s[block_slices(loop.sizes)["z"][0]] += 0.2  # z_1 apart from y = x_1
     ds, sig = loop.evaluate(0.3, s)
-    x, _, W, z, _ = loop.split(s)
+    x, _, W, z, _, _, _ = loop.split(s)
     ctrl, fe = loop.controller, loop.filtered_error
     yd = loop.reference.derivatives(0.3, 2)
     e = z[:2] - yd[:2]  # the estimate, not x

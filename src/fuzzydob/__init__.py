@@ -6,7 +6,9 @@ set-invariance-based adaptive fuzzy control method", IEEE Trans. Fuzzy Systems 2
 
 from ._version import __version__
 
-from .closed_loop import SIGNALS, ClosedLoop
+from .closed_loop import ClosedLoop
+from .layout import SIGNALS
+from .system.actuator import Actuator
 from .system.controller import AdaptiveFuzzyController
 from .system.differentiators import LevantDifferentiator
 from .system.disturbances import DeadZoneDisturbance, JumpDisturbance, SinusoidalDisturbance, TrigTerm
@@ -68,6 +70,7 @@ def tune(source, out=None, **options):
 __all__ = [
     "SIGNALS",
     "OBSERVERS",
+    "Actuator",
     "AdaptiveFuzzyController",
     "Airframe",
     "ClosedLoop",

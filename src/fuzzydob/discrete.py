@@ -31,8 +31,9 @@ from .system.references import HeldReference
 from .system.sensing.sampled import Measurement
 
 METHODS = {"rk4": 0, "euler": 1}
-#: The blocks of the state that are the controller's own (the others are the plant's).
-CONTROLLER_BLOCKS = ("W_hat", "z", "x_hat")
+#: The blocks of the state that are the controller's own (the others are the plant's): with an
+#: actuator of its own state, the controller carries its model's ``u_a``.
+CONTROLLER_BLOCKS = ("W_hat", "z", "x_hat", "u_a")
 
 
 class ControllerError(RuntimeError):

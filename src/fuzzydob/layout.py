@@ -8,6 +8,8 @@ The state of a closed loop is one vector made of named blocks, in the order of :
 ``W_hat``  the fuzzy weights adapted by (9)
 ``z``      the disturbance observer's states (``zeta_hat`` of (14) or (29), a differentiator's)
 ``x_hat``  a state observer's estimate of ``x`` (output feedback; empty with the full state)
+``u_a``    the actuator's state (a first-order actuator with a rate limit; empty without one)
+``chi``    the controller's auxiliary (anti-windup) state (empty without one)
 
 A new block is one more name here, its size in ``ClosedLoop.sizes``,
 the component that owns it and the template lines that use it.  The algebraic signals computed
@@ -20,10 +22,12 @@ constants of a generated module, so that no literal index stands for a name anyw
 from __future__ import annotations
 
 #: State blocks, in their order in the state vector.
-BLOCKS = ("x", "eta", "W_hat", "z", "x_hat")
+BLOCKS = ("x", "eta", "W_hat", "z", "x_hat", "u_a", "chi")
 
 #: Algebraic signals, in their order in the signal vector (then ``e1..en``).
 SIGNALS = ("y_d", "e_f", "u", "d", "D", "d_hat", "w_norm", "k", "branch", "g", "k_dot")
+#: The signals of a loop with an actuator, after :data:`SIGNALS` (before ``e1..en``): what the plant gets.
+ACTUATOR_SIGNALS = ("u_applied",)
 
 #: The run-time parameters, in their order in the flat array ``P``: (slot, short name).  The
 #: short names are the local names of the slices in the generated code.
@@ -37,6 +41,7 @@ PARAMS = (
     ("filtered_error", "fp"),
     ("observer", "op"),
     ("state_observer", "sp"),
+    ("actuator", "ap"),
 )
 
 #: How a run ended, as the compiled code reports it.  A gain that changed sign between two
@@ -63,17 +68,24 @@ def _code(name: str) -> str:
     return name.upper().replace("-", "_")
 
 
-def constants(sizes: dict[str, int]) -> str:
+def signals(actuated: bool = False) -> tuple[str, ...]:
+    """The algebraic signals of a loop, in their order (then ``e1..en``)."""
+    return SIGNALS + ACTUATOR_SIGNALS if actuated else SIGNALS
+
+
+def constants(sizes: dict[str, int], actuated: bool = False) -> str:
     """Python source of the constants a generated module uses: the block sizes ``N_x``, ``N_eta``...
     and bounds ``B_x = (lo, hi)``..., ``N_S`` (the state's size), the signal indices ``SIG_u``,
-    ``SIG_d``, ``SIG_D``... (names as in :data:`SIGNALS`, so ``d`` and ``D`` stay apart), ``N_SIG``,
+    ``SIG_d``, ``SIG_D``... (names as in :data:`SIGNALS`, so ``d`` and ``D`` stay apart; with an
+    actuator also :data:`ACTUATOR_SIGNALS`), ``N_SIG``,
     the status codes ``OK``... and ``SEES_TRUE_STATE``..."""
     slices = block_slices(sizes)
     lines = [f"N_{b} = {sizes[b]}" for b in BLOCKS]
     lines += [f"B_{b} = ({lo}, {hi})" for b, (lo, hi) in slices.items()]
     lines.append(f"N_S = {sum(sizes[b] for b in BLOCKS)}")
-    lines += [f"SIG_{s} = {i}" for i, s in enumerate(SIGNALS)]
-    lines.append(f"N_SIG = {len(SIGNALS)}")
+    names = signals(actuated)
+    lines += [f"SIG_{s} = {i}" for i, s in enumerate(names)]
+    lines.append(f"N_SIG = {len(names)}")
     lines += [f"{_code(k)} = {v}" for k, v in STATUS.items()]
     lines += [f"SEES_{_code(k)} = {v}" for k, v in SEES.items()]
     return "\n".join(lines)

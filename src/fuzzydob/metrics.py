@@ -66,6 +66,8 @@ def metrics(result: Result, window: float = 10.0) -> dict[str, float | int | str
         measures = dict(rms_e1_last10s=nan, max_abs_e1_last10s=nan, iae_e1=nan, max_abs_u=nan, control_energy=nan,
                         final_D_error=nan)
         x_hat = None if getattr(result.loop, "state_observer", None) is None else (nan, nan)
+        if getattr(result.loop, "actuator", None) is not None:
+            measures.update(max_abs_u_applied=nan, time_saturated=nan)
         return _assembled(*_told(result), window, measures, x_hat, peak_y_d=nan, tracking=False)
     last = t >= t[-1] - window - 1e-12
     measures = dict(
@@ -76,6 +78,10 @@ def metrics(result: Result, window: float = 10.0) -> dict[str, float | int | str
         control_energy=_trapz(u**2, t),
         final_D_error=float(result["d_hat"][-1] - result["D"][-1]),
     )
+    actuator = getattr(result.loop, "actuator", None)
+    if actuator is not None:  # what the plant got, and how long the command asked for more than u_max
+        measures.update(max_abs_u_applied=float(np.max(np.abs(result["u_applied"]))),
+                        time_saturated=_trapz(actuator.saturated(u).astype(float), t))
     x_hat = None
     if getattr(result.loop, "state_observer", None) is not None:  # output feedback: how far the estimate is from the state
         err = np.max([np.abs(result[f"x{i + 1}_hat"] - result[f"x{i + 1}"]) for i in range(result.loop.n)], axis=0)
@@ -101,6 +107,7 @@ def _assembled(status: str, message: str, t_end: float, switch_events: int, stat
     record."""
     out: dict[str, float | int | str] = {"status": status, "message": message, "t_end": t_end, "window": window}
     out.update((k, measures[k]) for k in ("rms_e1_last10s", "max_abs_e1_last10s", "iae_e1", "max_abs_u", "control_energy"))
+    out.update((k, measures[k]) for k in ("max_abs_u_applied", "time_saturated") if k in measures)  # with an actuator
     out["switch_events"] = switch_events
     out["final_D_error"] = measures["final_D_error"]
     if x_hat is not None:

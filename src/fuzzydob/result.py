@@ -25,7 +25,8 @@ class Status(enum.Enum):
     CHATTERING = "chattering"
 
 
-#: Columns of ``trajectory.csv`` beyond ``t``, the states ``x1..xn`` and the errors ``e1..en``.
+#: Columns of ``trajectory.csv`` beyond ``t``, the states ``x1..xn`` and the errors ``e1..en``
+#: (with an actuator, ``u_applied`` follows ``u``, and its state ``u_a`` comes last).
 CSV_SIGNALS = ("y", "y_d", "e_f", "u", "d", "D", "d_hat", "w_norm", "k", "k_dot", "branch")
 
 
@@ -80,7 +81,12 @@ class Result:
         errors = [f"e{i + 1}" for i in range(n)]
         estimate = [f"x{i + 1}_hat" for i in range(self.loop.sizes["x_hat"])]  # output feedback only
         extra = [*self.loop.disturbance.state_names, *self.loop.observer.state_names, *estimate]
-        return [*lead, *CSV_SIGNALS[:2], *errors, *CSV_SIGNALS[2:], *extra]
+        signals = list(CSV_SIGNALS[2:])
+        actuator = self.loop.actuator
+        if actuator is not None:  # what the plant gets, beside what the controller commands
+            signals.insert(signals.index("u") + 1, "u_applied")
+            extra += actuator.state_names
+        return [*lead, *CSV_SIGNALS[:2], *errors, *signals, *extra]
 
     def events_to_csv(self, path: str | Path) -> None:
         """Write ``events.csv``: one row per located event of the adaptive solver (``t``, ``guard``,

@@ -132,6 +132,7 @@ def check_consistency(loop: ClosedLoop, settings: Settings) -> None:
     - the eigenvalues of a state observer (near ``-1/eps``) or of an extended state observer
       (``-omega_o``) lie inside the stability region of the fixed step ``dt``
       (:func:`observer_step_check`).
+    - the actuator's time constant ``tau`` is inside that region too.
 
     Parameters
     ----------
@@ -145,6 +146,13 @@ def check_consistency(loop: ClosedLoop, settings: Settings) -> None:
     fast = [*(() if loop.state_observer is None else loop.state_observer.eigenvalues(loop.n)), *loop.observer.eigenvalues()]
     if fast and settings.method in fixed.METHODS:  # the adaptive step follows them by itself
         observer_step_check(fast, settings.dt, settings.method)
+    tau = None if loop.actuator is None else loop.actuator.tau
+    if tau is not None and settings.method in fixed.METHODS:  # the actuator's state, u_a' = (u - u_a)/tau at most
+        limit = stable_step([-1.0 / tau], settings.method)
+        if settings.dt > limit:
+            raise ValueError(f"simulation.dt: dt = {settings.dt:g} s is beyond the stable {settings.method} step "
+                             f"{limit:.3g} s for the actuator's time constant actuator.tau = {tau:g} s; use dt <= "
+                             f"{tau / 5:.3g} s or a slower actuator")
     try:
         s0 = loop.initial_state()  # evaluates phi(x0) for a differentiator that starts on it
     except (ArithmeticError, ValueError) as exc:
@@ -238,13 +246,13 @@ def run_metrics(loop: ClosedLoop, cfg: Settings, window: float = 10.0, *, checke
     """``metrics(run(loop, cfg), window)`` (:func:`fuzzydob.metrics.metrics`), the same dict to the
     bit, for a caller that wants the measures only (a study): a run that completes is reduced by
     compiled code (:func:`fuzzydob.metrics.reduce_record`), without a :class:`Result`; one that
-    stops early, or an output-feedback loop, goes through the result.  ``checked`` and
+    stops early, an output-feedback loop or one with an actuator goes through the result.  ``checked`` and
     ``scratch`` as in :func:`run`."""
     metrics_mod._check_window(window)
     if not checked:
         check_consistency(loop, cfg)
     raw = _integrate(loop, cfg, scratch)
-    if raw.status != 0 or len(raw.rec) == 0 or loop.state_observer is not None:
+    if raw.status != 0 or len(raw.rec) == 0 or loop.state_observer is not None or loop.actuator is not None:
         return metrics_mod.metrics(_result(loop, cfg, raw), window)
     names = ("t", *loop.state_names, *loop.signal_names)
     out = np.empty(len(metrics_mod.RECORD_MEASURES))
@@ -326,10 +334,12 @@ def _guard_name(loop, k: int) -> str:
 
 
 def _events_table(loop, ev: np.ndarray) -> dict[str, np.ndarray]:
-    """The event log as columns: ``t``, ``guard`` (its name), ``regime_before``, ``regime_after``, ``kind``."""
+    """The event log as columns: ``t``, ``guard`` (its name), ``regime_before``, ``regime_after``, ``kind``
+    and ``value``, the guard's value at the located point (NaN at a sliding segment's exit; not a
+    column of ``events.csv``)."""
     return {"t": ev[:, 0].copy(), "guard": np.array([_guard_name(loop, int(k)) for k in ev[:, 1]], dtype=object),
             "regime_before": ev[:, 2].astype(int), "regime_after": ev[:, 3].astype(int),
-            "kind": np.array([adaptive.EVENT_KINDS[int(k)] for k in ev[:, 4]], dtype=object)}
+            "kind": np.array([adaptive.EVENT_KINDS[int(k)] for k in ev[:, 4]], dtype=object), "value": ev[:, 5].copy()}
 
 
 def _chatter_message(loop, cfg, raw, t_end: float, x: str) -> str:

@@ -85,7 +85,7 @@ def evaluate(t, s, P, off, wk, ds, sig, full, deriv, xm, tc, sees, u_held, g_min
         if mode is None:
             so_seen(x_hat, sp, xs)
         elif N_GUARD_S > 0 and held:  # the saturation's edges held: x_hat is a state, so they are exact
-            so_seen_held(mode[N_GUARD - N_GUARD_S : N_GUARD], x_hat, sp, xs)
+            so_seen_held(mode[G_S : G_S + N_GUARD_S], x_hat, sp, xs)
         else:
             so_seen(x_hat, sp, xs)
         xc = xs
@@ -103,6 +103,12 @@ def evaluate(t, s, P, off, wk, ds, sig, full, deriv, xm, tc, sees, u_held, g_min
     else:
         reference(tcc, rp, yd)
     e_f, Y_d = filtered_error(xc, yd, fp)
+    e_c = e_f  # the filtered error (8) reads
+    e_ad = e_f  # the filtered error (9) reads
+    if N_chi > 0:  # the controller's auxiliary (anti-windup) system: (9) reads z = e_f - chi
+        chi = s[B_chi[0]]
+        e_c = aux_error(e_f, chi, cp)
+        e_ad = e_f - chi
     W_phi = 0.0
     if FUZZY:  # off where the observer's D_hat is a total-disturbance estimate
         basis(xc, bp, ph, scratch)
@@ -128,8 +134,31 @@ def evaluate(t, s, P, off, wk, ds, sig, full, deriv, xm, tc, sees, u_held, g_min
     if MEASURED and not ESTIMATED and sees == SEES_HELD_SAMPLE:
         u = u_held
     else:
-        u = control(e_f, W_phi, D_hat, Y_d, g, cp)
+        u = control(e_c, W_phi, D_hat, Y_d, g, cp)
+        if DZ_INVERSE:  # the command is the actuator's dead-zone inverse of (8)
+            # @@UNPACK ap@@
+            u = act_inverse(u, ap)
     sig[SIG_u] = u  # always: a sampled-data controller holds it
+    u_app = u  # what the plant gets
+    u_obs = u  # what the disturbance observers are fed (times g)
+    if ACTUATED:  # the actuator (fuzzydob/system/actuator.py), whose model the controller knows
+        # @@UNPACK ap@@
+        if N_u_a > 0:  # a first-order actuator: its output is the state u_a
+            u_in = s[B_u_a[0]]
+        else:
+            u_in = u
+        if mode is None:
+            u_app = act_apply(u_in, ap)
+        elif N_GUARD_A > 0 and held:  # the saturation's and the dead zone's sides held (the quantiser live)
+            u_app = act_apply_held(mode[G_A : G_A + 4], u_in, ap)
+        else:
+            u_app = act_apply(u_in, ap)
+        u_obs = act_observed(u, u_app, ap)
+        if DZ_INVERSE:  # what (8) asked for, through the dead zone the inverse compensates
+            u_nom = act_dead_zone(u, ap)
+        else:
+            u_nom = u
+        sig[SIG_u_applied] = u_app
     if PLANT:  # the plant's side (False only in the source the C controller is printed from)
         if not (MEASURED or ESTIMATED):  # the plant's gain is the one the controller saw
             g_plant = g
@@ -159,7 +188,7 @@ def evaluate(t, s, P, off, wk, ds, sig, full, deriv, xm, tc, sees, u_held, g_min
                 f = plant_f_held(mode[N_GUARD_D : N_GUARD_D + N_GUARD_P], x, pp)
             else:
                 f = plant_f(x, pp)
-            ds[B_x[0] + n - 1] = f + g_plant * u + d
+            ds[B_x[0] + n - 1] = f + g_plant * u_app + d
             if mode is None:
                 dist_eta_dot(x, t, eta, dp, ds[B_eta[0] : B_eta[1]])
             elif HELD_RATES and held:
@@ -167,7 +196,7 @@ def evaluate(t, s, P, off, wk, ds, sig, full, deriv, xm, tc, sees, u_held, g_min
             else:
                 dist_eta_dot(x, t, eta, dp, ds[B_eta[0] : B_eta[1]])
         if FUZZY:
-            adaptation(e_f, ph, W, cp, Gm, ds[B_W_hat[0] : B_W_hat[1]])
+            adaptation(e_ad, ph, W, cp, Gm, ds[B_W_hat[0] : B_W_hat[1]])
         else:
             for j in range(N_W_hat):
                 ds[B_W_hat[0] + j] = 0.0
@@ -180,11 +209,21 @@ def evaluate(t, s, P, off, wk, ds, sig, full, deriv, xm, tc, sees, u_held, g_min
     k_dot = obs_k_dot(z, phi_dot, op)
     if deriv:
         if READS_OUTPUT:
-            obs_z_dot(z, xo, e_f, phi, k_dot, W_phi, g * u, Y_d, op, ds[B_z[0] : B_z[1]])
+            obs_z_dot(z, xo, e_f, phi, k_dot, W_phi, g * u_obs, Y_d, op, ds[B_z[0] : B_z[1]])
         else:
-            obs_z_dot(z, xc, e_f, phi, k_dot, W_phi, g * u, Y_d, op, ds[B_z[0] : B_z[1]])
+            obs_z_dot(z, xc, e_f, phi, k_dot, W_phi, g * u_obs, Y_d, op, ds[B_z[0] : B_z[1]])
         if STATE_OBSERVER:
-            so_dot(x_hat, y, g * u, W_phi + D_hat, sp, ds[B_x_hat[0] : B_x_hat[1]])
+            so_dot(x_hat, y, g * u_obs, W_phi + D_hat, sp, ds[B_x_hat[0] : B_x_hat[1]])
+        if ACTUATED and N_u_a > 0:  # the actuator's state, on the controller's side (its model)
+            # @@UNPACK ap@@
+            if mode is None:
+                ds[B_u_a[0]] = act_rate(u, s[B_u_a[0]], ap)
+            elif N_GUARD_A > 4 and held:
+                ds[B_u_a[0]] = act_rate_held(mode[G_A + 4 : G_A + 6], u, s[B_u_a[0]], ap)
+            else:
+                ds[B_u_a[0]] = act_rate(u, s[B_u_a[0]], ap)
+        if N_chi > 0:  # driven by the input deficit u_applied - u_nominal
+            ds[B_chi[0]] = aux_dot(chi, g, u_app - u_nom, cp)
 
     # the regime at every evaluation: the fixed solvers count its changes from step to step
     # (a comparison or two, where calling branch_at between recorded steps cost 0.1 s of compile)
@@ -246,8 +285,8 @@ def branch_at(t, s, P, off):
 
 @njit(cache=True, _nrt=False, inline="always")
 def guards(t, s, P, off, out):
-    """The guard values at (t, s) into out (N_GUARD of them: the disturbance's, the plant's, the
-    reference's, the state observer's): the events."""
+    """The guard values at (t, s) into out (N_GUARD - N_GUARD_A of them: the disturbance's, the
+    plant's, the reference's, the state observer's; the actuator's are actuator_guards'): the events."""
     # @@UNPACK pp dp rp sp@@
     if N_GUARD_D > 0:
         dist_guards(s[B_x[0] : B_x[1]], t, s[B_eta[0] : B_eta[1]], dp, out[:N_GUARD_D])
@@ -256,7 +295,21 @@ def guards(t, s, P, off, out):
     if N_GUARD_R > 0:
         reference_guards(t, rp, out[N_GUARD_D + N_GUARD_P : N_GUARD_D + N_GUARD_P + N_GUARD_R])
     if N_GUARD_S > 0:
-        so_guards(s[B_x_hat[0] : B_x_hat[1]], sp, out[N_GUARD - N_GUARD_S : N_GUARD])
+        so_guards(s[B_x_hat[0] : B_x_hat[1]], sp, out[G_S : G_S + N_GUARD_S])
+
+
+@njit(cache=True, _nrt=False, inline="always")
+def actuator_guards(t, s, P, off, u, out):
+    """The actuator's guard values (N_GUARD_A of them, from G_A in out): the edges of its
+    saturation and dead zone on its input (u_a, or the command u), and of its rate limit.  They
+    watch the command u, which the caller computes (the adaptive solver evaluates the right-hand
+    side for it)."""
+    # @@UNPACK ap@@
+    if N_GUARD_A > 0:
+        if N_u_a > 0:
+            act_guards(s[B_u_a[0]], u, s[B_u_a[0]], ap, out[G_A : G_A + N_GUARD_A])
+        else:
+            act_guards(u, u, 0.0, ap, out[G_A : G_A + N_GUARD_A])
 
 
 @njit(cache=True, _nrt=False, inline="always")

@@ -41,6 +41,7 @@ import numpy as np
 
 from .. import layout
 from .._version import __version__
+from ..system.actuator import no_actuator_kernels
 from ..system.base import Sized
 from ..system.sensing.base import no_state_observer_kernels
 from . import cache, inline, specialise
@@ -73,6 +74,8 @@ ROLES = {
     "filtered_error": "filtered_error",
     "control": "controller",
     "adaptation": "controller",
+    "aux_dot": "controller",
+    "aux_error": "controller",
     "obs_gain": "observer",
     "obs_d_hat": "observer",
     "obs_z_dot": "observer",
@@ -83,6 +86,14 @@ ROLES = {
     "so_dot": "state_observer",
     "so_guards": "state_observer",
     "so_seen_held": "state_observer",
+    "act_apply": "actuator",
+    "act_rate": "actuator",
+    "act_observed": "actuator",
+    "act_inverse": "actuator",
+    "act_dead_zone": "actuator",
+    "act_guards": "actuator",
+    "act_apply_held": "actuator",
+    "act_rate_held": "actuator",
 }
 _SLOTS = tuple(dict.fromkeys(ROLES.values()))
 
@@ -100,12 +111,12 @@ def structure(loop) -> dict:
 
 def _kernels_of(component, slot: str, n: int) -> dict:
     """The kernels that ``component`` gives the roles of ``slot`` (once per component object)."""
-    if component is None:
-        return no_state_observer_kernels()
+    if component is None:  # the optional slots
+        return no_actuator_kernels() if slot == "actuator" else no_state_observer_kernels()
 
     def compute():
         kernels = {}
-        if slot in ("observer", "disturbance", "plant", "reference", "state_observer"):
+        if slot in ("observer", "disturbance", "plant", "reference", "state_observer", "controller"):
             kernels.update(component.default_kernels())
         # the reference is asked for the derivatives the loop reads, up to y_d^(n)
         kernels.update(component.kernels_up_to(n) if slot == "reference" else component.kernels())
@@ -146,21 +157,25 @@ def _header(what: str, template: str, loop) -> str:
 
 
 def _constants(loop, plant: bool = True) -> str:
-    return "\n".join([_block_constants(tuple(loop.sizes.items())), f"PLANT = {plant}", f"MEASURED = {loop.measurement is not None}",
+    return "\n".join([_block_constants(tuple(loop.sizes.items()), loop.actuator is not None), f"PLANT = {plant}", f"MEASURED = {loop.measurement is not None}",
                       f"DISCRETE = {loop.observer.discrete}", f"N_GUARD_D = {loop.disturbance.n_guards}",
                       f"N_GUARD_P = {loop.plant.n_guards}", f"N_GUARD_R = {loop.reference.n_guards}",
                       f"N_GUARD_S = {0 if loop.state_observer is None else len(loop.state_observer.guard_names(loop.n))}",
+                      f"N_GUARD_A = {0 if loop.actuator is None else len(loop.actuator.guard_names)}",
+                      f"G_S = {loop.disturbance.n_guards + loop.plant.n_guards + loop.reference.n_guards}",
+                      f"G_A = {loop.n_guards - (0 if loop.actuator is None else len(loop.actuator.guard_names))}",
                       f"N_GUARD = {loop.n_guards}",
                       f"HELD_RATES = {loop.disturbance.held_rates and loop.disturbance.n_guards > 0}", f"STATE_GAIN = {loop.observer.uses_phi}",
                       f"STATE_OBSERVER = {loop.state_observer is not None}",
                       f"OBS_ESTIMATE = {loop.observer.estimates_state}", f"READS_OUTPUT = {loop.observer.reads_output}",
                       f"FUZZY = {not loop.observer.replaces_fuzzy}",
-                      f"ESTIMATED = {loop.state_observer is not None or loop.observer.estimates_state}"])
+                      f"ESTIMATED = {loop.state_observer is not None or loop.observer.estimates_state}",
+                      f"ACTUATED = {loop.actuator is not None}", f"DZ_INVERSE = {loop.controller.dead_zone_inverse}"])
 
 
 @functools.lru_cache(maxsize=256)
-def _block_constants(sizes: tuple) -> str:
-    return layout.constants(dict(sizes))
+def _block_constants(sizes: tuple, actuated: bool) -> str:
+    return layout.constants(dict(sizes), actuated)
 
 
 def _named(prefix: str, source: str) -> str:
@@ -236,7 +251,7 @@ def load(loop, plant: bool = True) -> ModuleType:
 
 
 #: The functions of the right-hand side whose kernel calls are pasted in as source (:mod:`.inline`).
-_INLINED_INTO = ("evaluate", "branch_at", "guards", "regime_of", "phi_sample", "discrete_update")
+_INLINED_INTO = ("evaluate", "branch_at", "guards", "actuator_guards", "regime_of", "phi_sample", "discrete_update")
 
 
 def _callees(kernels: dict) -> dict:
@@ -285,7 +300,8 @@ def load_solver(loop, family: str) -> ModuleType:
 
 def _load_solver(key, loop, family: str) -> ModuleType:
     template = f"_{family}_template.py"
-    line = (f"from {load(loop).__name__} import branch_at, discrete_update, evaluate, evaluate_held, guards, phi_sample, regime_of, wk_size"
+    line = (f"from {load(loop).__name__} import actuator_guards, branch_at, discrete_update, evaluate, evaluate_held, guards, "
+            "phi_sample, regime_of, wk_size"
             f"\n\n{_constants(loop)}")
     what = "entries into the adaptive solver" if family == "adaptive" else f"{family} solver"
     source = _header(f"The {what} of a closed loop", f"solvers/{template}", loop) + _template(
@@ -351,6 +367,7 @@ def pack(loop) -> tuple[np.ndarray, np.ndarray]:
         "filtered_error": loop.filtered_error.params(),
         "observer": loop.observer.params(),
         "state_observer": np.zeros(0) if loop.state_observer is None else loop.state_observer.params(loop.n),
+        "actuator": np.zeros(0) if loop.actuator is None else loop.actuator.params(),
     }
     parts = [np.asarray(arrays[slot], dtype=float).ravel() for slot, _ in layout.PARAMS]
     off = np.concatenate([[0], np.cumsum([p.size for p in parts])]).astype(np.int64)

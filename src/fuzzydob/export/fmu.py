@@ -22,6 +22,7 @@ from __future__ import annotations
 import dataclasses
 import datetime
 import html
+import math
 import platform
 import shutil
 import subprocess
@@ -34,6 +35,7 @@ from .. import layout
 from .._version import __version__
 from ..closed_loop import ClosedLoop
 from ..engine import codegen
+from ..system.actuator import AP
 from ..system.controller import CP
 from ..system.sensing.sampled import Measurement
 from . import c as export_c
@@ -85,17 +87,25 @@ class _Var:
 def _parameter_names(off, part: str) -> list[tuple[str, int]]:
     """``(name, index in P)`` of the numbers a ``part`` exposes: the controller's every number of
     the loop (its ``c1``, ``gamma`` and ``Gamma`` by name, the others by slot and position), the
-    plant's those of the plant and the disturbance."""
-    names = {CP["c1"]: "c1", CP["gamma"]: "gamma", CP["Gamma"]: "Gamma"}
+    plant's those of the plant, the disturbance and the actuator (by name: ``actuator.u_max``)."""
+    names = {"controller": {CP[field]: field for field, _ in CP.fields},
+             "actuator": {AP[field]: f"actuator.{field}" for field, _ in AP.fields}}
     out = []
     for i, (slot, _) in enumerate(layout.PARAMS):
-        if part == "plant" and slot not in ("plant", "disturbance"):
+        if part == "plant" and slot not in ("plant", "disturbance", "actuator"):
             continue
         lo, hi = int(off[i]), int(off[i + 1])
         for j in range(lo, hi):
-            named = slot == "controller" and j - lo in names
-            out.append((names[j - lo] if named else f"{slot}[{j - lo}]", j))
+            named = names.get(slot, {})
+            out.append((named[j - lo] if j - lo in named else f"{slot}[{j - lo}]", j))
     return out
+
+
+def _xml_double(v: float) -> str:
+    """A number as XML Schema's double writes it (``INF`` for an actuator stage that is off)."""
+    if math.isinf(v):
+        return "INF" if v > 0 else "-INF"
+    return literal(v).rstrip("L")
 
 
 def _model_description(name: str, guid: str, variables: list[_Var], outputs: list[int], inputs: list[int], T: float,
@@ -107,7 +117,7 @@ def _model_description(name: str, guid: str, variables: list[_Var], outputs: lis
             attrs += f' initial="{v.initial}"'
         if v.description:
             attrs += f' description="{html.escape(v.description)}"'
-        real = "<Real/>" if v.start is None else f'<Real start="{literal(v.start).rstrip("L")}"/>'
+        real = "<Real/>" if v.start is None else f'<Real start="{_xml_double(v.start)}"/>'
         rows.append(f"    <ScalarVariable {attrs}>\n      {real}\n    </ScalarVariable>")
     index = {v.vr: i + 1 for i, v in enumerate(variables)}
     deps = " ".join(str(index[vr]) for vr in inputs)

@@ -1,4 +1,4 @@
-"""Command line: ``fuzzydob run`` and ``fuzzydob reproduce``.
+"""Command line: ``fuzzydob run``, ``reproduce`` and the other commands (``fuzzydob --help``).
 
 Exit codes: 0 success, 2 bad arguments (one line, no traceback; found before anything runs: an
 ``--out`` that cannot be written, or settings a run refuses), 3 a run that diverged or hit a
@@ -50,7 +50,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = _Parser(prog="fuzzydob", description="Disturbance-observer-based adaptive fuzzy control (Lv, Baldi, Liu 2019).")
     p.add_argument("--version", action="version", version=f"fuzzydob {__version__}")
-    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser, metavar="{run,example,study,tune,theory,export,reproduce}")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser, metavar="{run,example,study,tune,theory,export,actuators,reproduce}")
 
     def experiment_options(q, config_help):
         """--example N or --config FILE, with --observer and --set (what _experiment reads)."""
@@ -135,6 +135,11 @@ def build_parser() -> argparse.ArgumentParser:
     xp.add_argument("--method", choices=("rk4", "euler"), default="rk4", help="the method of those steps (default rk4)")
     xp.add_argument("--name", default=None, metavar="NAME", help="the C name (default: the file's stem, or exampleN)")
     xp.add_argument("--out", required=True, metavar="DIR", help="output folder")
+
+    ac = sub.add_parser("actuators", help="Example 1 behind a saturating or dead-zone actuator, with and without "
+                                          "the remedies (docs/actuators.md)")
+    ac.add_argument("--quick", action="store_true", help="two saturation levels and two remedies only (seconds)")
+    ac.add_argument("--out", required=True, metavar="DIR", help="output folder")
 
     rep = sub.add_parser("reproduce", help="both examples with every observer: figures, tables, index.html")
     rep.add_argument("--jobs", type=int, default=None, metavar="N", help="parallel processes (default: every core)")
@@ -395,6 +400,23 @@ def _cmd_export(args) -> int:
     return 0
 
 
+def _cmd_actuators(args) -> int:
+    from ..studies import actuators
+    from .report import OutputError, staged
+
+    try:
+        with staged(args.out) as folder:
+            rows = actuators.write(folder, quick=args.quick, say=_say)
+    except OutputError as exc:
+        raise UsageError(f"--out {exc}") from None
+    import pandas as pd
+
+    for line in actuators.verdict(pd.DataFrame.from_records(rows)):
+        print(line.removeprefix("- "))
+    print(f"{len(rows)} runs; files in {args.out}: actuators.csv, actuators.md, actuators.png, cases/*.toml")
+    return 0
+
+
 def _say(message: str) -> None:
     """A note on what a long command is doing, as ``fuzzydob: ...`` on stderr."""
     print(f"fuzzydob: {message}", file=sys.stderr, flush=True)
@@ -444,6 +466,8 @@ def _main(argv: list[str] | None) -> int:
             return _cmd_theory(args)
         if args.command == "export":
             return _cmd_export(args)
+        if args.command == "actuators":
+            return _cmd_actuators(args)
         return _cmd_reproduce(args)
     except (UsageError, CacheError) as exc:  # CacheError: no writable folder for the compiled code
         print(f"fuzzydob: error: {exc}", file=sys.stderr)

@@ -58,7 +58,8 @@ def write_run(result: Result, out: str | Path, title: str, labels: Labels = Labe
     result.to_csv(out / "trajectory.csv")
     m = metrics(result)
     doc = {**{k: _json_value(v) for k, v in m.items()},
-           "units": {**units(labels, result.n), **{k: "count" for k in result.stats or {}}}}
+           "units": {**{k: v for k, v in units(labels, result.n).items() if k in UNITS or k in m},
+                     **{k: "count" for k in result.stats or {}}}}
     (out / "metrics.json").write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n")
     if result.events is not None:  # the adaptive solver's located events
         result.events_to_csv(out / "events.csv")

@@ -2,7 +2,7 @@
 
 An experiment file describes a whole run: one table per slot of the closed loop (``plant``,
 ``disturbance``, ``observer``, ``controller``, ``filtered_error``, ``reference``, ``basis``,
-optionally ``measurement`` and ``state_observer``), ``[initial]`` and ``[simulation]``.  Each component table has a
+optionally ``measurement``, ``state_observer`` and ``actuator``), ``[initial]`` and ``[simulation]``.  Each component table has a
 ``type`` key naming its class (``type = "jump"``, ``type = "expression"``) and one key per field
 (see ``docs/experiments.md``).  ``dump(loop, settings)`` writes what :func:`load` reads back into
 an identical loop, so ``fuzzydob run --config DIR/config.toml`` reproduces a run exactly.
@@ -28,6 +28,8 @@ import tomli_w
 
 from .._version import __version__
 from ..closed_loop import ClosedLoop
+from ..system.actuator import Actuator
+from ..system.base import WHEN_SET
 from ..system.controller import AdaptiveFuzzyController
 from ..system.differentiators import LevantDifferentiator
 from ..system.disturbances import DISTURBANCES, TrigTerm
@@ -53,6 +55,7 @@ SLOTS: dict[str, dict[str, type]] = {
     "basis": {FuzzyBasis.kind: FuzzyBasis},
     "measurement": {Measurement.kind: Measurement},
     "state_observer": {HighGainObserver.kind: HighGainObserver},
+    "actuator": {Actuator.kind: Actuator},
 }
 REQUIRED = ("plant", "disturbance", "observer", "controller", "filtered_error")
 _NESTED = {TrigTerm.kind: TrigTerm, LevantDifferentiator.kind: LevantDifferentiator}
@@ -79,12 +82,14 @@ def _encode(value: Any) -> Any:
 
 
 def component_to_dict(obj) -> dict[str, Any]:
-    """``{"type": kind, key: value, ...}`` for a component dataclass (``None`` fields omitted)."""
+    """``{"type": kind, key: value, ...}`` for a component dataclass (``None`` fields omitted, and
+    fields marked :data:`WHEN_SET` at their default)."""
     out: dict[str, Any] = {"type": obj.kind}
     for f in dataclasses.fields(obj):
         value = getattr(obj, f.name)
-        if value is not None:
-            out[_key(f)] = _encode(value)
+        if value is None or (f.metadata.get("written") == WHEN_SET["written"] and value == f.default):
+            continue
+        out[_key(f)] = _encode(value)
     return out
 
 

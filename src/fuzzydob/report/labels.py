@@ -58,10 +58,12 @@ UNITS = {
     "t_end": "s", "window": "s", "rms_e1_last10s": "[y]", "max_abs_e1_last10s": "[y]", "iae_e1": "[y] s",
     "max_abs_u": "[u]", "control_energy": "[u]^2 s", "switch_events": "count", "final_D_error": "[d]",
 }
+#: Units of the metrics of a loop with an actuator (``fuzzydob.system.actuator``), which no other has.
+ACTUATOR_UNITS = {"max_abs_u_applied": "[u]", "time_saturated": "s"}
 
 
 def units(labels: Labels, n: int) -> dict[str, str]:
-    """:data:`UNITS` with the concrete units of ``labels`` where it gives them (``n``: the order)."""
+    """:data:`UNITS` and :data:`ACTUATOR_UNITS` with the concrete units of ``labels`` where it gives them (``n``: the order)."""
     x_n = labels.units[n - 1] if len(labels.units) >= n else ""
     known = {
         "[y]": labels.units[0] if labels.units else "",
@@ -69,7 +71,7 @@ def units(labels: Labels, n: int) -> dict[str, str]:
         "[d]": (x_n[:-2] + "/s^2" if x_n.endswith("/s") else x_n + "/s") if x_n else "",
     }
     out = {}
-    for key, unit in UNITS.items():
+    for key, unit in {**UNITS, **ACTUATOR_UNITS}.items():
         for generic, concrete in known.items():
             if concrete:
                 unit = unit.replace(generic, concrete)

@@ -186,8 +186,18 @@ def _plot_signal(ax, result: Result, name: str, color: str, ylabel: str) -> None
 
 
 def plot_control(ax, result: Result, labels: Labels = Labels()) -> None:
-    """Control input ``u`` of (8) (Figs. 3(b) and 4(b))."""
+    """Control input ``u`` of (8) (Figs. 3(b) and 4(b)); with an actuator also ``u_applied``, what
+    the plant got, and the saturation level."""
     _plot_signal(ax, result, "u", "tab:purple", f"control {labels.input}")
+    actuator = getattr(result.loop, "actuator", None)
+    if actuator is None:
+        return
+    ax.lines[0].set_label("u commanded")
+    ax.plot(result.t, result["u_applied"], color="tab:green", lw=1.0, ls="--", label="u applied")
+    if actuator.u_max is not None:
+        for level in (-actuator.u_max, actuator.u_max):
+            ax.axhline(level, color="0.4", lw=0.7, ls=":")
+    ax.legend(loc="best")
 
 
 def plot_observer(ax, result: Result) -> None:

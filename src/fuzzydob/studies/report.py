@@ -168,7 +168,7 @@ def _units(study) -> dict[str, str]:
     if m and int(m.group(1)) in labels.LABELS:
         x0 = study.base_data.get("initial", {}).get("x0", [0.0])
         return labels.units(labels.LABELS[int(m.group(1))], max(1, len(x0) if isinstance(x0, list) else 1))
-    return dict(labels.UNITS)
+    return {**labels.UNITS, **labels.ACTUATOR_UNITS}
 
 
 def base_labels(study) -> Labels:
@@ -210,6 +210,7 @@ def _metric_label(metric: str, table: pd.DataFrame, units: dict[str, str]) -> st
         "rms_e1_last10s": f"RMS $e_1$ ({over})", "max_abs_e1_last10s": f"max $|e_1|$ ({over})",
         "max_abs_u": "max $|u|$", "switch_events": "regime switches", "iae_e1": r"$\int |e_1|\,dt$",
         "control_energy": r"$\int u^2\,dt$", "final_D_error": r"final $\hat D - D$",
+        "max_abs_u_applied": r"max $|u_{\mathrm{applied}}|$", "time_saturated": r"time with $|u| > u_{\max}$",
     }
     unit = units.get(metric, "")
     unit = "" if not unit or "[" in unit or unit == "count" else f" [{unit}]"

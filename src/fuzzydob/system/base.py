@@ -18,6 +18,11 @@ import numpy as np
 from numba import njit
 
 
+#: The metadata of a field that an experiment file names only when it differs from its default (a
+#: field added later, so that the files of earlier experiments are written as they were).
+WHEN_SET = {"written": "when-set"}
+
+
 def hurwitz_roots(coefficients) -> tuple[bool, np.ndarray]:
     """``(is Hurwitz, roots)`` of the polynomial with ``coefficients``, highest power first.
 
@@ -117,6 +122,16 @@ class AbstractComponent(abc.ABC):
     @abc.abstractmethod
     def params(self) -> np.ndarray:
         """The component's numbers as its kernels read them: run-time data, never compiled in."""
+
+
+@njit(cache=True, inline="always")
+def _no_aux_dot(chi, g, delta, cp):
+    return 0.0
+
+
+@njit(cache=True, inline="always")
+def _no_aux_error(e_f, chi, cp):
+    return e_f
 
 
 class AbstractPlant(AbstractComponent):
@@ -347,3 +362,27 @@ class AbstractController(AbstractComponent):
     @abc.abstractmethod
     def Gamma_param(self) -> np.ndarray:
         """The matrix adaptation gain as its kernels read it (``0 x 0`` when there is none)."""
+
+    # --- with an actuator (fuzzydob.system.actuator): the remedies of input constraints ------
+    #: Whether the command is the actuator's dead-zone inverse of the control law's output.
+    dead_zone_inverse: ClassVar[bool] = False
+
+    @property
+    def n_chi(self) -> int:
+        """Size of the auxiliary (anti-windup) state ``chi`` the controller owns (the block
+        ``chi``): 0 by default.  Role of its kernel: ``aux_dot(chi, g, delta, cp)``, ``chi'`` from
+        ``g`` and the input deficit ``delta = u_applied - u``, and ``aux_error(e_f, chi, cp)``,
+        the filtered error (8) then reads (:meth:`errors`; (9) reads ``e_f - chi``)."""
+        return 0
+
+    def chi_dot(self, chi, g: float, delta: float) -> np.ndarray:
+        """``chi'`` (numpy twin of ``aux_dot``)."""
+        return np.zeros(0)
+
+    def errors(self, e_f: float, chi) -> tuple[float, float]:
+        """The filtered errors that (8) and (9) read (``aux_error`` is the first): ``e_f`` both."""
+        return e_f, e_f
+
+    def default_kernels(self) -> dict:
+        """The kernel of the optional role a controller without an auxiliary state need not give."""
+        return {"aux_dot": _no_aux_dot, "aux_error": _no_aux_error}

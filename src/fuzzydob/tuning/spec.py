@@ -38,9 +38,9 @@ from typing import Any
 from ..studies import spec as study_spec
 from ..studies.spec import Study, StudyError, Vary
 
-#: Metrics a tuning may minimise or bound (numbers of ``metrics.json``).
+#: Metrics a tuning may minimise or bound (numbers of ``metrics.json``; the last two with an actuator only).
 METRICS = ("rms_e1_last10s", "max_abs_e1_last10s", "iae_e1", "max_abs_u", "control_energy", "switch_events",
-           "final_D_error")
+           "final_D_error", "max_abs_u_applied", "time_saturated")
 AGGREGATES = ("worst", "mean")
 _BOUND = re.compile(r"^\s*([a-z0-9_]+)\s*(<=|>=|<|>)\s*(\S+)\s*$")
 

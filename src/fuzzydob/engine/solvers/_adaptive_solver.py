@@ -46,10 +46,10 @@ if _CODES != (layout.STATUS, layout.SEES):
     raise ImportError(f"{__name__}: its codes {_CODES} differ from fuzzydob.layout's STATUS and SEES: write them out again")
 
 # the structure `lp`: the entries' addresses (F_*), then its sizes, bounds and flags (S_*)
-F_EVALUATE, F_GUARDS, F_REGIME, F_BRANCH, F_PHI, F_UPDATE = range(6)
-S_NS, S_NX, S_NSIG, S_NGUARD, S_NGUARD_S, S_BX0, S_BETA1, S_MEASURED, S_DISCRETE = range(6, 15)
-S_SIG_U, S_SIG_G, S_SIG_BRANCH = range(15, 18)
-N_LP = 18
+F_EVALUATE, F_GUARDS, F_REGIME, F_BRANCH, F_PHI, F_UPDATE, F_ACT_GUARDS = range(7)
+S_NS, S_NX, S_NSIG, S_NGUARD, S_NGUARD_S, S_BX0, S_BETA1, S_MEASURED, S_DISCRETE = range(7, 16)
+S_SIG_U, S_SIG_G, S_SIG_BRANCH, S_NGUARD_A = range(16, 20)
+N_LP = 20
 
 # the signatures of the structure's entries, in the order of F_*: arrays as raw pointers (each
 # array of numba's calling convention is seven arguments), with the lengths the entries cannot know
@@ -65,6 +65,7 @@ ENTRY_TYPES = (
     types.float64(types.float64, _F, _F, _I, types.int64),  # branch_at(t, s, P, off, n_P)
     types.float64(_F, _F, _I, types.int64),  # phi_sample(x, P, off, n_P)
     types.none(_F, types.float64, types.float64, types.float64, _F, _I, types.int64),  # discrete_update(s, phi_prev, phi_new, h, P, off, n_P)
+    types.none(types.float64, _F, _F, _I, types.float64, _F, types.int64),  # actuator_guards(t, s, P, off, u, out, n_P)
 )
 
 
@@ -87,7 +88,7 @@ def _function_at(signature):
     return function_at
 
 
-_evaluate_at, _guards_at, _regime_at, _branch_at, _phi_at, _update_at = map(_function_at, ENTRY_TYPES)
+_evaluate_at, _guards_at, _regime_at, _branch_at, _phi_at, _update_at, _act_guards_at = map(_function_at, ENTRY_TYPES)
 
 
 @njit(cache=True, _nrt=False, inline="always")
@@ -98,9 +99,21 @@ def _evaluate(lp, t, s, P, off, wk, ds, sig, full, deriv, xm, tc, sees, u_held, 
 
 
 @njit(cache=True, _nrt=False, inline="always")
-def _guards(lp, t, s, P, off, out):
+def _guards(lp, t, s, P, off, out, work):
+    """The guard values at (t, s).  An actuator's watch the command u, a signal: the right-hand
+    side is evaluated for it first (live, without its derivative; counted in n_rhs)."""
     f = _guards_at(lp[F_GUARDS])
     f(t, s.ctypes, P.ctypes, off.ctypes, out.ctypes, P.size)
+    if lp[S_NGUARD_A] > 0:
+        ns = lp[S_NS]
+        nx = lp[S_NX]
+        ctx = work[R_CTX]
+        ctx[C_NRHS] += 1.0
+        sig = work[R_SIGG, : lp[S_NSIG] + nx]
+        _evaluate(lp, t, s, P, off, work[R_WK], work[R_DSG, :ns], sig, _no(work), _no(work), work[R_XM, :nx], ctx[C_TC],
+                  int(ctx[C_SEES]), ctx[C_UH], -1.0, work[R_MODE, : max(lp[S_NGUARD], 1)], _no(work))
+        fa = _act_guards_at(lp[F_ACT_GUARDS])
+        fa(t, s.ctypes, P.ctypes, off.ctypes, sig[lp[S_SIG_U]], out.ctypes, P.size)
 
 
 @njit(cache=True, _nrt=False, inline="always")
@@ -132,7 +145,8 @@ R_Y, R_Y1, R_K1, R_K2, R_K3, R_K4, R_K5, R_K6, R_K7, R_TMP = 0, 1, 2, 3, 4, 5, 6
 R_RC1, R_RC2, R_RC3, R_RC4, R_RC5 = 10, 11, 12, 13, 14
 R_SIG, R_WK, R_XM, R_MODE, R_MODEB, R_FB, R_SIGB, R_G, R_G2 = 15, 16, 17, 18, 19, 20, 21, 22, 23
 R_YD, R_YE, R_FA, R_SIGA, R_VA, R_VB, R_VC, R_ARMED, R_TWIN, R_CTX = 24, 25, 26, 27, 28, 29, 30, 31, 32, 33
-WORK_ROWS = 34
+R_SIGG, R_DSG = 34, 35  # the evaluation of the command u for an actuator's guards
+WORK_ROWS = 36
 # the scalars of the run, in the row R_CTX
 C_TC, C_UH, C_GMIN, C_GREF, C_SEES, C_HELD, C_SLIDE, C_SK, C_GDA, C_GDB, C_ALPHA, C_RTOL, C_ATOL, C_NRHS, C_V0 = range(15)
 N_CTX = 15
@@ -209,11 +223,11 @@ def _gdot(lp, t, y, f, k, work, P, off):
     g = work[R_G2, :ngw]
     for i in range(ns):
         ye[i] = y[i] + dl * f[i]
-    _guards(lp, t + dl, ye, P, off, g)
+    _guards(lp, t + dl, ye, P, off, g, work)
     gp = g[k]
     for i in range(ns):
         ye[i] = y[i] - dl * f[i]
-    _guards(lp, t - dl, ye, P, off, g)
+    _guards(lp, t - dl, ye, P, off, g, work)
     return (gp - g[k]) / (2.0 * dl)
 
 
@@ -344,12 +358,13 @@ def _values(lp, t, theta, h, work, P, off, out):
     ngw = max(lp[S_NGUARD], 1)
     yd = work[R_YD, :ns]
     ctx = work[R_CTX]
-    # the guards read x and eta only, the first blocks (and x_hat, the last, for a state observer's);
-    # a sliding segment's exit checks need all
-    _dense(theta, work, yd, ns if ctx[C_SLIDE] != 0.0 or lp[S_NGUARD_S] > 0 else lp[S_BETA1])
+    # the guards read x and eta only, the first blocks; a state observer's read x_hat, an
+    # actuator's the command u (every block), and a sliding segment's exit checks need all
+    full = ctx[C_SLIDE] != 0.0 or lp[S_NGUARD_S] > 0 or lp[S_NGUARD_A] > 0
+    _dense(theta, work, yd, ns if full else lp[S_BETA1])
     tt = t + theta * h
     g = work[R_G, :ngw]
-    _guards(lp, tt, yd, P, off, g)
+    _guards(lp, tt, yd, P, off, g, work)
     _signed(lp, g, work, out)
     if ctx[C_SLIDE] != 0.0:
         _rhs(lp, tt, yd, work[R_FA, :ns], work[R_SIGA, : nsg], _no(work), work, P, off)
@@ -418,13 +433,16 @@ def _locate(lp, t, h, work, P, off):
 
 
 @njit(cache=True, _nrt=False, no_cpython_wrapper=True, no_cfunc_wrapper=True)
-def _log(ev, n_log, t, k, before, after, kind):
+def _log(ev, n_log, t, k, before, after, kind, value):
+    """One row of the event log: t, guard, regime before, regime after, kind, and the guard's value
+    at the located point (NaN at a sliding segment's exit)."""
     if n_log < ev.shape[0]:
         ev[n_log, 0] = t
         ev[n_log, 1] = k
         ev[n_log, 2] = before
         ev[n_log, 3] = after
         ev[n_log, 4] = kind
+        ev[n_log, 5] = value
     return n_log + 1
 
 
@@ -437,7 +455,7 @@ def _initial_mode(lp, t, work, P, off):
     ngw = max(lp[S_NGUARD], 1)
     y = work[R_Y, :ns]
     g = work[R_G, :ngw]
-    _guards(lp, t, y, P, off, g)
+    _guards(lp, t, y, P, off, g, work)
     for k in range(ng):
         work[R_MODE, k] = 1.0 if g[k] >= 0.0 else -1.0
         work[R_ARMED, k] = 1.0
@@ -463,7 +481,7 @@ def _cross(lp, t, idx, work, P, off, filippov):
     y = work[R_Y, :ns]
     ctx = work[R_CTX]
     g = work[R_G, :ngw]
-    _guards(lp, t, y, P, off, g)
+    _guards(lp, t, y, P, off, g, work)
     mode, modeb = work[R_MODE, :ngw], work[R_MODEB, :ngw]
     before = _regime(lp, mode, P, off)
     sliding = ctx[C_SLIDE] != 0.0
@@ -533,7 +551,7 @@ def _rearm(lp, t, work, P, off):
     nval = lp[S_NGUARD] + 2
     y = work[R_Y, :ns]
     g = work[R_G, :ngw]
-    _guards(lp, t, y, P, off, g)
+    _guards(lp, t, y, P, off, g, work)
     ny = 0.0
     for i in range(ns):
         ny = max(ny, abs(y[i]))
@@ -602,7 +620,8 @@ def integrate(lp, s0, n_steps, rec_every, rtol, atol, h_max, h0, bound, g_min, P
     clock: the period of the differentiator's discrete update (and the unit of sample_every).
     sample_every = 0: the controller sees the true state; otherwise it samples x + noise[j]
     every sample_every clock periods and holds u.  events: hold the regimes and locate the guards'
-    crossings (logged into ev: t, guard, regime before, regime after, kind); filippov: slide on an
+    crossings (logged into ev: t, guard, regime before, regime after, kind, the guard's value);
+    filippov: slide on an
     attracting surface (else stop there, CHATTERING).  More than max_steps steps (accepted and
     rejected) stop the run: STEP_TOO_SMALL.  counts gets [n_rhs, n_steps, n_rejected, n_events].
     Returns (status, rows written, regime switches, time of the failure, events logged).
@@ -761,13 +780,15 @@ def integrate(lp, s0, n_steps, rec_every, rtol, atol, h_max, h0, bound, g_min, P
         if idx >= 0:  # a located event
             n_ev += 1
             guard = idx
+            value = math.nan
             if idx < ng:
                 kind, before, after, status = _cross(lp, t, idx, work, P, off, filippov)
+                value = work[R_G, idx]  # _cross evaluated the guards at the located point
             else:  # logged under the surface's guard
                 guard = int(ctx[C_SK])
                 before, after = _leave(lp, idx, work, P, off)
                 kind = EV_SLIDE_OUT
-            n_log = _log(ev, n_log, t, guard, before, after, kind)
+            n_log = _log(ev, n_log, t, guard, before, after, kind, value)
             if kind != EV_CROSSING or before != after:
                 switches += 1
             if t - t_last_ev < CHATTER_DT * max(1.0, abs(t)):
@@ -803,7 +824,7 @@ def integrate(lp, s0, n_steps, rec_every, rtol, atol, h_max, h0, bound, g_min, P
             if wrong >= 0:  # a guard on the wrong side at the start of the step: an event here
                 n_ev += 1
                 kind, before, after, status = _cross(lp, t, wrong, work, P, off, filippov)
-                n_log = _log(ev, n_log, t, wrong, before, after, EV_START if kind == EV_CROSSING else kind)
+                n_log = _log(ev, n_log, t, wrong, before, after, EV_START if kind == EV_CROSSING else kind, work[R_G, wrong])
                 if kind != EV_CROSSING or before != after:
                     switches += 1
                 fresh = True

@@ -53,8 +53,13 @@ def update_entry(s, phi_prev, phi_new, h, P, off, n_P):
     discrete_update(carray(s, (N_S,)), phi_prev, phi_new, h, carray(P, (n_P,)), carray(off, (N_OFF,)))
 
 
+@njit(ENTRY_TYPES[6], **_OPTIONS)
+def actuator_guards_entry(t, s, P, off, u, out, n_P):
+    actuator_guards(t, carray(s, (N_S,)), carray(P, (n_P,)), carray(off, (N_OFF,)), u, carray(out, (N_GW,)))
+
+
 #: In the order of the solver's F_* indices.
-ENTRIES = (evaluate_entry, guards_entry, regime_entry, branch_entry, phi_entry, update_entry)
+ENTRIES = (evaluate_entry, guards_entry, regime_entry, branch_entry, phi_entry, update_entry, actuator_guards_entry)
 
 
 def work_shape(wk_len):

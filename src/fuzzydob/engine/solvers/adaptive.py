@@ -60,7 +60,7 @@ def structure_array(module, solver) -> np.ndarray:
                              (solver.S_BX0, module.B_x[0]), (solver.S_BETA1, module.B_eta[1]),
                              (solver.S_MEASURED, module.MEASURED), (solver.S_DISCRETE, module.DISCRETE),
                              (solver.S_SIG_U, module.SIG_u), (solver.S_SIG_G, module.SIG_g),
-                             (solver.S_SIG_BRANCH, module.SIG_branch)):
+                             (solver.S_SIG_BRANCH, module.SIG_branch), (solver.S_NGUARD_A, module.N_GUARD_A)):
             lp[index] = int(value)
         module._STRUCTURE_ARRAY = lp
     return lp
@@ -73,7 +73,7 @@ def integrate(loop, settings, scratch: dict | None = None) -> RawRun:
     module = codegen.load_solver(loop, "adaptive")
     solver = codegen.adaptive_solver()
     s0, rec, s_fail, work, sample_every, noise = buffers(loop, settings, module, scratch)
-    events = reused(scratch, "events", lambda: np.empty((EVENT_LOG, 5)))  # only the rows written are read: zeroing 4 MB cost a tenth of a run
+    events = reused(scratch, "events", lambda: np.empty((EVENT_LOG, 6)))  # only the rows written are read: zeroing 4 MB cost a tenth of a run
     counts = np.zeros(4, dtype=np.int64)
     rtol = RTOL if settings.rtol is None else settings.rtol
     atol = ATOL if settings.atol is None else settings.atol
