@@ -262,6 +262,13 @@ def test_bad_actuators_are_refused_in_one_line(override, expected, tmp_path, cap
     assert not (tmp_path / "o").exists()
 
 
+def test_the_theorems_are_not_checked_behind_an_actuator(tmp_path, capsys):
+    assert main(["theory", "--example", "1", "--set", "actuator.u_max=6", "--out", str(tmp_path / "th")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["fuzzydob: error: actuator: Theorems 1 and 2 assume the plant gets the u of (8), with no actuator "
+                   "between; check the design without the [actuator] table"]
+
+
 # --- the remedies ------------------------------------------------------------------------------
 
 

@@ -201,10 +201,14 @@ def _nan_to_none(v):
 
 
 def check_feedback(loop: ClosedLoop) -> None:
-    """``ValueError`` for an output-feedback loop: the theorems assume every state measured."""
+    """``ValueError`` for an output-feedback loop or one with an actuator: the theorems assume every
+    state measured and the plant getting the ``u`` of (8)."""
     if loop.state_observer is not None:
         raise ValueError("state_observer: Theorems 1 and 2 are stated for state feedback (every state measured); "
                          "check the design without the [state_observer] table")
+    if loop.actuator is not None:
+        raise ValueError("actuator: Theorems 1 and 2 assume the plant gets the u of (8), with no actuator between; "
+                         "check the design without the [actuator] table")
 
 
 def check(loop: ClosedLoop, result, p: float | None = None, region=None, transient: float | None = None,
