@@ -262,6 +262,15 @@ def test_bad_actuators_are_refused_in_one_line(override, expected, tmp_path, cap
     assert not (tmp_path / "o").exists()
 
 
+def test_a_run_behind_an_actuator_says_what_the_plant_got(tmp_path, capsys):
+    assert main(["run", "--example", "1", "--set", "actuator.u_max=4", "--set", "simulation.t_final=2",
+                 "--out", str(tmp_path / "r")]) == 0
+    line = capsys.readouterr().out
+    assert "max |u| = 10.59 (applied 4, saturated for 0.145 s)" in line, line
+    header = (tmp_path / "r" / "trajectory.csv").read_text().splitlines()[0]
+    assert ",u,u_applied," in header
+
+
 def test_the_theorems_are_not_checked_behind_an_actuator(tmp_path, capsys):
     assert main(["theory", "--example", "1", "--set", "actuator.u_max=6", "--out", str(tmp_path / "th")]) == 2
     err = capsys.readouterr().err.strip().splitlines()

@@ -191,8 +191,10 @@ def _cmd_run(args) -> int:
             m = write_run(result, folder, title, LABELS.get(example, Labels()), meta)
     except OutputError as exc:
         raise UsageError(f"--out {exc}") from None
+    applied = (f" (applied {m['max_abs_u_applied']:.4g}, saturated for {m['time_saturated']:.4g} s)"
+               if "time_saturated" in m else "")  # with an actuator
     print(f"{title}: {result.message}; rms e1 (last {m['window']:g} s) = {m['rms_e1_last10s']:.4g}, "
-          f"max |u| = {m['max_abs_u']:.4g}, switch events = {m['switch_events']}, "
+          f"max |u| = {m['max_abs_u']:.4g}{applied}, switch events = {m['switch_events']}, "
           f"tracking = {'yes' if m['tracking'] else 'no'}; files in {args.out}")
     if not result.ok:
         print(f"fuzzydob: run {result.status.value}: {result.message}", file=sys.stderr)
