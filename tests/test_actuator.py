@@ -53,13 +53,28 @@ def actuators(draw):
 
 
 @settings(max_examples=300, deadline=None)
-@given(actuators(), finite, finite)
-def test_the_compiled_stages_are_their_numpy_twins(a, u, u_a):
+@given(actuators(), finite, finite, st.lists(st.sampled_from((-1.0, 1.0)), min_size=6, max_size=6))
+def test_the_compiled_stages_are_their_numpy_twins(a, u, u_a, signs):
     ap = a.params()
     v = u_a if a.tau is not None else u
     assert act_mod._applied(v, ap) == a.applied(u, [u_a])
+    assert act_mod._dead_zone(v, ap) == a.dead_zone_only(v)
+    assert act_mod._inverse(u, ap) == a.inverse(u)
+    out = np.full(6 if a.tau is not None else 4, np.nan)
+    act_mod._guards(v, u, u_a, ap, out)
+    np.testing.assert_array_equal(out, a.guards(u, [u_a]))
+    # held sides: a stage that is off has guards fixed at +1, so the solver holds +1 there
+    mode = np.array(signs)
+    if a.u_max is None:
+        mode[0:2] = 1.0
+    if a.dead_zone is None:
+        mode[2:4] = 1.0
+    if a.rate_max is None:
+        mode[4:6] = 1.0
+    assert act_mod._applied_held(mode[:4], v, ap) == a.applied_held(mode, u, [u_a])
     if a.tau is not None:
         assert act_mod._rate(u, u_a, ap) == a.u_a_dot(u, [u_a])[0]
+        assert act_mod._rate_held(mode[4:6], u, u_a, ap) == a.u_a_dot_held(mode, u, [u_a])[0]
     applied = a.applied(u, [u_a])
     if a.u_max is not None and a.dead_zone is None and a.quantum is None:
         assert abs(applied) <= a.u_max
@@ -206,12 +221,24 @@ def test_the_actuator_s_guards_and_held_sides_are_their_numpy_twins(actuator):
         np.testing.assert_allclose(ds_held, ds, rtol=1e-12, atol=1e-12)
         u_a = s[-actuator.n_u_a:] if actuator.n_u_a else ()
         assert actuator.applied_held(live[G_A:], u, u_a) == pytest.approx(actuator.applied(u, u_a), abs=1e-12)
-        flipped = live.copy()
-        flipped[G_A : G_A + 4] = (-1.0, 1.0, 1.0, 1.0)  # held saturated above (and so right of the dead zone)
-        assert actuator.applied_held(flipped[G_A:], u, u_a) == pytest.approx(
+        # every held side of the saturation, the dead zone and the rate limit, compiled against the twin
+        for sides in ((-1.0, 1.0, 1.0, 1.0), (1.0, -1.0, -1.0, -1.0), (1.0, 1.0, -1.0, 1.0), (1.0, 1.0, -1.0, -1.0)):
+            flipped = live.copy()
+            flipped[G_A : G_A + 4] = sides
+            if actuator.dead_zone is None:  # its guards are +1 for good: the solver never holds another side
+                flipped[G_A + 2 : G_A + 4] = 1.0
+            if actuator.n_u_a:
+                flipped[G_A + 4 : G_A + 6] = (-1.0, 1.0) if sides[0] < 0 else (1.0, -1.0)
+            status, ds_f, sig_f = codegen.evaluate(loop, t, s, mode=flipped)
+            assert sig_f[loop.signal_names.index("u_applied")] == pytest.approx(
+                actuator.applied_held(flipped[G_A:], u, u_a), abs=1e-12)
+            if actuator.n_u_a:
+                assert ds_f[loop.state_names.index("u_a")] == pytest.approx(
+                    actuator.u_a_dot_held(flipped[G_A:], u, u_a)[0], abs=1e-12)
+        above = live.copy()
+        above[G_A : G_A + 4] = (-1.0, 1.0, 1.0, 1.0)  # held saturated above: the plant gets the dead zone of u_max
+        assert actuator.applied_held(above[G_A:], u, u_a) == pytest.approx(
             actuator.applied(actuator.u_max + 1.0, [actuator.u_max + 1.0]), abs=1e-12)
-        status, _, sig_f = codegen.evaluate(loop, t, s, mode=flipped)
-        assert sig_f[loop.signal_names.index("u_applied")] == pytest.approx(actuator.applied_held(flipped[G_A:], u, u_a))
 
 
 def test_the_observers_fed_g_u_instead_of_g_u_applied_estimate_worse():
@@ -323,6 +350,34 @@ def test_after_the_saturation_ends_chi_decays_as_its_equation_predicts():
     predicted = r["chi"][k0] * np.exp(-kappa * (r.t[k0:] - r.t[k0]))
     np.testing.assert_allclose(r["chi"][k0:], predicted, rtol=1e-9, atol=1e-15)
     np.testing.assert_array_equal(r["u_applied"], np.clip(r["u"], -1.5, 1.5))
+    # while saturated, chi follows the deficit: chi' = -kappa chi + g (u_applied - u), g = 2 (central differences)
+    k = np.arange(1, k0 - 3)
+    rate = (r["chi"][k + 1] - r["chi"][k - 1]) / (r.t[k + 1] - r.t[k - 1])
+    predicted_rate = -kappa * r["chi"][k] + 2.0 * (r["u_applied"][k] - r["u"][k])
+    inside = saturated[k - 1] & saturated[k] & saturated[k + 1]  # away from the kinks of the deficit
+    assert inside.sum() > 50
+    np.testing.assert_allclose(rate[inside], predicted_rate[inside], rtol=1e-4, atol=1e-4)  # the differences' own error
+
+
+def test_the_compensated_error_obeys_the_unsaturated_dynamics():
+    """With the auxiliary system, z = e_f - chi obeys z' = -c1 z + (f - W_hat^T varphi) + (d - D_hat)
+    wherever the actuator saturates, for kappa = c1 and for another kappa: the identity that makes
+    (9) see the unsaturated loop (evaluated on the numpy twin, which the compiled loop equals)."""
+    rng = np.random.default_rng(11)
+    for kappa in (None, 1.0):
+        loop = _controlled(Actuator(u_max=2.0), anti_windup=True, kappa=kappa)
+        n, ctrl = loop.n, loop.controller
+        for t in np.linspace(0.0, 4.0, 9):
+            s = loop.initial_state() + rng.normal(scale=1.5, size=len(loop.initial_state()))
+            ds, sig = loop.evaluate(t, s)
+            x, _, W, _, _, _, chi = loop.split(s)
+            yd = loop.reference.derivatives(t, n)
+            e = x - yd[:n]
+            z_dot = loop.filtered_error.Y_d(e, yd[n]) + ds[n - 1] - ds[loop.state_names.index("chi")]
+            W_phi = float(W @ loop.basis.evaluate(x))
+            z = sig["e_f"] - chi[0]
+            expected = -ctrl.c1 * z + (loop.plant.f(x) - W_phi) + (sig["d"] - sig["d_hat"])
+            assert z_dot == pytest.approx(expected, rel=1e-10, abs=1e-10)
 
 
 def test_on_example_1_the_remedies_do_not_recover_a_limit_below_the_disturbance_s_demand():
@@ -342,9 +397,12 @@ def test_on_example_1_the_remedies_do_not_recover_a_limit_below_the_disturbance_
     ("controller.dead_zone_inverse=true", "controller.dead_zone_inverse: inverts the actuator's dead zone: give actuator.dead_zone"),
     ("controller.kappa=2", "controller.kappa: the gain of the anti-windup system; set anti_windup = true too"),
     ("controller.W_max=0", "controller.W_max: must be > 0, got 0"),
+    ("controller.dead_zone_inverse=true --set actuator.dead_zone=[0.1,0.5]",
+     "controller.dead_zone_inverse: the inverse commands 0 for u = 0, which the dead zone passes only if b_left <= 0 <= b_right"),
 ])
 def test_bad_remedies_are_refused_in_one_line(override, expected, tmp_path, capsys):
-    assert main(["run", "--example", "1", "--set", override, "--out", str(tmp_path / "o")]) == 2
+    sets = [arg for item in override.split(" --set ") for arg in ("--set", item)]
+    assert main(["run", "--example", "1", *sets, "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and expected in err[0], err
 

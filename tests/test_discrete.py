@@ -158,9 +158,13 @@ def test_the_reference_as_an_input_is_the_built_in_one_read_at_each_sample():
 
 def test_an_actuator_s_state_is_the_controller_s_own_and_its_samples_are_the_run_s():
     """The controller carries its actuator's model: the state ``u_a`` of a rate-limited actuator
-    advances between samples with the held ``u``, and the observer is fed ``g u_applied``."""
-    loop = dataclasses.replace(fuzzydob.paper_example(1), actuator=fuzzydob.Actuator(
-        u_max=6.0, tau=0.02, rate_max=150.0, dead_zone=(-0.2, 0.3), quantum=0.01))
+    advances between samples with the held ``u``, the observer is fed ``g u_applied``, and the
+    anti-windup system's ``chi`` is one of the controller's own states."""
+    base = fuzzydob.paper_example(1)
+    loop = dataclasses.replace(base, controller=dataclasses.replace(base.controller, anti_windup=True),
+                               actuator=fuzzydob.Actuator(u_max=6.0, tau=0.02, rate_max=150.0, dead_zone=(-0.2, 0.3),
+                                                          quantum=0.01))
     gap, samples = _worst_gap(loop, T=0.01, dt=1e-3, method="rk4", t_final=5.0)
     assert samples == 501 and gap <= 1e-12
-    assert "u_a" in fuzzydob.controller(loop, sample_time=0.01, dt=1e-3).state
+    state = fuzzydob.controller(loop, sample_time=0.01, dt=1e-3).state
+    assert list(state)[-2:] == ["u_a", "chi"]

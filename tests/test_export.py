@@ -73,11 +73,17 @@ def test_an_expression_file_a_differentiator_and_a_state_observer_in_c(tmp_path)
     assert _gap(observed, 1e-3, 1e-4, "rk4", tmp_path / "hg", "hg", t_final=2.0) <= 1e-12
 
 
+def _with_actuator(actuator):
+    """Example 1 behind ``actuator``, with the anti-windup system (one structure for the tests here)."""
+    base = fuzzydob.paper_example(1)
+    return dataclasses.replace(base, controller=dataclasses.replace(base.controller, anti_windup=True), actuator=actuator)
+
+
 def test_a_loop_with_an_actuator_in_c(tmp_path):
     """The controller's model of its actuator (a rate-limited state, saturation, dead zone,
-    quantiser) is printed with it: fed the run's samples, it gives the run's u and D_hat."""
-    loop = dataclasses.replace(fuzzydob.paper_example(1), actuator=fuzzydob.Actuator(
-        u_max=6.0, tau=0.02, rate_max=150.0, dead_zone=(-0.2, 0.3), quantum=0.01))
+    quantiser) and its anti-windup system are printed with it: fed the run's samples, it gives the
+    run's u and D_hat."""
+    loop = _with_actuator(fuzzydob.Actuator(u_max=6.0, tau=0.02, rate_max=150.0, dead_zone=(-0.2, 0.3), quantum=0.01))
     assert _gap(loop, 0.01, 1e-3, "rk4", tmp_path, "act", t_final=5.0) <= 1e-12
 
 
@@ -300,8 +306,7 @@ def test_two_fmus_with_an_actuator_reproduce_the_sampled_run(tmp_path):
 
     from fuzzydob.export import fmu
 
-    loop = dataclasses.replace(fuzzydob.paper_example(1), actuator=fuzzydob.Actuator(
-        u_max=6.0, tau=0.02, dead_zone=(-0.2, 0.3)))
+    loop = _with_actuator(fuzzydob.Actuator(u_max=6.0, tau=0.02, dead_zone=(-0.2, 0.3)))
     T, dt = 0.01, 1e-3
     ctl_fmu = fmu.build(loop, tmp_path / "c", "actctl", T, dt)
     plant_fmu = fmu.build(loop, tmp_path / "p", "actplant", T, dt, part="plant")
@@ -309,6 +314,8 @@ def test_two_fmus_with_an_actuator_reproduce_the_sampled_run(tmp_path):
         assert validate_fmu(str(path)) == []
     pars = {v.name: v.start for v in read_model_description(str(plant_fmu)).modelVariables if v.causality == "parameter"}
     assert pars["actuator.u_max"] == "6.0" and pars["actuator.rate_max"] == "INF"
+    ctl_pars = {v.name: v.start for v in read_model_description(str(ctl_fmu)).modelVariables if v.causality == "parameter"}
+    assert ctl_pars["kappa"] == "0.0" and ctl_pars["W_max"] == "INF"  # kappa 0: c1, whatever c1 is set to
     ctl, cv, _ = _slave(ctl_fmu, "actctl")
     plant, pv, _ = _slave(plant_fmu, "actplant")
     run = fuzzydob.simulate(dataclasses.replace(loop, measurement=fuzzydob.Measurement(sample_time=T)), t_final=2.0,

@@ -109,6 +109,9 @@ class ClosedLoop:
                              "actuator: give the loop an [actuator] (actuator.u_max...)")
         if ctrl.dead_zone_inverse and (act is None or act.dead_zone is None):
             raise ValueError("controller.dead_zone_inverse: inverts the actuator's dead zone: give actuator.dead_zone")
+        if ctrl.dead_zone_inverse and not act.dead_zone[0] <= 0.0 <= act.dead_zone[1]:
+            raise ValueError(f"controller.dead_zone_inverse: the inverse commands 0 for u = 0, which the dead zone "
+                             f"passes only if b_left <= 0 <= b_right; got actuator.dead_zone = {list(act.dead_zone)}")
         if self.state_observer is not None and self.observer.estimates_state:
             raise ValueError(
                 f"state_observer: the {self.observer.kind} observer estimates the state itself "

@@ -32,8 +32,9 @@ from .system.sensing.sampled import Measurement
 
 METHODS = {"rk4": 0, "euler": 1}
 #: The blocks of the state that are the controller's own (the others are the plant's): with an
-#: actuator of its own state, the controller carries its model's ``u_a``.
-CONTROLLER_BLOCKS = ("W_hat", "z", "x_hat", "u_a")
+#: actuator of its own state, the controller carries its model's ``u_a``, and its anti-windup
+#: system's ``chi``.
+CONTROLLER_BLOCKS = ("W_hat", "z", "x_hat", "u_a", "chi")
 
 
 class ControllerError(RuntimeError):

@@ -15,7 +15,8 @@ from .base import WHEN_SET, AbstractController, Layout
 
 #: ``cp``, the numbers of (8) and (9) as the kernels read them (``Gamma`` 0 when it is a matrix,
 #: which is passed apart, :meth:`AdaptiveFuzzyController.Gamma_param`), the auxiliary system's
-#: gain ``kappa`` and the projection's radius ``W_max`` (``inf`` without one)
+#: gain ``kappa`` (0 for its default, ``c1``, so that a ``c1`` set later in an FMU carries it
+#: along) and the projection's radius ``W_max`` (``inf`` without one)
 CP = Layout("c1", "gamma", "Gamma", "kappa", "W_max")
 _C1, _GAMMA, _GAMMA_I, _KAPPA, _W_MAX = CP["c1"], CP["gamma"], CP["Gamma"], CP["kappa"], CP["W_max"]
 
@@ -146,7 +147,7 @@ class AdaptiveFuzzyController(AbstractController):
     def params(self) -> np.ndarray:
         """``cp``, laid out by :data:`CP`."""
         return CP.pack(c1=self.c1, gamma=self.gamma, Gamma=0.0 if self.Gamma_matrix is not None else self.Gamma,
-                       kappa=self.kappa_value, W_max=math.inf if self.W_max is None else self.W_max)
+                       kappa=0.0 if self.kappa is None else self.kappa, W_max=math.inf if self.W_max is None else self.W_max)
 
     def Gamma_param(self) -> np.ndarray:
         """The matrix ``Gamma`` as a C-contiguous array, or ``0 x 0`` when it is a scalar."""
@@ -224,12 +225,20 @@ def _adaptation_matrix_projected(e_f, ph, W, cp, Gm, out):
 
 
 @njit(cache=True, inline="always")
+def _kappa(cp):
+    """The auxiliary system's gain: ``kappa``, or ``c1`` where it is 0 (its default)."""
+    if cp[_KAPPA] > 0.0:
+        return cp[_KAPPA]
+    return cp[_C1]
+
+
+@njit(cache=True, inline="always")
 def _aux_dot(chi, g, delta, cp):
     """The auxiliary (anti-windup) system compiled: ``chi' = -kappa chi + g delta``."""
-    return -cp[_KAPPA] * chi + g * delta
+    return -_kappa(cp) * chi + g * delta
 
 
 @njit(cache=True, inline="always")
 def _aux_error(e_f, chi, cp):
     """The filtered error (8) reads with the auxiliary system: ``e_f + (kappa/c1 - 1) chi``."""
-    return e_f + (cp[_KAPPA] / cp[_C1] - 1.0) * chi
+    return e_f + (_kappa(cp) / cp[_C1] - 1.0) * chi
