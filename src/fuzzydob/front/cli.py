@@ -50,7 +50,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = _Parser(prog="fuzzydob", description="Disturbance-observer-based adaptive fuzzy control (Lv, Baldi, Liu 2019).")
     p.add_argument("--version", action="version", version=f"fuzzydob {__version__}")
-    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser, metavar="{run,example,study,tune,theory,export,actuators,reproduce}")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser, metavar="{run,example,study,tune,theory,export,actuators,benchmark,reproduce}")
 
     def experiment_options(q, config_help):
         """--example N or --config FILE, with --observer and --set (what _experiment reads)."""
@@ -140,6 +140,13 @@ def build_parser() -> argparse.ArgumentParser:
                                           "the remedies (docs/actuators.md)")
     ac.add_argument("--quick", action="store_true", help="two saturation levels and two remedies only (seconds)")
     ac.add_argument("--out", required=True, metavar="DIR", help="output folder")
+
+    be = sub.add_parser("benchmark", help="every observer on the field's plants, each tuned alike (benchmarks/)")
+    be.add_argument("file", metavar="FILE", help="a benchmark file (benchmarks/benchmark.toml)")
+    be.add_argument("--quick", action="store_true", help="its [quick] subset (under a minute)")
+    be.add_argument("--plant", action="append", default=[], metavar="NAME", help="only this plant (repeatable)")
+    be.add_argument("--workers", type=int, default=None, metavar="N", help="threads running runs side by side (default: every core)")
+    be.add_argument("--out", required=True, metavar="DIR", help="output folder")
 
     rep = sub.add_parser("reproduce", help="both examples with every observer: figures, tables, index.html")
     rep.add_argument("--jobs", type=int, default=None, metavar="N", help="parallel processes (default: every core)")
@@ -419,6 +426,30 @@ def _cmd_actuators(args) -> int:
     return 0
 
 
+def _cmd_benchmark(args) -> int:
+    from ..studies import StudyError
+    from ..tuning import benchmark
+    from .report import OutputError, staged
+
+    if args.workers is not None and args.workers < 1:
+        raise UsageError(f"argument --workers: must be >= 1, got {args.workers}")
+    try:
+        spec = benchmark.load(args.file, quick=args.quick, plants=args.plant)
+    except (StudyError, ValueError) as exc:
+        raise UsageError(str(exc)) from None
+    try:
+        with staged(args.out) as folder:
+            rows = benchmark.run(spec, folder, workers=args.workers, say=_say)
+            board = benchmark.write(folder, rows)
+    except OutputError as exc:
+        raise UsageError(f"--out {exc}") from None
+    except StudyError as exc:
+        raise UsageError(str(exc)) from None
+    print(f"{len(rows)} tunings, {len(board)} rows; files in {args.out}: leaderboard.csv, leaderboard.md, "
+          "leaderboard.png, tunings.csv, experiments/, tunings/")
+    return 0
+
+
 def _say(message: str) -> None:
     """A note on what a long command is doing, as ``fuzzydob: ...`` on stderr."""
     print(f"fuzzydob: {message}", file=sys.stderr, flush=True)
@@ -470,6 +501,8 @@ def _main(argv: list[str] | None) -> int:
             return _cmd_export(args)
         if args.command == "actuators":
             return _cmd_actuators(args)
+        if args.command == "benchmark":
+            return _cmd_benchmark(args)
         return _cmd_reproduce(args)
     except (UsageError, CacheError) as exc:  # CacheError: no writable folder for the compiled code
         print(f"fuzzydob: error: {exc}", file=sys.stderr)
