@@ -152,7 +152,7 @@ def check_consistency(loop: ClosedLoop, settings: Settings) -> None:
         if settings.dt > limit:
             raise ValueError(f"simulation.dt: dt = {settings.dt:g} s is beyond the stable {settings.method} step "
                              f"{limit:.3g} s for the actuator's time constant actuator.tau = {tau:g} s; use dt <= "
-                             f"{tau / 5:.3g} s or a slower actuator")
+                             f"{tau / 5:.3g} s (tau/5, which keeps the step's own error out of u_a) or a slower actuator")
     try:
         s0 = loop.initial_state()  # evaluates phi(x0) for a differentiator that starts on it
     except (ArithmeticError, ValueError) as exc:

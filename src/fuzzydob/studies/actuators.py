@@ -33,7 +33,7 @@ REMEDIES_QUICK = ("none", "anti-windup")
 #: The dead zone of the dead-zone cases.
 DEAD_ZONE = Actuator(dead_zone=(-0.5, 0.7), m_left=0.9, m_right=1.2)
 
-COLUMNS = ("case", "actuator", "remedy", "u_max", "status", "tracking", "rms_e1_last10s", "max_abs_e1_last10s",
+COLUMNS = ("case", "actuator", "remedy", "u_max", "status", "t_end", "tracking", "rms_e1_last10s", "max_abs_e1_last10s",
            "max_abs_u", "max_abs_u_applied", "time_saturated", "max_w_norm")
 
 
@@ -68,7 +68,7 @@ def write(folder: Path, quick: bool = False, say: Callable[[str], None] = lambda
         m = metrics(result)
         results[name] = result
         rows.append({"case": name, "actuator": kind, "remedy": remedy, "u_max": np.nan if u_max is None else u_max,
-                     "status": m["status"], "tracking": m["tracking"], "rms_e1_last10s": m["rms_e1_last10s"],
+                     "status": m["status"], "t_end": m["t_end"], "tracking": m["tracking"], "rms_e1_last10s": m["rms_e1_last10s"],
                      "max_abs_e1_last10s": m["max_abs_e1_last10s"], "max_abs_u": m["max_abs_u"],
                      "max_abs_u_applied": m.get("max_abs_u_applied", m["max_abs_u"]),
                      "time_saturated": m.get("time_saturated", 0.0), "max_w_norm": float(np.max(result["w_norm"]))})
@@ -99,10 +99,16 @@ def verdict(table) -> list[str]:
     dz = table[table["actuator"] == "dead zone"].set_index("remedy")
     if {"none", "dead-zone inverse"} <= set(dz.index):
         lines.append(f"- dead zone: rms e1 {dz.loc['none', 'rms_e1_last10s']:.3g} without the inverse "
-                     f"(tracking {'yes' if dz.loc['none', 'tracking'] else 'no'}), "
-                     f"{dz.loc['dead-zone inverse', 'rms_e1_last10s']:.3g} with it "
-                     f"(tracking {'yes' if dz.loc['dead-zone inverse', 'tracking'] else 'no'}).")
+                     f"({_outcome(dz.loc['none'])}), {dz.loc['dead-zone inverse', 'rms_e1_last10s']:.3g} with it "
+                     f"({_outcome(dz.loc['dead-zone inverse'])}).")
     return lines
+
+
+def _outcome(row) -> str:
+    """``tracking yes``/``no``, or how the run stopped."""
+    if row["status"] != "ok":
+        return f"{row['status']} at t = {row['t_end']:.3g} s"
+    return f"tracking {'yes' if row['tracking'] else 'no'}"
 
 
 def markdown(table) -> str:
@@ -153,7 +159,8 @@ def figure(table, results: dict):
         for remedy, color in (("none", "tab:red"), ("dead-zone inverse", "tab:blue")):
             name = table.loc[(table["actuator"] == "dead zone") & (table["remedy"] == remedy), "case"].iloc[0]
             r = results[name]
-            ax.plot(r.t, r["e1"], color=color, lw=1.0, label=remedy)
+            stopped = "" if r.ok else f" ({r.status.value} at t = {r.t_end:.3g} s)"
+            ax.plot(r.t, r["e1"], color=color, lw=1.0, label=remedy + stopped)
         ax.set_xlabel("time [s]")
         ax.set_ylabel("$e_1$")
         b_l, b_r = DEAD_ZONE.dead_zone
