@@ -121,6 +121,17 @@ def leaderboard(rows: list[dict]) -> Any:
     board = board.merge(best, on=["plant", "class", "observer"], how="left").rename(columns={"min": "best", "max": "worst_seed"})
     board["spread"] = board["worst_seed"] - board["best"]
     board["rank"] = board.groupby(["plant", "class"])["best"].rank(method="min")
+    # the winner's margin: how far the runner-up's best is above it, against the larger of their
+    # two spreads (a margin within the seeds' spread is no clear win)
+    board["margin"] = math.nan
+    board["clear"] = False
+    for _, grp in board.groupby(["plant", "class"], sort=False):
+        ranked = grp.dropna(subset=["best"]).sort_values("best")
+        if len(ranked) >= 2:
+            first, second = ranked.index[0], ranked.index[1]
+            margin = float(board.loc[second, "best"] - board.loc[first, "best"])
+            board.loc[first, "margin"] = margin
+            board.loc[first, "clear"] = margin > max(board.loc[first, "spread"], board.loc[second, "spread"])
     return board
 
 
@@ -142,13 +153,16 @@ def write(folder: Path, rows: list[dict]) -> Any:
 
 def markdown(board) -> str:
     lines = ["# The observers on the field's plants, each tuned alike", "",
-             "| plant | class | observer | best rms e1 (last 10 s) | spread over the seeds | feasible seeds | runs per tuning | rank |",
-             "|---|---|---|---|---|---|---|---|"]
+             "| plant | class | observer | best rms e1 (last 10 s) | spread over the seeds | feasible seeds | runs per tuning | rank "
+             "| winner's margin |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for r in board.itertuples():
         best = "none met the bound" if math.isnan(r.best) else f"{r.best:.4g}"
         spread = "" if math.isnan(r.spread) else f"{r.spread:.3g}"
         rank = "" if math.isnan(r.rank) else f"{int(r.rank)}"
-        lines.append(f"| {r.plant} | {r._2} | {r.observer} | {best} | {spread} | {r.feasible} of {r.seeds} | {r.runs} | {rank} |")
+        margin = "" if math.isnan(r.margin) else f"{r.margin:.3g} ({'clear' if r.clear else 'within the spread'})"
+        lines.append(f"| {r.plant} | {r._2} | {r.observer} | {best} | {spread} | {r.feasible} of {r.seeds} | {r.runs} | {rank} "
+                     f"| {margin} |")
     return "\n".join(lines) + "\n"
 
 
