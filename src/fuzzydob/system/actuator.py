@@ -130,9 +130,11 @@ class Actuator:
         if self.u_max is not None:
             v = min(max(v, -self.u_max), self.u_max)
         v = self.dead_zone_only(v)
-        if self.quantum is not None:
-            v = self.quantum * math.floor(v / self.quantum + 0.5)
-        return v
+        return self.quantised(v)
+
+    def quantised(self, v: float) -> float:
+        """The uniform quantiser, ``quantum floor(v / quantum + 1/2)`` (the identity without one)."""
+        return v if self.quantum is None else self.quantum * math.floor(v / self.quantum + 0.5)
 
     def u_a_dot(self, u: float, u_a) -> np.ndarray:
         """``u_a' = clip((u - u_a) / tau, -rate_max, rate_max)`` (empty without ``tau``)."""
@@ -203,9 +205,7 @@ class Actuator:
         if self.dead_zone is not None:
             b_l, b_r = self.dead_zone
             v = self.m_right * (v - b_r) if mode[2] >= 0 else self.m_left * (v - b_l) if mode[3] < 0 else 0.0
-        if self.quantum is not None:
-            v = self.quantum * math.floor(v / self.quantum + 0.5)
-        return v
+        return self.quantised(v)
 
     def u_a_dot_held(self, mode, u: float, u_a) -> np.ndarray:
         """``u_a'`` on the held sides ``mode[4:6]`` of the rate limit's guards (twin of ``act_rate_held``)."""
@@ -237,9 +237,7 @@ def _applied(v, ap):
     """``u_applied`` from the actuator's input ``v`` (``u_a``, or ``u`` without ``tau``):
     saturation, dead zone, quantiser, each the identity when off."""
     v = _dead_zone(min(max(v, -ap[_U_MAX]), ap[_U_MAX]), ap)
-    if ap[_Q] > 0.0:
-        v = ap[_Q] * math.floor(v / ap[_Q] + 0.5)
-    return v
+    return _quantised(v, ap)
 
 
 @njit(cache=True, inline="always")
@@ -255,9 +253,7 @@ def _applied_held(mode, v, ap):
         v = ap[_M_L] * (v - ap[_B_L])
     else:
         v = 0.0
-    if ap[_Q] > 0.0:
-        v = ap[_Q] * math.floor(v / ap[_Q] + 0.5)
-    return v
+    return _quantised(v, ap)
 
 
 @njit(cache=True, inline="always")
@@ -292,6 +288,14 @@ def _rate_held(mode, u, u_a, ap):
     if mode[1] < 0.0:
         return -ap[_RATE]
     return (u - u_a) / ap[_TAU]
+
+
+@njit(cache=True, inline="always")
+def _quantised(v, ap):
+    """The uniform quantiser (the identity when ``quantum = 0``)."""
+    if ap[_Q] > 0.0:
+        return ap[_Q] * math.floor(v / ap[_Q] + 0.5)
+    return v
 
 
 @njit(cache=True, inline="always")
