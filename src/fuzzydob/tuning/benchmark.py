@@ -83,28 +83,26 @@ def run(spec: dict, out: Path, workers: int | None = None, say: Callable[[str], 
     b = spec["benchmark"]
     out = Path(out)
     (out / "experiments").mkdir(parents=True, exist_ok=True)
-    todo = [(p, c, o, s) for p in spec["plants"] for c in b.get("classes", CLASSES) for o in b["observers"]
-            for s in b["seeds"]]
+    todo = [(p, c, o) for p in spec["plants"] for c in b.get("classes", CLASSES) for o in b["observers"]]
+    total = len(todo) * len(b["seeds"])
     rows = []
-    for i, (plant, cls, obs, seed) in enumerate(todo):
+    for plant, cls, obs in todo:  # one experiment file, tuned once per seed
         name = f"{plant['name']}-{cls}-{obs}"
         path = out / "experiments" / f"{name}.toml"
         path.write_text(tomli_w.dumps(experiment(plant, cls, spec["observers"][obs], b["t_final"])))
-        say(f"benchmark: tuning {i + 1} of {len(todo)}, {name}, seed {seed} ...")
-        res = tuning_mod.tune(tuning(path, plant, spec["observers"][obs], b, seed), out / "tunings" / name / f"seed-{seed}",
-                              workers=workers, report=False, progress=lambda m: None)
-        rows.append({"plant": plant["name"], "class": cls, "observer": obs, "seed": seed, "feasible": bool(res.feasible),
-                     "objective": float(res.objective), "max_abs_u": _worst(res, "max_abs_u"), "runs": len(res.history),
-                     "gains": ", ".join(f"{k} = {v:.4g}" for k, v in res.gains.items())})
+        for seed in b["seeds"]:
+            say(f"benchmark: tuning {len(rows) + 1} of {total}, {name}, seed {seed} ...")
+            res = tuning_mod.tune(tuning(path, plant, spec["observers"][obs], b, seed), out / "tunings" / name / f"seed-{seed}",
+                                  workers=workers, report=False, progress=lambda m: None)
+            rows.append({"plant": plant["name"], "class": cls, "observer": obs, "seed": seed, "feasible": bool(res.feasible),
+                         "objective": float(res.objective), "max_abs_u": _worst(res, "max_abs_u"), "runs": len(res.history),
+                         "gains": ", ".join(f"{k} = {v:.4g}" for k, v in res.gains.items())})
     return rows
 
 
 def _worst(res, metric: str) -> float:
     """The tuned gains' worst ``metric`` over the scenarios (the comparison's tuned rows)."""
-    c = res.comparison
-    if c is None or metric not in getattr(c, "columns", ()):
-        return math.nan
-    tuned = c[c["gains"] == "tuned"] if "gains" in c.columns else c
+    tuned = res.comparison[res.comparison["gains"] == "tuned"]
     return float(tuned[metric].max()) if len(tuned) else math.nan
 
 
