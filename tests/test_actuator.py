@@ -278,6 +278,7 @@ def test_a_file_round_trips_and_set_creates_the_table(tmp_path):
     ("actuator.tau=-0.1", "actuator.tau: must be > 0, got -0.1"),
     ("actuator.quantum=0", "actuator.quantum: must be > 0, got 0"),
     ("actuator.m_left=2", "actuator.m_left, m_right: the slopes of a dead zone; give dead_zone too"),
+    ("actuator.u_a0=0.5", "actuator.u_a0: the initial actuator state needs tau (got u_a0 = 0.5 without it)"),
     ("actuator.observer_input=both", "actuator.observer_input: must be one of applied, commanded, got 'both'"),
     ("actuator.umax=3", "actuator: unknown key 'umax' (did you mean 'u_max'?)"),
     ("actuator.tau=1e-4", "simulation.dt: dt = 0.001 s is beyond the stable rk4 step"),

@@ -61,3 +61,29 @@ def test_a_plant_that_does_not_exist_is_refused_in_one_line(tmp_path, capsys):
     assert err == ["fuzzydob: error: --plant: no plant 'segway' in benchmark.toml; the plants are inverted-pendulum, "
                    "duffing, van-der-pol, dc-motor, flexible-joint"]
     assert not (tmp_path / "b").exists()
+
+
+@pytest.mark.parametrize("edit, expected", [
+    (lambda t: t.replace('classes = ["dead-zone", "jump"]', 'classes = ["dead-zone", "drift"]'),
+     "benchmark.classes: must be among dead-zone, jump, got 'drift'"),
+    (lambda t: t.replace('observers = ["state-gain", "set-invariance"', 'observers = ["kalman", "set-invariance"'),
+     "benchmark.observers: 'kalman' has no [observers.kalman] table"),
+    (lambda t: t.replace('file = "plants/duffing.toml"', 'file = "plants/nowhere.toml"'),
+     "plant[1].file: no such file 'plants/nowhere.toml' (relative to benchmark.toml)"),
+    (lambda t: t.replace('[benchmark]', '[benchmarks]', 1), "benchmark file: missing the [benchmark] table"),
+])
+def test_a_bad_benchmark_file_is_refused_in_one_line(edit, expected, tmp_path, capsys):
+    folder = tmp_path / "spec"
+    (folder / "plants").mkdir(parents=True)
+    for plant in (SPEC.parent / "plants").glob("*.toml"):
+        (folder / "plants" / plant.name).write_text(plant.read_text())
+    (folder / "benchmark.toml").write_text(edit(SPEC.read_text()))
+    assert main(["benchmark", str(folder / "benchmark.toml"), "--out", str(tmp_path / "b")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"fuzzydob: error: {expected}"]
+    assert not (tmp_path / "b").exists()
+
+
+def test_the_benchmark_s_workers_must_be_positive(tmp_path, capsys):
+    assert main(["benchmark", str(SPEC), "--workers", "0", "--out", str(tmp_path / "b")]) == 2
+    assert capsys.readouterr().err.strip() == "fuzzydob: error: argument --workers: must be >= 1, got 0"

@@ -35,17 +35,23 @@ def load(path: str | Path, quick: bool = False, plants: list[str] | None = None)
         if key not in data:
             raise StudyError(f"benchmark file: missing the [{key}] table")
     b = dict(data["benchmark"])
+    for i, p in enumerate(data["plant"]):
+        missing = [k for k in ("name", "file", "U", "amplitudes", "jump") if k not in p]
+        if missing:
+            raise StudyError(f"plant[{i}]: missing key(s) {', '.join(missing)}")
+        if not (path.parent / p["file"]).is_file():
+            raise StudyError(f"plant[{i}].file: no such file {p['file']!r} (relative to {path.name})")
     names = [p.get("name") for p in data["plant"]]
     chosen = list(names)
     if quick:
         q = data.get("quick", {})
         b.update({k: v for k, v in q.items() if k != "plants"})
         chosen = q.get("plants", names)
-    if plants:
+    if plants:  # named plants replace the file's (or [quick]'s) choice
         unknown = [p for p in plants if p not in names]
         if unknown:
             raise StudyError(f"--plant: no plant {unknown[0]!r} in {path.name}; the plants are {', '.join(names)}")
-        chosen = [p for p in chosen if p in plants] or list(plants)
+        chosen = list(plants)
     for cls in b.get("classes", CLASSES):
         if cls not in CLASSES:
             raise StudyError(f"benchmark.classes: must be among {', '.join(CLASSES)}, got {cls!r}")
