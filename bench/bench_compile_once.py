@@ -6,7 +6,8 @@ The same measurements, as separate processes, on two source folders: this checko
 * cold: an empty kernel cache (``FUZZYDOB_CACHE_DIR``), the first ``simulate(loop, 30.0,
   method="dopri5")`` of Example 1 (state-gain observer) in a new process, then, in the same
   process, the first of a second structure (Example 1 with the constant-gain observer).  For a
-  tree whose solver is compiled once (it has ``engine/solvers/_adaptive_solver.py``), twice: with
+  tree whose solver is compiled once (it has ``engine/solvers/_solvers.py``, or before the fixed-step
+  solvers joined it ``_adaptive_solver.py``), twice: with
   the solver's own cache absent (the process acts as where the package's folder is read-only, so
   the solver's copy is compiled in the empty kernel cache: the same build as the first run after
   installing) and present (the package's solver built beforehand);
@@ -116,7 +117,8 @@ def child(src: Path, cache_dir: str, read_only: bool = False, repeat: int = 0) -
 
 
 def compiled_once(src: Path) -> bool:
-    return (src / "fuzzydob" / "engine" / "solvers" / "_adaptive_solver.py").is_file()
+    solvers = src / "fuzzydob" / "engine" / "solvers"
+    return (solvers / "_solvers.py").is_file() or (solvers / "_adaptive_solver.py").is_file()
 
 
 def main() -> int:

@@ -125,7 +125,7 @@ from fuzzydob.paper import experiment_file
 loop, _ = config.load(experiment_file(1))  # the structure of fuzzydob run --example 1
 fuzzydob.simulate(loop, t_final=0.1)
 out, statements = {}, {}
-for name, dispatcher in (("evaluate", codegen.load(loop).evaluate), ("integrate", codegen.load_solver(loop, "fixed").integrate)):
+for name, dispatcher in (("evaluate_held", codegen.load(loop).evaluate_held), ("entry", codegen.load_solver(loop, "entries").evaluate_entry)):
     for sig in dispatcher.signatures:
         times = dispatcher.get_metadata(sig)["pipeline_times"]["nopython"]
         out[name] = {k.split("_", 1)[1]: v.run for k, v in times.items()}
@@ -137,9 +137,11 @@ print(json.dumps({"passes": out, "statements": statements}))
 
 def compile_passes() -> dict:
     """numba's time in each compiler pass for the structure of ``fuzzydob run --example 1``, on an
-    empty cache: ``{"passes": {"evaluate": {pass: s}, "integrate": {pass: s}}, "statements":
-    {"evaluate": n, "integrate": n}}`` (``integrate``'s type inference includes compiling
-    ``evaluate``, which it calls; its statements are its own, ``evaluate``'s inlined at LLVM level)."""
+    empty cache: ``{"passes": {"evaluate_held": {pass: s}, "entry": {pass: s}}, "statements":
+    {"evaluate_held": n, "entry": n}}`` (the entry the solvers call, ``evaluate_entry``: its type
+    inference includes compiling ``evaluate_held``, which it calls; its statements are its own,
+    ``evaluate_held``'s inlined at LLVM level).  The solvers themselves are compiled once per
+    installation, not per structure."""
     with tempfile.TemporaryDirectory() as tmp:
         out = subprocess.run([sys.executable, "-c", _PASSES], env={**os.environ, "FUZZYDOB_CACHE_DIR": tmp},
                              check=True, capture_output=True, text=True).stdout
@@ -206,7 +208,7 @@ def main() -> int:
         print("\nnumba's compiler passes for the structure of fuzzydob run --example 1, empty cache [s]:")
         for name, times in passes["passes"].items():
             top = sorted(times.items(), key=lambda kv: -kv[1])[:5]
-            print(f"  {name:<9} {sum(times.values()):5.2f} total, {passes['statements'][name]} statements: "
+            print(f"  {name:<13} {sum(times.values()):5.2f} total, {passes['statements'][name]} statements: "
                   + ", ".join(f"{k} {v:.2f}" for k, v in top))
         print("  (integrate's type inference includes compiling evaluate, which it calls)")
     cli = [] if args.skip_cli else run_commands(args.t_final)

@@ -10,9 +10,9 @@ BOXES = {  # name: (x, y, width, height, colour, text)
     "layout": (0.37, 0.80, 0.26, 0.14, "#fdebd0", "layout.py\nblocks, signals, PARAMS order,\nstatus codes"),
     "cache": (0.71, 0.76, 0.27, 0.18, "#f5eef8", "engine/cache.py\nper-user folder, lock; names hash\nthe sources; numba's cache=True\nkeeps the machine code"),
     "rhs": (0.37, 0.42, 0.26, 0.27, "#d5f5e3", "engine/codegen.py\n_rhs_template.py\n-> fuzzydob_rhs_<hash>.py\n\nevaluate, phi_sample,\ndiscrete_update"),
-    "solver": (0.71, 0.42, 0.27, 0.27, "#d5f5e3", "solvers/_fixed_template.py\n-> fuzzydob_fixed_<hash>.py\n\nintegrate (RK4, Euler):\nsteps, samples, records"),
+    "solver": (0.71, 0.42, 0.27, 0.27, "#d5f5e3", "solvers/_entries_template.py\n-> fuzzydob_entries_<hash>.py\n\nevaluate_held, guards, ...\nfor one signature each,\ncalled by address from\nsolvers/_solvers.py (compiled\nonce: dopri5, RK4, Euler)"),
     "loop": (0.02, 0.06, 0.27, 0.32, "#fef9e7", "ClosedLoop\none state vector\n[x | eta | W_hat | z]\n\nsimulate(loop, t_final, dt)"),
-    "run": (0.37, 0.06, 0.61, 0.22, "#fdedec", "solvers/fixed.py and simulate.py:\npack(loop) -> P (one array per slot), record and workspace,\ncompiled integrate(...) -> Result (.to_csv, .to_pandas, .plot)"),
+    "run": (0.37, 0.06, 0.61, 0.22, "#fdedec", "solvers/fixed.py and simulate.py:\npack(loop) -> P (one array per slot), record and workspace,\nstructure_array(entries), integrate(...) -> Result (.to_csv, .to_pandas, .plot)"),
 }
 # (from box, side), (to box, side), label
 ARROWS = [

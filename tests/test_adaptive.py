@@ -136,7 +136,7 @@ def test_tolerances_are_checked_and_belong_to_dopri5():
     for atol in (-1.0, 0.0):  # atol = 0 would divide by zero where a state component is 0
         with pytest.raises(ValueError, match="simulation.atol: must be a finite number > 0"):
             Settings(method="dopri5", atol=atol)
-    assert adaptive.CHATTER_COUNT == codegen.load_solver(CATALOGUE["ex1-state-gain-diagonal"], "adaptive").CHATTER_COUNT
+    assert adaptive.CHATTER_COUNT == codegen.load_solver(CATALOGUE["ex1-state-gain-diagonal"], "entries").CHATTER_COUNT
 
 
 # --- guards and events -----------------------------------------------------------------------

@@ -13,18 +13,18 @@ import pytest
 import fuzzydob
 from fuzzydob import simulate
 from fuzzydob.engine import cache, codegen
-from fuzzydob.engine.solvers import adaptive
+from fuzzydob.engine.solvers import common
 
 
 def test_two_structures_run_on_one_compiled_solver():
     loops = [fuzzydob.paper_example(1, observer="state-gain"), fuzzydob.paper_example(2, observer="state-gain")]
     for loop in loops:
         assert simulate(loop, t_final=2.0, method="dopri5").ok
-    solver = codegen.adaptive_solver()
+    solver = codegen.solvers()
     assert len(solver.integrate.signatures) == 1  # one machine code for both structures
-    entries = [codegen.load_solver(loop, "adaptive") for loop in loops]
+    entries = [codegen.load_solver(loop, "entries") for loop in loops]
     assert entries[0] is not entries[1]
-    lp = [adaptive.structure_array(module, solver) for module in entries]
+    lp = [common.structure_array(module, solver) for module in entries]
     for module, row in zip(entries, lp):
         assert row[solver.S_NS] == module.N_S and row[solver.S_NGUARD] == module.N_GUARD
     assert lp[0][solver.S_NGUARD] != lp[1][solver.S_NGUARD]  # Example 2's dead zone has guards of its own
@@ -36,8 +36,8 @@ import fuzzydob
 from fuzzydob.engine import codegen
 loop = fuzzydob.paper_example(1, observer="state-gain")
 assert fuzzydob.simulate(loop, t_final=1.0, method="dopri5").ok
-solver = codegen.adaptive_solver().integrate
-entry = codegen.load_solver(loop, "adaptive").evaluate_entry
+solver = codegen.solvers().integrate
+entry = codegen.load_solver(loop, "entries").evaluate_entry
 print(sum(solver.stats.cache_hits.values()), sum(solver.stats.cache_misses.values()),
       sum(entry.stats.cache_hits.values()), sum(entry.stats.cache_misses.values()))
 """
@@ -51,14 +51,14 @@ def test_a_new_process_loads_the_solver_and_the_entries_without_compiling():
 
 
 def test_where_the_package_folder_is_read_only_the_solver_is_a_copy_in_the_cache(monkeypatch):
-    package = Path(codegen.importlib.import_module(codegen.ADAPTIVE_SOLVER).__file__)
+    package = Path(codegen.importlib.import_module(codegen.SOLVERS).__file__)
     monkeypatch.setattr(cache, "why_unwritable", lambda folder: "read-only file system")
     monkeypatch.setattr(codegen, "_LOADED", {})  # as in a new process
-    module = codegen.adaptive_solver()
-    assert module.__name__.startswith("fuzzydob_adaptive_solver_")
+    module = codegen.solvers()
+    assert module.__name__.startswith("fuzzydob_solvers_")
     assert Path(module.__file__).parent == cache.cache_dir()
     assert Path(module.__file__).read_text(encoding="utf-8") == package.read_text(encoding="utf-8")
-    assert module.integrate is not sys.modules[codegen.ADAPTIVE_SOLVER].integrate
+    assert module.integrate is not sys.modules[codegen.SOLVERS].integrate
 
 
 _RUN = """
@@ -78,7 +78,7 @@ def test_a_second_process_on_a_warm_cache_compiles_nothing(tmp_path, package):
     runs = [subprocess.run([sys.executable, "-c", _RUN, package], env=env, capture_output=True, text=True, check=True)
             for _ in range(2)]
     first, second = (run.stdout + run.stderr for run in runs)
-    assert "compiling fuzzydob_adaptive_" in first  # the structure's entries, in the empty cache
+    assert "compiling fuzzydob_entries_" in first  # the structure's entries, in the empty cache
     if package == "read-only":
-        assert "compiling fuzzydob_adaptive_solver_" in first  # the solver's copy, in the empty cache
+        assert "compiling fuzzydob_solvers_" in first  # the solvers' copy, in the empty cache
     assert "compiling" not in second, second

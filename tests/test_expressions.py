@@ -355,7 +355,7 @@ data["disturbance"] = {"type": "expression", "D": "0", "phi": "abs(x1)", "regime
 data["reference"] = {"type": "expression", "y_d": "0.3*abs(sin(0.8*t)) + 0.1*max(sin(t), cos(t))"}
 data["observer"] = {"type": "set-invariance", "c2": 4.0}
 loop, _ = config.from_dict(data)
-codegen.load(loop), codegen.load_solver(loop, "adaptive"), codegen.load_solver(loop, "fixed")
+codegen.load(loop), codegen.load_solver(loop, "entries"), codegen.load_solver(loop, "step")
 print(json.dumps(loop.guard_names))
 """
 
@@ -384,5 +384,5 @@ def test_generated_sources_are_the_same_under_any_hash_seed(tmp_path):
         return {p.name: p.read_bytes() for p in sorted(folder.glob("*.py"))}
 
     one, two = sources(tmp_path / "1"), sources(tmp_path / "2")
-    assert {n.split("_")[1] for n in one} >= {"expr", "rhs", "adaptive", "fixed"}
+    assert {n.split("_")[1] for n in one} >= {"expr", "rhs", "entries", "step"}
     assert one == two

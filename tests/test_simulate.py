@@ -52,12 +52,13 @@ def test_invalid_settings_are_rejected_with_the_field_name(kwargs, match):
 def test_numbers_never_trigger_a_compilation():
     a = fuzzydob.paper_example(2, observer="state-gain")
     b = fuzzydob.ClosedLoop(**{**a.__dict__, "x0": (-0.3, 0.2), "controller": fuzzydob.AdaptiveFuzzyController(c1=9.0, gamma=0.1, Gamma=7.0)})
-    module = _compile.load_solver(a, "fixed")
-    assert _compile.load_solver(b, "fixed") is module
+    module = _compile.load_solver(a, "entries")
+    assert _compile.load_solver(b, "entries") is module
     assert _compile.load(b) is _compile.load(a)
     simulate(a, t_final=1.0, dt=1e-3)
     simulate(b, t_final=3.0, dt=2e-3, record_dt=0.02, method="euler")
-    assert len(module.integrate.signatures) == 1
+    assert all(len(entry.signatures) == 1 for entry in module.ENTRIES)
+    assert len(_compile.solvers().integrate_fixed.signatures) == 1
 
 
 # test_a_second_process_loads_the_compiled_loop_from_the_cache (a first process compiles the

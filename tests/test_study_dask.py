@@ -225,11 +225,12 @@ def _probe(cluster: Cluster) -> dict[str, tuple[dict, int, dict]]:
 
         loads, chunks = cache.probe
         solvers = {}
-        for m in codegen._LOADED.values():
-            if hasattr(m, "integrate"):
-                stats = m.integrate.stats
+        for m in codegen._LOADED.values():  # the structures' entries, and the solvers compiled once
+            compiled = getattr(m, "evaluate_entry", None) or getattr(m, "integrate_fixed", None)
+            if compiled is not None:
+                stats = compiled.stats
                 solvers[m.__name__] = (sum(stats.cache_hits.values()), sum(stats.cache_misses.values()),
-                                       len(m.integrate.signatures))
+                                       len(compiled.signatures))
         return dict(loads), chunks["chunks"], solvers
 
     return cluster.client.run(report)
@@ -265,7 +266,7 @@ def test_each_worker_process_loads_a_structure_once(cluster):
     assert sum(after[w][1] - before[w][1] for w in after) == 12  # each chunk ran once
     for worker, (loads, n_chunks, solvers) in after.items():
         assert max(loads.values(), default=1) == 1, f"{worker} asked for a generated module twice: {loads}"
-        assert sum(name.startswith("fuzzydob_fixed_") for name in loads) == len(solvers) <= 2
+        assert sum(name.startswith("fuzzydob_entries_") for name in loads) == len(solvers) - 1 <= 2
         for name, stats in solvers.items():
             assert stats == (1, 0, 1), f"{worker}: {name} was compiled in the worker, not loaded once"
     assert max(n for _, n, _ in after.values()) >= 3  # so a process that ran several chunks loaded once

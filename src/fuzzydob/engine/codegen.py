@@ -291,8 +291,9 @@ def _load_rhs(key, loop, plant: bool = True) -> ModuleType:
 
 
 def load_solver(loop, family: str) -> ModuleType:
-    """The compiled solver of ``family`` (its template: ``solvers/_<family>_template.py``) for
-    ``loop``'s structure; it imports the structure's right-hand side."""
+    """The compiled module of ``family`` (its template: ``solvers/_<family>_template.py``) for
+    ``loop``'s structure: ``"entries"``, what the solvers (:func:`solvers`) call, or ``"step"``,
+    the controller's step (:mod:`fuzzydob.discrete`); it imports the structure's right-hand side."""
     key = (structure_key(loop), family)
     with _LOCK:
         return _LOADED[key] if key in _LOADED else _load_solver(key, loop, family)
@@ -303,11 +304,11 @@ def _load_solver(key, loop, family: str) -> ModuleType:
     line = (f"from {load(loop).__name__} import actuator_guards, branch_at, discrete_update, evaluate, evaluate_held, guards, "
             "phi_sample, regime_of, wk_size"
             f"\n\n{_constants(loop)}")
-    what = "entries into the adaptive solver" if family == "adaptive" else f"{family} solver"
+    what = "entries into the solvers" if family == "entries" else f"{family} solver"
     source = _header(f"The {what} of a closed loop", f"solvers/{template}", loop) + _template(
         "solvers", template).replace("# @@RHS@@", line)
     name = _named(family, source)
-    if family == "adaptive":  # its entries compile on import, for their one signature each: under the lock
+    if family == "entries":  # they compile on import, for their one signature each: under the lock
         _LOADED[key] = _import_compiling(name, source)
         return _LOADED[key]
     # the structure's constants folded, as in the right-hand side; named by the source before,
@@ -333,25 +334,26 @@ def _import_compiling(name: str, source: str) -> ModuleType:
     return module
 
 
-#: The adaptive solver's module in the package: compiled once per installation (:func:`adaptive_solver`).
-ADAPTIVE_SOLVER = "fuzzydob.engine.solvers._adaptive_solver"
+#: The solvers' module in the package: compiled once per installation (:func:`solvers`).
+SOLVERS = "fuzzydob.engine.solvers._solvers"
 
 
-def adaptive_solver() -> ModuleType:
-    """The adaptive solver (``solvers/_adaptive_solver.py``), the same for every structure.
+def solvers() -> ModuleType:
+    """The solvers (``solvers/_solvers.py``: dopri5's ``integrate``, RK4's and Euler's
+    ``integrate_fixed``), the same for every structure.
 
-    numba caches its machine code beside the package (``__pycache__``), so an installation
-    compiles it once; where that folder cannot be written (a read-only site-packages), a copy of
-    it in the cache folder (:func:`.cache.cache_dir`), named by the package's fingerprint, is
+    numba caches their machine code beside the package (``__pycache__``), so an installation
+    compiles them once; where that folder cannot be written (a read-only site-packages), a copy of
+    the file in the cache folder (:func:`.cache.cache_dir`), named by the package's fingerprint, is
     compiled once per cache folder instead."""
     with _LOCK:
-        if "adaptive_solver" not in _LOADED:
-            module = importlib.import_module(ADAPTIVE_SOLVER)
+        if "solvers" not in _LOADED:
+            module = importlib.import_module(SOLVERS)
             if cache.why_unwritable(Path(module.__file__).parent / "__pycache__") is not None:
                 source = Path(module.__file__).read_text(encoding="utf-8")
-                module = cache.write_and_import(_named("adaptive_solver", source), source)
-            _LOADED["adaptive_solver"] = module
-        return _LOADED["adaptive_solver"]
+                module = cache.write_and_import(_named("solvers", source), source)
+            _LOADED["solvers"] = module
+        return _LOADED["solvers"]
 
 
 def pack(loop) -> tuple[np.ndarray, np.ndarray]:

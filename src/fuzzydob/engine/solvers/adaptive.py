@@ -1,14 +1,14 @@
 """The adaptive solver: Dormand-Prince 5(4) with dense output, PI step-size control, and event
-location on the loop's guards (``_adaptive_solver.py``).
+location on the loop's guards (``integrate`` of ``_solvers.py``).
 
 It records on the same uniform grid as the fixed-step solvers (rows ``k record_dt``, from the
 dense output), so runs compare across methods.  ``dt`` keeps one meaning here: the clock of what
 is discrete in time, the sliding-mode differentiator's update period and the unit of a sampled-data
 controller's sample time; steps end on those instants (time events).
 
-The solver is compiled once per installation (:func:`fuzzydob.engine.codegen.adaptive_solver`);
-a structure compiles only its entries (``_adaptive_template.py``), whose addresses and sizes
-:func:`structure_array` hands to it.
+The solver is compiled once per installation (:func:`fuzzydob.engine.codegen.solvers`); a
+structure compiles only its entries (``_entries_template.py``), whose addresses and sizes
+:func:`.common.structure_array` hands to it.
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ import math
 import numpy as np
 
 from .. import codegen
-from .common import RawRun, buffers, call, check_record, reused
+from .common import RawRun, buffers, call, check_record, reused, structure_array
 
 METHODS = ("dopri5",)
 
@@ -40,38 +40,12 @@ CHATTER_COUNT, CHATTER_DT = 50, 1e-9
 EVENT_KINDS = ("crossing", "sliding-entry", "sliding-exit", "at-step-start")
 
 
-def _address(entry) -> int:
-    """The address of the machine code of ``entry`` (compiled for its one signature), in numba's
-    calling convention."""
-    compiled = entry.overloads[entry.signatures[0]]
-    return compiled.library.get_pointer_to_function(compiled.fndesc.llvm_func_name)
-
-
-def structure_array(module, solver) -> np.ndarray:
-    """What the solver reads of a structure (``lp``): the addresses of the entries of ``module``
-    (the structure's copy of ``_adaptive_template.py``), then its sizes, bounds and flags, at the
-    solver's indices.  Computed once per module."""
-    lp = getattr(module, "_STRUCTURE_ARRAY", None)
-    if lp is None:
-        lp = np.zeros(solver.N_LP, dtype=np.int64)
-        lp[: len(module.ENTRIES)] = [_address(entry) for entry in module.ENTRIES]
-        for index, value in ((solver.S_NS, module.N_S), (solver.S_NX, module.N_x), (solver.S_NSIG, module.N_SIG),
-                             (solver.S_NGUARD, module.N_GUARD), (solver.S_NGUARD_S, module.N_GUARD_S),
-                             (solver.S_BX0, module.B_x[0]), (solver.S_BETA1, module.B_eta[1]),
-                             (solver.S_MEASURED, module.MEASURED), (solver.S_DISCRETE, module.DISCRETE),
-                             (solver.S_SIG_U, module.SIG_u), (solver.S_SIG_G, module.SIG_g),
-                             (solver.S_SIG_BRANCH, module.SIG_branch), (solver.S_NGUARD_A, module.N_GUARD_A)):
-            lp[index] = int(value)
-        module._STRUCTURE_ARRAY = lp
-    return lp
-
-
 def integrate(loop, settings, scratch: dict | None = None) -> RawRun:
     """Integrate ``loop`` from ``t = 0`` to ``settings.t_final`` with ``dopri5`` (``scratch``: see
     :func:`.common.buffers`; the event log is kept there too)."""
     check_record(loop, settings)  # before compiling: a record too large is refused at once
-    module = codegen.load_solver(loop, "adaptive")
-    solver = codegen.adaptive_solver()
+    module = codegen.load_solver(loop, "entries")
+    solver = codegen.solvers()
     s0, rec, s_fail, work, sample_every, noise = buffers(loop, settings, module, scratch)
     events = reused(scratch, "events", lambda: np.empty((EVENT_LOG, 6)))  # only the rows written are read: zeroing 4 MB cost a tenth of a run
     counts = np.zeros(4, dtype=np.int64)

@@ -66,7 +66,7 @@ class RawRun:
     events: np.ndarray | None = None
 
 
-def buffers(loop, settings, module, scratch: dict | None = None) -> tuple:
+def buffers(loop, settings, module, scratch: dict | None = None, work_shape=None) -> tuple:
     """What a solver writes into, allocated once per run: ``(s0, rec, s_fail, work, sample_every,
     noise)``: the initial state, the record (NaN until written), the failure state, the workspace,
     and for a sampled-data controller the steps ``dt`` per sample and every sample's noise (drawn
@@ -75,13 +75,14 @@ def buffers(loop, settings, module, scratch: dict | None = None) -> tuple:
 
     ``scratch``: a dict kept by one thread across its runs (a study's), in which the record is
     allocated once per shape and reused as it is, not set to NaN (a solver hands back only the
-    rows it wrote); the next run with the same ``scratch`` overwrites it."""
+    rows it wrote); the next run with the same ``scratch`` overwrites it.  ``work_shape``: the
+    workspace's shape from the length of the right-hand side's (default ``module.work_shape``)."""
     s0 = loop.initial_state()
     n_rows = settings.n_steps // settings.record_every + 1
     shape = (n_rows, 1 + s0.size + len(loop.signal_names))
     rec = reused(scratch, ("rec", shape), lambda: np.full(shape, np.nan))
     s_fail = np.full_like(s0, np.nan)
-    work = np.zeros(module.work_shape(module.wk_size(loop.basis.scratch_size())))
+    work = np.zeros((work_shape or module.work_shape)(module.wk_size(loop.basis.scratch_size())))
     if loop.measurement is None:
         sample_every, noise = 0, np.zeros((1, loop.n))
     else:
@@ -120,3 +121,29 @@ def call(module, args, entry: str = "integrate", when: str | None = None):
         if compiling:
             log.info("compiled %s in %.1f s", module.__name__, time.perf_counter() - started)
     return out
+
+
+def _address(entry) -> int:
+    """The address of the machine code of ``entry`` (compiled for its one signature), in numba's
+    calling convention."""
+    compiled = entry.overloads[entry.signatures[0]]
+    return compiled.library.get_pointer_to_function(compiled.fndesc.llvm_func_name)
+
+
+def structure_array(module, solvers) -> np.ndarray:
+    """What the solvers read of a structure (``lp``): the addresses of the entries of ``module``
+    (the structure's copy of ``_entries_template.py``), then its sizes, bounds and flags, at the
+    indices of ``solvers`` (``_solvers.py``).  Computed once per module."""
+    lp = getattr(module, "_STRUCTURE_ARRAY", None)
+    if lp is None:
+        lp = np.zeros(solvers.N_LP, dtype=np.int64)
+        lp[: len(module.ENTRIES)] = [_address(entry) for entry in module.ENTRIES]
+        for index, value in ((solvers.S_NS, module.N_S), (solvers.S_NX, module.N_x), (solvers.S_NSIG, module.N_SIG),
+                             (solvers.S_NGUARD, module.N_GUARD), (solvers.S_NGUARD_S, module.N_GUARD_S),
+                             (solvers.S_BX0, module.B_x[0]), (solvers.S_BETA1, module.B_eta[1]),
+                             (solvers.S_MEASURED, module.MEASURED), (solvers.S_DISCRETE, module.DISCRETE),
+                             (solvers.S_SIG_U, module.SIG_u), (solvers.S_SIG_G, module.SIG_g),
+                             (solvers.S_SIG_BRANCH, module.SIG_branch), (solvers.S_NGUARD_A, module.N_GUARD_A)):
+            lp[index] = int(value)
+        module._STRUCTURE_ARRAY = lp
+    return lp

@@ -1,15 +1,16 @@
 """Fixed-step solvers: classical fourth-order Runge-Kutta and explicit Euler.
 
-Both come from one template (``_fixed_template.py``), the method being a run-time value, so a
-structure compiles once for either.  Sampled-data control, the observer's discrete update,
-recording on the uniform grid and the stop conditions are the template's; the maths is the
-generated right-hand side's.
+Both are ``integrate_fixed`` of ``_solvers.py``, compiled once per installation
+(:func:`fuzzydob.engine.codegen.solvers`), the method being a run-time value; a structure compiles
+only its entries (``_entries_template.py``), the same ones the adaptive solver calls.
+Sampled-data control, the observer's discrete update, recording on the uniform grid and the stop
+conditions are the solver's; the maths is the generated right-hand side's.
 """
 
 from __future__ import annotations
 
 from .. import codegen
-from .common import RawRun, buffers, call, check_record
+from .common import RawRun, buffers, call, check_record, structure_array
 
 METHODS = {"rk4": 0, "euler": 1}
 
@@ -18,10 +19,12 @@ def integrate(loop, settings, scratch: dict | None = None) -> RawRun:
     """Integrate ``loop`` from ``t = 0`` with the fixed step and method of ``settings``
     (``scratch``: see :func:`.common.buffers`)."""
     check_record(loop, settings)  # before compiling: a record too large is refused at once
-    module = codegen.load_solver(loop, "fixed")
-    s0, rec, s_fail, work, sample_every, noise = buffers(loop, settings, module, scratch)
-    args = (s0, 0.0, settings.dt, settings.n_steps, settings.record_every, METHODS[settings.method], settings.state_bound,
-            settings.g_min,
-            *codegen.pack(loop), rec, s_fail, work, sample_every, noise)
-    status, n_rec, switches, t_fail = call(module, args)
+    module = codegen.load_solver(loop, "entries")
+    solvers = codegen.solvers()
+    s0, rec, s_fail, work, sample_every, noise = buffers(loop, settings, module, scratch, module.fixed_work_shape)
+    args = (structure_array(module, solvers), s0, 0.0, settings.dt, settings.n_steps, settings.record_every,
+            METHODS[settings.method], settings.state_bound, settings.g_min, *codegen.pack(loop), rec, s_fail, work,
+            sample_every, noise)
+    status, n_rec, switches, t_fail = call(solvers, args, "integrate_fixed",
+                                           when="once per installation; later runs load it from numba's cache")
     return RawRun(rec=rec[:n_rec], status=int(status), switches=int(switches), t_fail=float(t_fail), s_fail=s_fail)

@@ -1,15 +1,15 @@
-# Template of a loop structure's entries into the adaptive solver.  The solver itself
-# (_adaptive_solver.py) is compiled once per installation; fuzzydob.engine.codegen writes one copy
-# of this file per loop structure, replacing the marker line below by the import of that
+# Template of a loop structure's entries into the solvers.  The solvers themselves (_solvers.py:
+# dopri5, RK4 and Euler) are compiled once per installation; fuzzydob.engine.codegen writes one
+# copy of this file per loop structure, replacing the marker line below by the import of that
 # structure's generated right-hand side and its constants.  Each entry is the right-hand side's
 # function of the same name compiled alone, for the one signature of ENTRY_TYPES (so numba compiles
 # it on import, or loads it from its cache), with the structure's kernels inlined into it and its
-# arrays passed as raw pointers; the solver calls it through its address
-# (fuzzydob.engine.solvers.adaptive passes the addresses and the constants below to it as data).
-# No entry has a Python wrapper: only the solver calls them.
+# arrays passed as raw pointers; the solvers call it through its address
+# (fuzzydob.engine.solvers.common.structure_array passes the addresses and the constants below to
+# them as data).  No entry has a Python wrapper: only the solvers call them.
 from numba import carray, njit
 
-from fuzzydob.engine.solvers._adaptive_solver import CHATTER_COUNT, CHATTER_DT, ENTRY_TYPES, N_CTX, WORK_ROWS  # noqa: F401
+from fuzzydob.engine.solvers._solvers import CHATTER_COUNT, CHATTER_DT, ENTRY_TYPES, FIXED_WORK_ROWS, N_CTX, WORK_ROWS  # noqa: F401
 from fuzzydob.layout import PARAMS
 
 # @@RHS@@
@@ -63,5 +63,10 @@ ENTRIES = (evaluate_entry, guards_entry, regime_entry, branch_entry, phi_entry, 
 
 
 def work_shape(wk_len):
-    """Shape of the workspace the solver's `integrate` needs."""
+    """Shape of the workspace the adaptive solver's `integrate` needs."""
     return (WORK_ROWS, max(N_S, N_SIG + N_x, wk_len, N_GUARD + 2, N_CTX))
+
+
+def fixed_work_shape(wk_len):
+    """Shape of the workspace the fixed-step solvers' `integrate_fixed` needs."""
+    return (FIXED_WORK_ROWS, max(N_S, N_SIG + N_x, wk_len, N_GW))

@@ -1,19 +1,21 @@
-# The adaptive solver: Dormand and Prince's embedded Runge-Kutta 5(4) pair with its continuous
-# extension of order 4, Hairer's stabilised (PI) step-size control and automatic initial step
-# (Hairer, Norsett and Wanner, Solving Ordinary Differential Equations I, 2nd ed., II.4-II.6 and
-# the code DOPRI5), and event location on the loop's guards (its components' switches and kinks).
+# The solvers, compiled once per installation, not per loop structure: the adaptive one,
+# Dormand and Prince's embedded Runge-Kutta 5(4) pair with its continuous extension of order 4,
+# Hairer's stabilised (PI) step-size control and automatic initial step (Hairer, Norsett and
+# Wanner, Solving Ordinary Differential Equations I, 2nd ed., II.4-II.6 and the code DOPRI5), with
+# event location on the loop's guards (its components' switches and kinks) (`integrate`); and the
+# fixed-step ones, classical RK4 and explicit Euler (`integrate_fixed`, at the end of the file).
 #
-# Compiled once per installation, not per loop structure.  What a structure decides reaches it at
-# run time in one int64 array `lp` (fuzzydob.engine.solvers.adaptive.structure_array): the
-# addresses of the structure's compiled right-hand side functions (evaluate_held, guards,
-# regime_of, branch_at, phi_sample and discrete_update, generated from _adaptive_template.py with
-# the signatures of ENTRY_TYPES), then the sizes, bounds and flags it used to read as constants
-# (lp[S_NS], lp[S_NGUARD], lp[S_MEASURED], ...).  It calls those functions through their
-# addresses, which LLVM cannot inline: the price is measured in docs/performance.md.  numba
-# caches its machine code by this file's own contents, so it reads nothing compiled from
-# another module; the codes of fuzzydob.layout it uses are written out below and checked at import.
-# Like the fixed-step template it knows no equation of the paper and allocates nothing
-# (_nrt=False).  Only `integrate` is called from Python: the other compiled functions have no
+# What a structure decides reaches them at run time in one int64 array `lp`
+# (fuzzydob.engine.solvers.common.structure_array): the addresses of the structure's compiled
+# right-hand side functions (evaluate_held, guards, regime_of, branch_at, phi_sample,
+# discrete_update and actuator_guards, generated from _entries_template.py with the signatures of
+# ENTRY_TYPES), then the sizes, bounds and flags they used to read as constants (lp[S_NS],
+# lp[S_NGUARD], lp[S_MEASURED], ...).  They call those functions through their addresses, which
+# LLVM cannot inline: the price is measured in docs/performance.md.  numba caches its machine code
+# by this file's own contents, so it reads nothing compiled from another module (which is why both
+# solvers live in this one file); the codes of fuzzydob.layout it uses are written out below and
+# checked at import.  It knows no equation of the paper and allocates nothing (_nrt=False).  Only
+# `integrate` and `integrate_fixed` are called from Python: the other compiled functions have no
 # Python wrappers (no_cpython_wrapper, no_cfunc_wrapper).
 #
 # Events.  With `events`, the disturbance's regime and the sides of every kink are held fixed over
@@ -855,3 +857,147 @@ def integrate(lp, s0, n_steps, rec_every, rtol, atol, h_max, h0, bound, g_min, P
         h = h_new
     counts[0], counts[1], counts[2], counts[3] = int(ctx[C_NRHS]), n_acc, n_rej, n_ev
     return status, kr, switches, t_fail, n_log
+
+
+# The fixed-step solvers: classical RK4 and explicit Euler, the method a run-time value.  The rows
+# of their workspace (FIXED_WORK_ROWS of them): the state, k1..k4, the intermediate state, the
+# signals, the right-hand side's workspace, the sample, and the guard signs that evaluate_held
+# reads but, called with held = False, never uses.
+RK4, EULER = 0, 1
+FX_S, FX_TMP, FX_SIG, FX_WK, FX_XM, FX_MODE = 0, 5, 6, 7, 8, 9
+FIXED_WORK_ROWS = 10
+
+
+@njit(cache=True, _nrt=False, inline="always")
+def _fixed_stage(lp, t, s, P, off, wk, ds, sig, full, xm, tc, sees, u_held, g_min, g_ref, mode):
+    """One evaluation of the right-hand side; GAIN_SIGN_CHANGE when g's sign differs from g_ref's
+    (the gain vanished in between, though never below g_min at an evaluation).  The regimes are the
+    live comparisons (held = False, a run-time value: `g_min < 0.0`): the fixed steps step across
+    the switches.  Every evaluation computes the derivative (`g_min >= 0.0`: a run-time True)."""
+    status = _evaluate(lp, t, s, P, off, wk, ds, sig, full, g_min >= 0.0, xm, tc, sees, u_held, g_min, mode, g_min < 0.0)
+    if status == OK and sig[lp[S_SIG_G]] * g_ref < 0.0:
+        return GAIN_SIGN_CHANGE
+    return status
+
+
+@njit(cache=True, _nrt=False, nogil=True)  # threads of one process run loops side by side (studies)
+def integrate_fixed(lp, s0, t0, dt, n_steps, rec_every, method, bound, g_min, P, off, rec, s_fail, work, sample_every,
+                    noise):
+    """Fixed-step integration (method RK4 or EULER) of the structure lp.
+
+    sample_every = 0: the controller sees the true state continuously.  Otherwise it is a
+    sampled-data controller: every sample_every steps it reads x + noise[j] (row j for the j-th
+    sample), computes u and holds it; the observer's discrete update, if any, runs on the samples.
+
+    Writes one row [t, s, signals] into rec every rec_every steps (the signals are computed on
+    those steps only), counts changes of the disturbance's branch between consecutive steps, and
+    stops at the first non-finite or out-of-bound state (DIVERGED), or at a vanishing control gain:
+    |g| below g_min (SINGULAR_GAIN), or g changing sign from one evaluation to the next
+    (GAIN_SIGN_CHANGE), leaving the offending state in s_fail.  Returns (status, rows written,
+    switching events, time of the failure).
+    """
+    m = lp[S_NS]
+    n = lp[S_NX]
+    bx = lp[S_BX0]
+    measured_loop = lp[S_MEASURED] != 0
+    discrete = lp[S_DISCRETE] != 0
+    s = work[FX_S, :m]
+    k1 = work[1, :m]
+    k2 = work[2, :m]
+    k3 = work[3, :m]
+    k4 = work[4, :m]
+    tmp = work[FX_TMP, :m]
+    sig = work[FX_SIG, : lp[S_NSIG] + n]
+    wk = work[FX_WK, :]
+    xm = work[FX_XM, :n]
+    mode = work[FX_MODE, : max(lp[S_NGUARD], 1)]
+    _copy(s0, s)
+    measured = measured_loop and sample_every > 0
+    signals_off = n_steps < 0  # run-time values, as the adaptive solver's _yes and _no
+    sees = SEES_TRUE_STATE
+    if measured_loop and sample_every != 0:
+        sees = SEES_HELD_SAMPLE
+    u_held = 0.0
+    tc = t0
+    j = 0
+    phi_m = 0.0
+    phi_old = 0.0
+    n_rec = 0
+    switches = 0
+    branch = 0.0
+    g_prev = 0.0
+    status = OK
+    t_fail = t0
+    failed = s  # the state at which the loop stopped: s, or tmp at an intermediate stage
+    for step in range(n_steps + 1):
+        t = t0 + step * dt
+        if measured:
+            sees = SEES_HELD_SAMPLE
+            if step % sample_every == 0:  # a new sample
+                for i in range(n):
+                    xm[i] = s[bx + i] + noise[j, i]
+                j += 1
+                tc = t
+                if discrete:
+                    phi_prev = phi_m
+                    phi_m = _phi(lp, xm, P, off)
+                    if step > 0:
+                        _update(lp, s, phi_prev, phi_m, sample_every * dt, P, off)
+                sees = SEES_NEW_SAMPLE
+        record = step % rec_every == 0
+        status = _fixed_stage(lp, t, s, P, off, wk, k1, sig, record, xm, tc, sees, u_held, g_min, g_prev, mode)
+        g_prev = sig[lp[S_SIG_G]]
+        if measured_loop and sees == SEES_NEW_SAMPLE:
+            u_held = sig[lp[S_SIG_U]]
+            sees = SEES_HELD_SAMPLE
+        if status != OK:
+            t_fail = t
+            break
+        now = sig[lp[S_SIG_BRANCH]]  # the regime at (t, s), as evaluate found it
+        if step > 0 and now != branch:
+            switches += 1
+        branch = now
+        if record:
+            rec[n_rec, 0] = t
+            for i in range(m):
+                rec[n_rec, 1 + i] = s[i]
+            for i in range(sig.size):
+                rec[n_rec, 1 + m + i] = sig[i]
+            n_rec += 1
+        if step == n_steps:
+            break
+        if discrete and not measured:
+            phi_old = _phi(lp, s[bx : bx + n], P, off)
+        if method == RK4:
+            h2 = 0.5 * dt
+            for q in range(2, 5):  # stages 2, 3, 4: k_q from s + c k_(q-1)
+                c = dt if q == 4 else h2
+                k_prev = work[q - 1, :m]
+                for i in range(m):
+                    tmp[i] = s[i] + c * k_prev[i]
+                status = _fixed_stage(lp, t + c, tmp, P, off, wk, work[q, :m], sig, signals_off, xm, tc, sees, u_held, g_min,
+                                      g_prev, mode)
+                if status != OK:
+                    break
+            if status != OK:
+                t_fail = t
+                failed = tmp
+                break
+            h6 = dt / 6.0
+            for i in range(m):
+                s[i] += h6 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+        else:
+            for i in range(m):
+                s[i] += dt * k1[i]
+        if discrete and not measured:  # the discrete update, from phi before and after the step
+            _update(lp, s, phi_old, _phi(lp, s[bx : bx + n], P, off), dt, P, off)
+        for i in range(m):
+            if not abs(s[i]) <= bound:
+                status = DIVERGED
+                break
+        if status != OK:
+            t_fail = t + dt
+            break
+    if status != OK:
+        _copy(failed, s_fail)
+    return status, n_rec, switches, t_fail
