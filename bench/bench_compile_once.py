@@ -5,7 +5,9 @@ The same measurements, as separate processes, on two source folders: this checko
 
 * cold: an empty kernel cache (``FUZZYDOB_CACHE_DIR``), the first ``simulate(loop, 30.0,
   method="dopri5")`` of Example 1 (state-gain observer) in a new process, then, in the same
-  process, the first of a second structure (Example 1 with the constant-gain observer).  For a
+  process, the first of a second structure (Example 1 with the constant-gain observer), and of a
+  third (Example 2, state-gain) with RK4 and then with dopri5 (where the fixed-step solvers are
+  compiled once too, the dopri5 run finds the structure's entries compiled).  For a
   tree whose solver is compiled once (it has ``engine/solvers/_solvers.py``, or before the fixed-step
   solvers joined it ``_adaptive_solver.py``), twice: with
   the solver's own cache absent (the process acts as where the package's folder is read-only, so
@@ -48,6 +50,11 @@ out = {{}}
 for name, loop in loops.items():
     t0 = time.perf_counter()
     fuzzydob.simulate(loop, 30.0, method="dopri5")
+    out[name] = time.perf_counter() - t0
+loop2 = fuzzydob.paper_example(2, observer="state-gain")  # a third structure: RK4 first, then dopri5
+for name, method in (("example 2, rk4", "rk4"), ("then example 2, dopri5", "dopri5")):
+    t0 = time.perf_counter()
+    fuzzydob.simulate(loop2, 30.0, method=method)
     out[name] = time.perf_counter() - t0
 times = []
 for _ in range({repeat}):
@@ -151,12 +158,14 @@ def main() -> int:
             differ = identical({"against": caches["against"][:2], "tree": caches[[n for n in caches if n.startswith("tree")][-1]][:2]},
                                tmp)
             print("dopri5's results of both trees: " + (f"DIFFER in {', '.join(differ)}" if differ else "the same, bit for bit") + "\n")
-    print(f"| {'tree, cache':<36} | {'first example 1 [s]':>19} | {'then constant-gain [s]':>22} | {'per run [ms]':>12} |")
-    print(f"|{'-' * 38}|{'-' * 20}:|{'-' * 23}:|{'-' * 13}:|")
+    print(f"| {'tree, cache':<36} | {'first example 1 [s]':>19} | {'then constant-gain [s]':>22} | "
+          f"{'example 2, rk4 [s]':>18} | {'then its dopri5 [s]':>19} | {'per run [ms]':>12} |")
+    print(f"|{'-' * 38}|{'-' * 20}:|{'-' * 23}:|{'-' * 19}:|{'-' * 20}:|{'-' * 13}:|")
     for name, res in results.items():
         for when, t in res.items():
             per = f"{t['per run'] * 1e3:.2f}" if t["per run"] is not None else ""
-            print(f"| {name + ', ' + when:<36} | {t['example 1']:>19.2f} | {t['example 1, constant-gain']:>22.2f} | {per:>12} |")
+            print(f"| {name + ', ' + when:<36} | {t['example 1']:>19.2f} | {t['example 1, constant-gain']:>22.2f} | "
+                  f"{t['example 2, rk4']:>18.2f} | {t['then example 2, dopri5']:>19.2f} | {per:>12} |")
     mine = [n for n in results if n.startswith("tree")][-1]
     per = {n: min(t["per run"] for w, t in results[n].items() if w != "cold") for n in ("against", mine) if n in results}
     if len(per) == 2:
