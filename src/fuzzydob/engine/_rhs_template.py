@@ -5,10 +5,12 @@
 # equation is a kernel that lives beside its numpy twin in fuzzydob/system, citing the same
 # number.  In the copy, the kernels' source is pasted where they are called (engine/inline.py)
 # and the structure's constants are folded in (engine/specialise.py), which leaves two variants
-# of evaluate: `evaluate` for mode = None (the fixed-step solvers) and `evaluate_held` for the
-# guards' signs (the adaptive solver, evaluate_at).  Solvers (fuzzydob/engine/solvers) import
-# them, `branch_at`, `guards`, `regime_of`, `phi_sample` and `discrete_update` from the generated
-# module; they know nothing of the maths.
+# of evaluate: `evaluate` for mode = None (the exported C controller is printed from it) and
+# `evaluate_held` for the guards' signs, or with held false the live comparisons (what the solvers
+# call, through the structure's entries, what the controller's step calls, and evaluate_at).  The
+# entries (fuzzydob/engine/solvers/_entries_template.py) import it, `branch_at`, `guards`,
+# `regime_of`, `phi_sample` and `discrete_update` from the generated module; the solvers know
+# nothing of the maths.
 #
 # Every number (gains, initial conditions, horizon, step) is run-time data in the flat array P,
 # sliced at the offsets off (the order: fuzzydob.layout.PARAMS; an UNPACK marker followed by short names
@@ -30,12 +32,11 @@ def wk_size(n_basis_scratch):
     return 3 * N_x + 2 + N_W_hat + n_basis_scratch
 
 
-# forceinline: LLVM inlines evaluate at every call of a solver (the fixed solvers' two, the
-# adaptive solver's _eval), so no call passes its sixty-odd scalar arguments and LLVM optimises it
-# with the caller's code; a call instead cost 7% of Example 1's run.  numba's own inline="always"
-# would type and lower the body again at each call: 43 s of compile instead of 5 s in a probe.  Only
-# compiled code calls it, so it has none of the wrappers that let Python call it (0.1 s of compile);
-# Python calls evaluate_fixed_at (this variant) and evaluate_at (evaluate_held).
+# forceinline: LLVM inlines evaluate_held (this function's copy) into the entry the solvers call
+# and into the controller's step, so neither passes its sixty-odd scalar arguments to it.  numba's
+# own inline="always" would type and lower the body again at each call: 43 s of compile instead of
+# 5 s in a probe.  Only compiled code calls it, so it has none of the wrappers that let Python call
+# it (0.1 s of compile); Python calls evaluate_at (evaluate_held).
 @njit(cache=True, _nrt=False, forceinline=True, no_cpython_wrapper=True, no_cfunc_wrapper=True)
 def evaluate(t, s, P, off, wk, ds, sig, full, deriv, xm, tc, sees, u_held, g_min, mode, held):
     """State derivative into ds (and, when full, the signals into sig; u, g and the regime always) at (t, s).
@@ -52,7 +53,8 @@ def evaluate(t, s, P, off, wk, ds, sig, full, deriv, xm, tc, sees, u_held, g_min
     plant's, the reference's and the state observer's kinks are the signs `mode` of the guards
     (N_GUARD_D, N_GUARD_P, N_GUARD_R, N_GUARD_S of them, in that order), held over a step, not the
     comparisons at (t, s), so that the right-hand side is smooth between located events.  The
-    fixed-step solvers pass mode = None, which compiles a variant without any of it.
+    fixed-step solvers and the controller's step pass held false.  The variant for mode = None,
+    `evaluate`, has none of it: the exported C is printed from it.
     """
     # @@UNPACK pp dp rp bp cp Gm fp op@@
     # Structure constants (MEASURED, FUZZY, ...) are tested directly (`if MEASURED:`, or as the
@@ -114,7 +116,7 @@ def evaluate(t, s, P, off, wk, ds, sig, full, deriv, xm, tc, sees, u_held, g_min
         basis(xc, bp, ph, scratch)
         for j in range(N_W_hat):
             W_phi += W[j] * ph[j]
-    # mode is None (the fixed-step solvers): their variant, `evaluate`, has no held branch.  The
+    # mode is None (the exported C's variant, `evaluate`): no held branch.  The
     # held kinks apply where the guards watch what the controller sees: the true state.
     if mode is None:
         phi = dist_phi(xc, dp)
@@ -267,13 +269,6 @@ def evaluate_at(t, s, P, off, wk, ds, sig, full, deriv, xm, tc, sees, u_held, g_
     """evaluate_held (the variant of evaluate for a mode that is an array, which codegen writes),
     callable from Python (fuzzydob.engine.codegen.evaluate)."""
     return evaluate_held(t, s, P, off, wk, ds, sig, full, deriv, xm, tc, sees, u_held, g_min, mode, held)
-
-
-@njit(cache=True, _nrt=False)
-def evaluate_fixed_at(t, s, P, off, wk, ds, sig, full, deriv, xm, tc, sees, u_held, g_min):
-    """evaluate for mode = None, as the fixed-step solvers call it, callable from Python
-    (fuzzydob.engine.codegen.evaluate without a mode: the cross-checks compare both variants)."""
-    return evaluate(t, s, P, off, wk, ds, sig, full, deriv, xm, tc, sees, u_held, g_min, None, g_min < 0.0)
 
 
 @njit(cache=True, _nrt=False, inline="always")

@@ -267,8 +267,9 @@ def _callees(kernels: dict) -> dict:
 def _pasted_and_folded(source: str, kernels: dict) -> str:
     """The right-hand side with the kernels pasted in (:mod:`.inline`) and the structure's
     constants folded (:mod:`.specialise`), in two variants of ``evaluate``: for ``mode = None``
-    (``evaluate``, the fixed-step solvers) and for the guards' signs (``evaluate_held``, the
-    adaptive solver and ``evaluate_at``); each has none of the other's branches."""
+    (``evaluate``, printed as the exported C) and for the guards' signs (``evaluate_held``, what
+    the solvers, the controller's step and ``evaluate_at`` run); each has none of the other's
+    branches."""
     source = inline.expand(source, _INLINED_INTO, _callees(kernels))
     source = specialise.variant(source, "evaluate", "evaluate_held", {"mode": "not None"})
     return specialise.fold(source, _INLINED_INTO, known={"evaluate": {"mode": None}})
@@ -383,7 +384,10 @@ def evaluate(loop, t: float, s, g_min: float = 0.0, measured: tuple | None = Non
     ``measured = (x_m, t_m, u_held)`` as in :meth:`ClosedLoop.evaluate` (sampled-data loops only).
     ``mode``: the signs of the loop's guards (``+1`` or ``-1`` each, the disturbance's, the
     plant's, the reference's, the state observer's: :attr:`ClosedLoop.guard_names`) to hold the regimes and kinks at, as the adaptive
-    solver does between events; ``None``: the live comparisons.
+    solver does between events; ``None``: the live comparisons, as the fixed-step solvers and the
+    controller's step evaluate.  Both run ``evaluate_held``, the variant the solvers call; the
+    variant for ``mode = None``, ``evaluate``, is what the exported C is printed from, and the C
+    export's tests check it.
     """
     if measured is not None and loop.measurement is None:
         raise ValueError("measured: this loop has no measurement, so its compiled form sees the true state only")
@@ -398,10 +402,11 @@ def evaluate(loop, t: float, s, g_min: float = 0.0, measured: tuple | None = Non
     else:
         xm, tc, u_held = np.ascontiguousarray(measured[0], dtype=float), float(measured[1]), measured[2]
         sees, u_held = (layout.SEES["new-sample"], 0.0) if u_held is None else (layout.SEES["held-sample"], float(u_held))
-    if mode is None:  # the variant the fixed-step solvers run
-        status = module.evaluate_fixed_at(float(t), s, *pack(loop), wk, ds, sig, True, True, xm, tc, sees, u_held, float(g_min))
+    if mode is None:  # as the fixed-step solvers call it: evaluate_held with the live comparisons
+        status = module.evaluate_at(float(t), s, *pack(loop), wk, ds, sig, True, True, xm, tc, sees, u_held, float(g_min),
+                                    np.ones(max(1, loop.n_guards)), False)
         return int(status), ds, sig
-    held = loop.n_guards > 0  # the adaptive solver's variant, evaluate_held
+    held = loop.n_guards > 0  # as the adaptive solver calls it: the regimes held at the signs
     if held and len(mode) != loop.n_guards:
         raise ValueError(f"mode: the loop has {loop.n_guards} guards, got {len(mode)} signs")
     mode = np.ascontiguousarray(mode, dtype=float) if held else np.ones(max(1, loop.n_guards))

@@ -8,7 +8,7 @@ such constant replaced by its value, integer arithmetic on constants done, and t
 whose condition the constants decide removed (a constant after a run-time term of an ``and``
 stays, for numba to prune); :func:`variant` does the same for a copy of a
 function in which an argument is known to be ``None`` or not (``evaluate``'s ``mode``: the
-fixed-step solvers pass none, the adaptive one always passes the guards' signs).
+exported C's variant has none, the solvers always pass the guards' signs).
 
 Only integers, booleans, ``None`` and tuples of them are folded; a float is never computed here,
 so the numbers are the ones numba would compute.  Every other line of the module stays as it is.

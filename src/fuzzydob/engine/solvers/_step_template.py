@@ -1,9 +1,11 @@
 # Template of a sampled-data controller's step (fuzzydob.discrete): what the control side of a
 # closed loop computes at each sample and between samples, without the plant.  fuzzydob.engine.codegen
 # writes one copy per loop structure, replacing the marker line below by the import of that
-# structure's generated right-hand side, as for the fixed-step solvers, whose arithmetic this
-# repeats operation for operation: driven by the samples a fixed-step run takes, it computes the
-# same controller states and the same u, bit for bit.
+# structure's generated right-hand side.  It repeats the fixed-step solvers' arithmetic operation
+# for operation (_solvers.py's integrate_fixed), and calls the variant of the right-hand side they
+# call, evaluate_held with held false (the live comparisons), so that a structure compiles one
+# variant for both: driven by the samples a fixed-step run takes, it computes the same controller
+# states and the same u, bit for bit.
 #
 # Between samples the controller sees the held sample (SEES_HELD_SAMPLE): its states (W_hat, the
 # disturbance observer's z, a state observer's x_hat) read the sample, never the plant's state, so
@@ -17,18 +19,21 @@ from numba import njit
 
 RK4 = 0
 EULER = 1
-WORK_ROWS = 8
+WORK_ROWS = 9
+N_GW = max(N_GUARD, 1)
 
 
 def work_shape(wk_len):
-    """Shape of the workspace `step` needs (rows: k1..k4, tmp, sig, wk, the sample)."""
-    return (WORK_ROWS, max(N_S, N_SIG + N_x, wk_len))
+    """Shape of the workspace `step` needs (rows: k1..k4, tmp, sig, wk, the sample, the guard
+    signs that evaluate_held reads but, with held false, never uses)."""
+    return (WORK_ROWS, max(N_S, N_SIG + N_x, wk_len, N_GW))
 
 
 @njit(cache=True, _nrt=False, inline="always")
-def _stage(t, s, P, off, wk, ds, sig, full, xm, tc, sees, u_held, g_min):
-    """One evaluation of the right-hand side, as the fixed-step solvers make it."""
-    return evaluate(t, s, P, off, wk, ds, sig, full, g_min >= 0.0, xm, tc, sees, u_held, g_min, None, g_min < 0.0)
+def _stage(t, s, P, off, wk, ds, sig, full, xm, tc, sees, u_held, g_min, mode):
+    """One evaluation of the right-hand side, as the fixed-step solvers make it (held = False, a
+    run-time value: `g_min < 0.0`)."""
+    return evaluate_held(t, s, P, off, wk, ds, sig, full, g_min >= 0.0, xm, tc, sees, u_held, g_min, mode, g_min < 0.0)
 
 
 @njit(cache=True, _nrt=False, nogil=True)
@@ -52,6 +57,7 @@ def step(s, y, k, t0, dt, n_sub, method, g_min, P, off, work, held, ref_new, ref
     sig = work[5, : N_SIG + n]
     wk = work[6, :]
     xm = work[7, :n]
+    mode = work[8, :N_GW]
     status = OK
     signals_off = n_sub < 0  # a run-time False, as in the fixed-step solvers
     tc = held[0]
@@ -60,7 +66,7 @@ def step(s, y, k, t0, dt, n_sub, method, g_min, P, off, work, held, ref_new, ref
         for q in range(n_sub):
             t = t0 + ((k - 1) * n_sub + q) * dt  # the time of the fixed-step run's step
             if q > 0:  # the first step's k1 is the sample's own evaluation, left in k1 by the last call
-                status = _stage(t, s, P, off, wk, k1, sig, signals_off, xm, tc, SEES_HELD_SAMPLE, u_held, g_min)
+                status = _stage(t, s, P, off, wk, k1, sig, signals_off, xm, tc, SEES_HELD_SAMPLE, u_held, g_min, mode)
                 if status != OK:
                     return status, u_held
             if method == RK4:
@@ -71,7 +77,7 @@ def step(s, y, k, t0, dt, n_sub, method, g_min, P, off, work, held, ref_new, ref
                     for i in range(m):
                         tmp[i] = s[i] + c * k_prev[i]
                     status = _stage(t + c, tmp, P, off, wk, work[r - 1, :m], sig, signals_off, xm, tc, SEES_HELD_SAMPLE,
-                                    u_held, g_min)
+                                    u_held, g_min, mode)
                     if status != OK:
                         return status, u_held
                 h6 = dt / 6.0
@@ -92,7 +98,7 @@ def step(s, y, k, t0, dt, n_sub, method, g_min, P, off, work, held, ref_new, ref
         held[2] = phi_sample(xm, P, off)
         if k > 0:
             discrete_update(s, phi_prev, held[2], n_sub * dt, P, off)
-    status = _stage(t, s, P, off, wk, k1, sig, True, xm, t, SEES_NEW_SAMPLE, u_held, g_min)
+    status = _stage(t, s, P, off, wk, k1, sig, not signals_off, xm, t, SEES_NEW_SAMPLE, u_held, g_min, mode)
     held[0] = t
     held[1] = sig[SIG_u]
     return status, sig[SIG_u]
