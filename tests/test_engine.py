@@ -380,3 +380,38 @@ def test_a_structure_key_is_kept_per_components_and_never_outlives_them():
 
     s = Slotted()
     assert [table.get((s,), lambda v=v: v) for v in (1, 2)] == [1, 2]
+
+
+@dataclasses.dataclass(frozen=True)
+class _LoudReference(fuzzydob.SinusoidReference):
+    """A reference that declares more structure flags than a reference decides."""
+
+    extra: tuple = ()
+
+    def structure_flags(self, n):
+        return {**super().structure_flags(n), **dict(self.extra)}
+
+
+def test_the_structure_flags_come_from_the_components_and_every_one_is_read():
+    """Each role declares the constants of the generated code it decides (``structure_flags``; an
+    absent optional component its class's ``absent_flags``), the assembly adds ``DERIVED``, and the
+    templates read every one of them.  A flag declared twice, or one no template knows, is refused."""
+    import re
+
+    loop = fuzzydob.paper_example(1)
+    flags = codegen._flags(loop, True)
+    assert set(flags) == set(codegen.FLAGS) and set(codegen.DERIVED) <= set(codegen.FLAGS)
+    assert loop.observer.structure_flags(loop.n) == {"DISCRETE": False, "STATE_GAIN": True, "OBS_ESTIMATE": False,
+                                                     "READS_OUTPUT": False, "FUZZY": True}
+    assert (flags["MEASURED"], flags["ACTUATED"], flags["STATE_OBSERVER"]) == (False, False, False)  # the absent ones
+    eso = fuzzydob.paper_example(1, observer="eso")
+    assert codegen._flags(eso, True)["FUZZY"] is False and codegen._flags(eso, True)["ESTIMATED"] is True
+    engine = Path(codegen.__file__).parent
+    templates = "".join(p.read_text() for p in [engine / "_rhs_template.py", *sorted((engine / "solvers").glob("_*_template.py"))])
+    assert [f for f in codegen.FLAGS if not re.search(rf"\b{f}\b", templates)] == []
+    refused = [((("FUZZY", True),), r"declared twice: \['FUZZY'\]"), ((("N_GUARD", 3),), r"declared twice: \['N_GUARD'\]"),
+               ((("LOUD", True),), r"expected .*'ACTUATED'")]
+    for extra, message in refused:
+        noisy = dataclasses.replace(loop, reference=_LoudReference(extra=extra))
+        with pytest.raises(TypeError, match=message):
+            codegen._constants(noisy)

@@ -41,9 +41,9 @@ import numpy as np
 
 from .. import layout
 from .._version import __version__
-from ..system.actuator import no_actuator_kernels
+from ..system.actuator import Actuator, no_actuator_kernels
 from ..system.base import Sized
-from ..system.sensing.base import no_state_observer_kernels
+from ..system.sensing.base import AbstractSensor, AbstractStateObserver, no_state_observer_kernels
 from . import cache, inline, specialise
 
 log = logging.getLogger("fuzzydob")
@@ -156,21 +156,40 @@ def _header(what: str, template: str, loop) -> str:
             f"# Structure: {kinds}; sizes {sizes}; {sampled}.\n")
 
 
+#: The structure constants of the generated code beyond the blocks' (:func:`.layout.constants`), in
+#: the order they are written: each component's own (its ``structure_flags``; an absent optional
+#: component's ``absent_flags``) and, in :data:`DERIVED`, the assembly's.
+FLAGS = ("PLANT", "MEASURED", "DISCRETE", "N_GUARD_D", "N_GUARD_P", "N_GUARD_R", "N_GUARD_S", "N_GUARD_A", "G_S", "G_A",
+         "N_GUARD", "HELD_RATES", "STATE_GAIN", "STATE_OBSERVER", "OBS_ESTIMATE", "READS_OUTPUT", "FUZZY", "ESTIMATED",
+         "ACTUATED", "DZ_INVERSE")
+#: The flags the assembly computes: the plant's side on or off (the C controller's), the guards'
+#: offsets and count, and whether the controller sees an estimate (a state observer's or the ESO's).
+DERIVED = ("PLANT", "G_S", "G_A", "N_GUARD", "ESTIMATED")
+
+
+def _flags(loop, plant: bool) -> dict:
+    """The values of :data:`FLAGS` for ``loop``: what its components declare, then :data:`DERIVED`."""
+    own: dict = {}
+    optional = ((loop.measurement, AbstractSensor), (loop.state_observer, AbstractStateObserver), (loop.actuator, Actuator))
+    parts = [c.structure_flags(loop.n) for c in (loop.plant, loop.disturbance, loop.reference, loop.controller, loop.observer)]
+    parts += [kind.absent_flags() if c is None else c.structure_flags(loop.n) for c, kind in optional]
+    for part in parts:
+        twice = (own.keys() | set(DERIVED)) & part.keys()
+        if twice:
+            raise TypeError(f"structure flags declared twice: {sorted(twice)}")
+        own.update(part)
+    own.update({"PLANT": plant, "G_S": own["N_GUARD_D"] + own["N_GUARD_P"] + own["N_GUARD_R"],
+                "G_A": loop.n_guards - own["N_GUARD_A"], "N_GUARD": loop.n_guards,
+                "ESTIMATED": own["STATE_OBSERVER"] or own["OBS_ESTIMATE"]})
+    if set(own) != set(FLAGS):
+        raise TypeError(f"structure flags: expected {sorted(FLAGS)}, the components declare {sorted(set(own) - set(DERIVED))}")
+    return own
+
+
 def _constants(loop, plant: bool = True) -> str:
-    return "\n".join([_block_constants(tuple(loop.sizes.items()), loop.actuator is not None), f"PLANT = {plant}", f"MEASURED = {loop.measurement is not None}",
-                      f"DISCRETE = {loop.observer.discrete}", f"N_GUARD_D = {loop.disturbance.n_guards}",
-                      f"N_GUARD_P = {loop.plant.n_guards}", f"N_GUARD_R = {loop.reference.n_guards}",
-                      f"N_GUARD_S = {0 if loop.state_observer is None else len(loop.state_observer.guard_names(loop.n))}",
-                      f"N_GUARD_A = {0 if loop.actuator is None else len(loop.actuator.guard_names)}",
-                      f"G_S = {loop.disturbance.n_guards + loop.plant.n_guards + loop.reference.n_guards}",
-                      f"G_A = {loop.n_guards - (0 if loop.actuator is None else len(loop.actuator.guard_names))}",
-                      f"N_GUARD = {loop.n_guards}",
-                      f"HELD_RATES = {loop.disturbance.held_rates and loop.disturbance.n_guards > 0}", f"STATE_GAIN = {loop.observer.uses_phi}",
-                      f"STATE_OBSERVER = {loop.state_observer is not None}",
-                      f"OBS_ESTIMATE = {loop.observer.estimates_state}", f"READS_OUTPUT = {loop.observer.reads_output}",
-                      f"FUZZY = {not loop.observer.replaces_fuzzy}",
-                      f"ESTIMATED = {loop.state_observer is not None or loop.observer.estimates_state}",
-                      f"ACTUATED = {loop.actuator is not None}", f"DZ_INVERSE = {loop.controller.dead_zone_inverse}"])
+    flags = _flags(loop, plant)
+    return "\n".join([_block_constants(tuple(loop.sizes.items()), loop.actuator is not None),
+                      *(f"{name} = {flags[name]}" for name in FLAGS)])
 
 
 @functools.lru_cache(maxsize=256)

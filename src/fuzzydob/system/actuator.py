@@ -180,6 +180,16 @@ class Actuator:
         rate = ("actuator.rate_max+", "actuator.rate_max-") if self.tau is not None else ()
         return ("actuator.u_max+", "actuator.u_max-", "actuator.dead_zone.right", "actuator.dead_zone.left", *rate)
 
+    def structure_flags(self, n: int) -> dict[str, bool | int]:
+        """The structure constants of the generated right-hand side an actuator decides (see
+        :meth:`fuzzydob.system.base.AbstractComponent.structure_flags`)."""
+        return {"ACTUATED": True, "N_GUARD_A": len(self.guard_names)}
+
+    @staticmethod
+    def absent_flags() -> dict[str, bool | int]:
+        """Those constants in a loop without an actuator."""
+        return {"ACTUATED": False, "N_GUARD_A": 0}
+
     def guards(self, u: float, u_a=()) -> np.ndarray:
         """The guard values (numpy twin of ``act_guards``): ``u_max - v`` and ``v + u_max`` for the
         actuator's input ``v`` (``u_a`` with ``tau``, else ``u``), ``sat(v) - b_right`` and

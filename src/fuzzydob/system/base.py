@@ -123,6 +123,13 @@ class AbstractComponent(abc.ABC):
     def params(self) -> np.ndarray:
         """The component's numbers as its kernels read them: run-time data, never compiled in."""
 
+    def structure_flags(self, n: int) -> dict[str, bool | int]:
+        """The structure constants of the generated right-hand side that this component decides,
+        by name (``engine/_rhs_template.py`` branches on them; ``n``: the plant's order): none by
+        default.  They are part of the structure, so they must depend on the component's kind and
+        sizes only, never on its numbers."""
+        return {}
+
 
 @njit(cache=True, inline="always")
 def _no_aux_dot(chi, g, delta, cp):
@@ -159,6 +166,9 @@ class AbstractPlant(AbstractComponent):
     @property
     def n_guards(self) -> int:
         return len(self.guard_names)
+
+    def structure_flags(self, n: int) -> dict[str, bool | int]:
+        return {"N_GUARD_P": self.n_guards}
 
     def guards(self, x) -> np.ndarray:
         """The guard values at ``x`` (numpy twin of ``plant_guards``)."""
@@ -248,6 +258,9 @@ class AbstractDisturbance(AbstractComponent):
     #: out)`` gives it on the held sides); the built-in rates are smooth.
     held_rates: ClassVar[bool] = False
 
+    def structure_flags(self, n: int) -> dict[str, bool | int]:
+        return {"N_GUARD_D": self.n_guards, "HELD_RATES": self.held_rates and self.n_guards > 0}
+
     def default_kernels(self) -> dict:
         """The kernels of the optional roles a disturbance without guards need not give."""
         return {"dist_guards": _no_guards, "dist_regime": _no_regime, "dist_d_held": _no_held_d,
@@ -317,6 +330,9 @@ class AbstractReference(AbstractComponent):
     def n_guards(self) -> int:
         return len(self.guard_names)
 
+    def structure_flags(self, n: int) -> dict[str, bool | int]:
+        return {"N_GUARD_R": self.n_guards}
+
     def guards(self, t: float) -> np.ndarray:
         """The guard values at ``t`` (numpy twin of ``reference_guards``)."""
         return np.zeros(0)
@@ -366,6 +382,9 @@ class AbstractController(AbstractComponent):
     # --- with an actuator (fuzzydob.system.actuator): the remedies of input constraints ------
     #: Whether the command is the actuator's dead-zone inverse of the control law's output.
     dead_zone_inverse: ClassVar[bool] = False
+
+    def structure_flags(self, n: int) -> dict[str, bool | int]:
+        return {"DZ_INVERSE": self.dead_zone_inverse}
 
     @property
     def n_chi(self) -> int:

@@ -99,6 +99,10 @@ class AbstractDisturbanceObserver(AbstractComponent):
         """Whether the observer has a discrete update (a differentiator): solvers then call it."""
         return self.kdot is not None
 
+    def structure_flags(self, n: int) -> dict[str, bool | int]:
+        return {"DISCRETE": self.discrete, "STATE_GAIN": self.uses_phi, "OBS_ESTIMATE": self.estimates_state,
+                "READS_OUTPUT": self.reads_output, "FUZZY": not self.replaces_fuzzy}
+
     def k_dot(self, z, phi_dot: float) -> float:
         """The ``k_dot`` the observer uses: here the exact ``phi_dot``."""
         return phi_dot

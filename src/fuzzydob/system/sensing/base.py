@@ -34,6 +34,16 @@ class AbstractSensor(abc.ABC):
     def noise(self, n_samples: int, n: int) -> np.ndarray:
         """The noise added at each sample, shape ``(n_samples, n)``."""
 
+    def structure_flags(self, n: int) -> dict[str, bool | int]:
+        """The structure constants of the generated right-hand side a sensor decides (see
+        :meth:`fuzzydob.system.base.AbstractComponent.structure_flags`)."""
+        return {"MEASURED": True}
+
+    @staticmethod
+    def absent_flags() -> dict[str, bool | int]:
+        """Those constants in a loop without a sensor."""
+        return {"MEASURED": False}
+
 
 class AbstractStateObserver(abc.ABC):
     """An estimate ``x_hat`` of the plant's state from ``y = x_1``: output feedback.
@@ -85,6 +95,16 @@ class AbstractStateObserver(abc.ABC):
     def guards(self, x_hat) -> np.ndarray:
         """The guard values at ``x_hat`` (numpy twin of ``so_guards``)."""
         return np.zeros(0)
+
+    def structure_flags(self, n: int) -> dict[str, bool | int]:
+        """The structure constants of the generated right-hand side a state observer decides (see
+        :meth:`fuzzydob.system.base.AbstractComponent.structure_flags`)."""
+        return {"STATE_OBSERVER": True, "N_GUARD_S": len(self.guard_names(n))}
+
+    @staticmethod
+    def absent_flags() -> dict[str, bool | int]:
+        """Those constants in a loop without a state observer."""
+        return {"STATE_OBSERVER": False, "N_GUARD_S": 0}
 
     def default_kernels(self) -> dict:
         """The kernels of the optional roles a state observer without guards need not give."""
