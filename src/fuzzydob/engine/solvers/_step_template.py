@@ -60,13 +60,17 @@ def step(s, y, k, t0, dt, n_sub, method, g_min, P, off, work, held, ref_new, ref
     mode = work[8, :N_GW]
     status = OK
     signals_off = n_sub < 0  # a run-time False, as in the fixed-step solvers
+    # and what the controller sees, as run-time values too: a literal code passed to evaluate_held
+    # would compile a variant of it for each (the solvers' entry passes an int64)
+    sees_held = SEES_HELD_SAMPLE if n_sub >= 0 else SEES_NEW_SAMPLE
+    sees_new = SEES_NEW_SAMPLE if n_sub >= 0 else SEES_HELD_SAMPLE
     tc = held[0]
     u_held = held[1]
     if k > 0:
         for q in range(n_sub):
             t = t0 + ((k - 1) * n_sub + q) * dt  # the time of the fixed-step run's step
             if q > 0:  # the first step's k1 is the sample's own evaluation, left in k1 by the last call
-                status = _stage(t, s, P, off, wk, k1, sig, signals_off, xm, tc, SEES_HELD_SAMPLE, u_held, g_min, mode)
+                status = _stage(t, s, P, off, wk, k1, sig, signals_off, xm, tc, sees_held, u_held, g_min, mode)
                 if status != OK:
                     return status, u_held
             if method == RK4:
@@ -76,7 +80,7 @@ def step(s, y, k, t0, dt, n_sub, method, g_min, P, off, work, held, ref_new, ref
                     k_prev = work[r - 2, :m]
                     for i in range(m):
                         tmp[i] = s[i] + c * k_prev[i]
-                    status = _stage(t + c, tmp, P, off, wk, work[r - 1, :m], sig, signals_off, xm, tc, SEES_HELD_SAMPLE,
+                    status = _stage(t + c, tmp, P, off, wk, work[r - 1, :m], sig, signals_off, xm, tc, sees_held,
                                     u_held, g_min, mode)
                     if status != OK:
                         return status, u_held
@@ -98,7 +102,7 @@ def step(s, y, k, t0, dt, n_sub, method, g_min, P, off, work, held, ref_new, ref
         held[2] = phi_sample(xm, P, off)
         if k > 0:
             discrete_update(s, phi_prev, held[2], n_sub * dt, P, off)
-    status = _stage(t, s, P, off, wk, k1, sig, not signals_off, xm, t, SEES_NEW_SAMPLE, u_held, g_min, mode)
+    status = _stage(t, s, P, off, wk, k1, sig, not signals_off, xm, t, sees_new, u_held, g_min, mode)
     held[0] = t
     held[1] = sig[SIG_u]
     return status, sig[SIG_u]
