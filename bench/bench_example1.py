@@ -162,7 +162,7 @@ def run_commands(t_final: float) -> list[dict]:
             t0 = time.perf_counter()
             subprocess.run(cmd, check=True, capture_output=True, env=env)
             times.append(time.perf_counter() - t0)
-        rows.append({"name": "fuzzydob run --example 1 (whole process, empty cache)", "seconds": cold, "target": 2.0 * min(times)})
+        rows.append({"name": "fuzzydob run --example 1 (whole process, empty cache)", "seconds": cold, "target": 1.5 * min(times)})
         rows.append({"name": "fuzzydob run --example 1 (whole process, warm cache)", "seconds": min(times), "target": 3.0})
         t0 = time.perf_counter()
         subprocess.run([exe, "reproduce", "--out", f"{tmp}/rep", "--t-final", str(t_final)], check=True, capture_output=True, env=env)
@@ -210,12 +210,12 @@ def main() -> int:
             top = sorted(times.items(), key=lambda kv: -kv[1])[:5]
             print(f"  {name:<13} {sum(times.values()):5.2f} total, {passes['statements'][name]} statements: "
                   + ", ".join(f"{k} {v:.2f}" for k, v in top))
-        print("  (integrate's type inference includes compiling evaluate, which it calls)")
+        print("  (the entry's type inference includes compiling evaluate_held, which it calls)")
     cli = [] if args.skip_cli else run_commands(args.t_final)
     for r in cli:
         print(f"{r['name']}: {r['seconds']:.2f} s (target < {r['target']:.3g} s)")
     if len(cli) >= 2:
-        print(f"first run on an empty cache / warm run: {cli[0]['seconds'] / cli[1]['seconds']:.2f}x (target <= 2x)")
+        print(f"first run on an empty cache / warm run: {cli[0]['seconds'] / cli[1]['seconds']:.2f}x (target <= 1.5x)")
     if args.json:
         Path(args.json).write_text(json.dumps({"library": rows, "spread": spread, "compile": compiled, "passes": passes,
                                                "commands": cli}, indent=2) + "\n")
