@@ -217,7 +217,7 @@ def test_an_edited_kernel_in_a_copy_of_the_package_gets_new_module_names(tmp_pat
 
     shutil.copytree(PACKAGE, tmp_path / "pkg" / "fuzzydob", ignore=shutil.ignore_patterns("__pycache__"))
     code = ("import fuzzydob; from fuzzydob.engine import codegen; "
-            "loop = fuzzydob.paper_example(2, 'state-gain', kdot='levant'); print(codegen.load_solver(loop, 'entries').__name__)")
+            "loop = fuzzydob.paper_example(2, 'state-gain', kdot='levant'); print(codegen.load_solver(loop, 'step').__name__)")  # named by the kernels' sources, compiles nothing
     env = {**os.environ, "PYTHONPATH": str(tmp_path / "pkg"), "FUZZYDOB_CACHE_DIR": str(tmp_path / "cache")}
 
     def name():
