@@ -20,7 +20,7 @@ The same measurements, as separate processes, on two source folders: this checko
 
 With ``--identical``, also the results of both trees, bit for bit: ``result.data`` and the events
 table of Example 1 (state-gain) and Example 2 (set-invariance), and the files of ``fuzzydob run
---example 1|2 --method dopri5``.  Needs nothing beyond fuzzydob.  Times are the wall time of each call (``time.perf_counter``).
+--example 1|2 --method dopri5`` and ``--method rk4``.  Needs nothing beyond fuzzydob.  Times are the wall time of each call (``time.perf_counter``).
 Run:  python bench/bench_compile_once.py --against OTHER/src [--tree src] [--repeat 15] [--rounds 2] [--identical] [--json FILE]
 """
 
@@ -81,15 +81,16 @@ for name, (example, observer) in {"example 1, state-gain": (1, "state-gain"), "e
 np.savez(os.path.join(out, "api.npz"), **arrays)
 exe = os.path.join(os.path.dirname(sys.executable), "fuzzydob")
 for example in ("1", "2"):
-    subprocess.run([exe, "run", "--example", example, "--method", "dopri5", "--out", os.path.join(out, "run" + example)],
-                   check=True, capture_output=True)
+    for method in ("dopri5", "rk4"):
+        subprocess.run([exe, "run", "--example", example, "--method", method, "--out", os.path.join(out, f"run{example}-{method}")],
+                       check=True, capture_output=True)
 """
 
 
 def identical(runs: dict[str, tuple[Path, str]], tmp: str) -> list[str]:
     """What differs between the trees' results: ``result.data`` and the events table of Example 1
     (state-gain) and Example 2 (set-invariance), bit for bit, and the files of ``fuzzydob run
-    --example 1|2 --method dopri5`` (a PDF but for its creation date)."""
+    --example 1|2 --method dopri5`` and ``rk4`` (a PDF but for its creation date)."""
     folders = {}
     for label, (src, cache_dir) in runs.items():
         folders[label] = Path(tmp) / f"results-{label}"
@@ -134,7 +135,7 @@ def main() -> int:
     p.add_argument("--against", type=Path, required=True, help="the src folder of the checkout to compare with")
     p.add_argument("--repeat", type=int, default=15)
     p.add_argument("--rounds", type=int, default=2)
-    p.add_argument("--identical", action="store_true", help="also check that both trees' dopri5 results are the same, bit for bit")
+    p.add_argument("--identical", action="store_true", help="also check that both trees' results (dopri5, and the run command's with RK4) are the same, bit for bit")
     p.add_argument("--json")
     args = p.parse_args()
     trees = {"against": args.against.resolve(), "tree": args.tree.resolve()}
@@ -157,7 +158,7 @@ def main() -> int:
         if args.identical:
             differ = identical({"against": caches["against"][:2], "tree": caches[[n for n in caches if n.startswith("tree")][-1]][:2]},
                                tmp)
-            print("dopri5's results of both trees: " + (f"DIFFER in {', '.join(differ)}" if differ else "the same, bit for bit") + "\n")
+            print("the results of both trees: " + (f"DIFFER in {', '.join(differ)}" if differ else "the same, bit for bit") + "\n")
     print(f"| {'tree, cache':<36} | {'first example 1 [s]':>19} | {'then constant-gain [s]':>22} | "
           f"{'example 2, rk4 [s]':>18} | {'then its dopri5 [s]':>19} | {'per run [ms]':>12} |")
     print(f"|{'-' * 38}|{'-' * 20}:|{'-' * 23}:|{'-' * 19}:|{'-' * 20}:|{'-' * 13}:|")

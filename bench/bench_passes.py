@@ -2,7 +2,7 @@
 (``engine/inline.py``) and folding constants (``engine/specialise.py``), side by side.
 
 Four builds of the same structures, each in its own empty kernel cache (``FUZZYDOB_CACHE_DIR``),
-the package's adaptive solver built beforehand:
+the package's solvers built beforehand:
 
 * ``pasted and folded``: the engine as it is;
 * ``folded only``: the kernels called, not pasted (numba inlines them itself, ``inline="always"``,

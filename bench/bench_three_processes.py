@@ -7,8 +7,8 @@ more on that cache (warm: they load it); on another empty cache, three of the sa
 at once.  The CPU time of each process (user + system, of the process and its children, from
 ``os.wait4``) is summed.  The target: the three together spend at most 1.2x the CPU of one cold
 run plus two warm ones, which holds when only one of them compiles and the others wait for it
-(the cache's lock) rather than compiling too.  The package's adaptive solver is built first (one
-``dopri5`` run on a throwaway cache), as after any first use of the installation.
+(the cache's lock) rather than compiling too.  The package's solvers are built first (one
+``rk4`` and one ``dopri5`` run on throwaway caches), as after any first use of the installation.
 Run:  python bench/bench_three_processes.py [--rounds 2] [--json FILE]
 """
 
@@ -66,7 +66,8 @@ def main() -> int:
     results: dict = {}
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        finish([start("dopri5", str(tmp / "build-solver"), str(tmp / "build-out"))])  # the package's solver, built once
+        for method in ("rk4", "dopri5"):  # the package's solvers, built once
+            finish([start(method, str(tmp / f"build-{method}"), str(tmp / f"build-out-{method}"))])
         for r in range(args.rounds):
             for method in ("rk4", "dopri5"):
                 results.setdefault(method, []).append(measure(method, tmp, f"{method}-{r}"))

@@ -20,8 +20,10 @@ def test_two_structures_run_on_one_compiled_solver():
     loops = [fuzzydob.paper_example(1, observer="state-gain"), fuzzydob.paper_example(2, observer="state-gain")]
     for loop in loops:
         assert simulate(loop, t_final=2.0, method="dopri5").ok
+        assert simulate(loop, t_final=2.0, method="rk4").ok and simulate(loop, t_final=2.0, method="euler", dt=1e-4).ok
     solver = codegen.solvers()
     assert len(solver.integrate.signatures) == 1  # one machine code for both structures
+    assert len(solver.integrate_fixed.signatures) == 1  # and one for RK4 and Euler, for both
     entries = [codegen.load_solver(loop, "entries") for loop in loops]
     assert entries[0] is not entries[1]
     lp = [common.structure_array(module, solver) for module in entries]

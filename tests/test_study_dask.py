@@ -266,7 +266,8 @@ def test_each_worker_process_loads_a_structure_once(cluster):
     assert sum(after[w][1] - before[w][1] for w in after) == 12  # each chunk ran once
     for worker, (loads, n_chunks, solvers) in after.items():
         assert max(loads.values(), default=1) == 1, f"{worker} asked for a generated module twice: {loads}"
-        assert sum(name.startswith("fuzzydob_entries_") for name in loads) == len(solvers) - 1 <= 2
+        entries = [name for name in solvers if name.startswith("fuzzydob_entries_")]
+        assert sum(name.startswith("fuzzydob_entries_") for name in loads) == len(entries) <= 2
         for name, stats in solvers.items():
             assert stats == (1, 0, 1), f"{worker}: {name} was compiled in the worker, not loaded once"
     assert max(n for _, n, _ in after.values()) >= 3  # so a process that ran several chunks loaded once

@@ -11,7 +11,9 @@ structure this module renders two small modules into the kernel cache (:mod:`.ca
   :mod:`fuzzydob.layout`, and ``evaluate`` (and ``evaluate_held``), ``branch_at``, ``guards``,
   ``regime_of``, ``phi_sample``, ``discrete_update``, with the kernels' source pasted into them
   where they call them (:mod:`.inline`) and the structure's constants folded (:mod:`.specialise`);
-* a solver, from a template in ``solvers/``, that imports that right-hand side.
+* the structure's entries into the solvers (``solvers/_entries_template.py``; the solvers themselves
+  are compiled once, :func:`solvers`) and the controller's step (``solvers/_step_template.py``),
+  each importing that right-hand side.
 
 Both are named by a hash of their source (the right-hand side's before the kernels are pasted
 in) and of every source file of the package (:func:`.cache.package_fingerprint`), so that an

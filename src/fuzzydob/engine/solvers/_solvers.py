@@ -56,7 +56,7 @@ N_LP = 20
 # the signatures of the structure's entries, in the order of F_*: arrays as raw pointers (each
 # array of numba's calling convention is seven arguments), with the lengths the entries cannot know
 # (the parameters', n_P, and the workspace row's, n_wk); every other length is a constant of the
-# structure's copy of _adaptive_template.py
+# structure's copy of _entries_template.py
 _F, _I = types.CPointer(types.float64), types.CPointer(types.int64)
 ENTRY_TYPES = (
     # evaluate_held(t, s, P, off, wk, ds, sig, full, deriv, xm, tc, sees, u_held, g_min, mode, held, n_P, n_wk)

@@ -26,5 +26,5 @@ def integrate(loop, settings, scratch: dict | None = None) -> RawRun:
             METHODS[settings.method], settings.state_bound, settings.g_min, *codegen.pack(loop), rec, s_fail, work,
             sample_every, noise)
     status, n_rec, switches, t_fail = call(solvers, args, "integrate_fixed",
-                                           when="once per installation; later runs load it from numba's cache")
+                                           when="once per installation, or per cache folder where the package's cannot be written; later runs load it from numba's cache")
     return RawRun(rec=rec[:n_rec], status=int(status), switches=int(switches), t_fail=float(t_fail), s_fail=s_fail)
