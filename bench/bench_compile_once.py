@@ -156,8 +156,8 @@ def main() -> int:
             for name, (src, cache_dir, read_only) in caches.items():
                 results[name][f"warm {r + 1}"] = child(src, cache_dir, read_only, args.repeat)
         if args.identical:
-            differ = identical({"against": caches["against"][:2], "tree": caches[[n for n in caches if n.startswith("tree")][-1]][:2]},
-                               tmp)
+            last = {label: caches[[n for n in caches if n.startswith(label)][-1]][:2] for label in ("against", "tree")}
+            differ = identical(last, tmp)  # each tree's last cache (its solvers' cache present, where it has them)
             print("the results of both trees: " + (f"DIFFER in {', '.join(differ)}" if differ else "the same, bit for bit") + "\n")
     print(f"| {'tree, cache':<36} | {'first example 1 [s]':>19} | {'then constant-gain [s]':>22} | "
           f"{'example 2, rk4 [s]':>18} | {'then its dopri5 [s]':>19} | {'per run [ms]':>12} |")
@@ -167,11 +167,10 @@ def main() -> int:
             per = f"{t['per run'] * 1e3:.2f}" if t["per run"] is not None else ""
             print(f"| {name + ', ' + when:<36} | {t['example 1']:>19.2f} | {t['example 1, constant-gain']:>22.2f} | "
                   f"{t['example 2, rk4']:>18.2f} | {t['then example 2, dopri5']:>19.2f} | {per:>12} |")
-    mine = [n for n in results if n.startswith("tree")][-1]
-    per = {n: min(t["per run"] for w, t in results[n].items() if w != "cold") for n in ("against", mine) if n in results}
-    if len(per) == 2:
-        print(f"\nper run, best of the warm rounds: tree {per[mine] * 1e3:.2f} ms / against {per['against'] * 1e3:.2f} ms "
-              f"= {per[mine] / per['against']:.3f}x")
+    mine, theirs = ([n for n in results if n.startswith(label)][-1] for label in ("tree", "against"))
+    per = {n: min(t["per run"] for w, t in results[n].items() if w != "cold") for n in (theirs, mine)}
+    print(f"\nper run, best of the warm rounds: tree {per[mine] * 1e3:.2f} ms / against {per[theirs] * 1e3:.2f} ms "
+          f"= {per[mine] / per[theirs]:.3f}x")
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=2) + "\n")
     return 0

@@ -27,6 +27,25 @@ def test_compiled_right_hand_side_equals_numpy_at_random_states(full_loop: Close
         assert status == 0
         np.testing.assert_allclose(ds_c, ds, rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(sig_c, [sig[k] for k in full_loop.signal_names], rtol=1e-12, atol=1e-12)
+        # the variant for mode = None, which no solver runs but the exported C is printed from:
+        # its generated source run as Python (the kernels pasted in, nothing compiled for it)
+        status, ds_p, sig_p = _printed_variant(full_loop, t, s)
+        assert status == 0
+        np.testing.assert_allclose(ds_p, ds, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(sig_p, [sig[k] for k in full_loop.signal_names], rtol=1e-12, atol=1e-12)
+
+
+def _printed_variant(loop: ClosedLoop, t: float, s):
+    """``(status, s', signals)`` from the generated ``evaluate`` (mode = None) run as Python."""
+    from fuzzydob import layout
+
+    module = _compile.load(loop)
+    n = loop.n
+    ds, sig = np.empty_like(s), np.empty(module.N_SIG + n)
+    wk = np.zeros(module.wk_size(loop.basis.scratch_size()))
+    status = module.evaluate.py_func(float(t), np.ascontiguousarray(s, dtype=float), *_compile.pack(loop), wk, ds, sig, True,
+                                     True, np.zeros(n), 0.0, layout.SEES["true-state"], 0.0, 0.0, None, False)
+    return status, ds, sig
 
 
 def _flat(params) -> np.ndarray:
