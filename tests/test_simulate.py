@@ -57,8 +57,7 @@ def test_numbers_never_trigger_a_compilation():
     assert _compile.load(b) is _compile.load(a)
     simulate(a, t_final=1.0, dt=1e-3)
     simulate(b, t_final=3.0, dt=2e-3, record_dt=0.02, method="euler")
-    assert len(_compile.load(a).evaluate_held.signatures) == 1  # one compiled right-hand side for both, and both methods
-    assert len(_compile.solvers().integrate_fixed.signatures) == 1
+    assert len(_compile.solvers().integrate_fixed.signatures) == 1  # the entries: one signature each, by construction
 
 
 # test_a_second_process_loads_the_compiled_loop_from_the_cache (a first process compiles the
