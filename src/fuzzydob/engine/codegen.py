@@ -423,13 +423,10 @@ def evaluate(loop, t: float, s, g_min: float = 0.0, measured: tuple | None = Non
     else:
         xm, tc, u_held = np.ascontiguousarray(measured[0], dtype=float), float(measured[1]), measured[2]
         sees, u_held = (layout.SEES["new-sample"], 0.0) if u_held is None else (layout.SEES["held-sample"], float(u_held))
-    if mode is None:  # as the fixed-step solvers call it: evaluate_held with the live comparisons
-        status = module.evaluate_at(float(t), s, *pack(loop), wk, ds, sig, True, True, xm, tc, sees, u_held, float(g_min),
-                                    np.ones(max(1, loop.n_guards)), False)
-        return int(status), ds, sig
-    held = loop.n_guards > 0  # as the adaptive solver calls it: the regimes held at the signs
+    held = mode is not None and loop.n_guards > 0  # as the adaptive solver calls it: the regimes held at the signs
     if held and len(mode) != loop.n_guards:
         raise ValueError(f"mode: the loop has {loop.n_guards} guards, got {len(mode)} signs")
-    mode = np.ascontiguousarray(mode, dtype=float) if held else np.ones(max(1, loop.n_guards))
-    status = module.evaluate_at(float(t), s, *pack(loop), wk, ds, sig, True, True, xm, tc, sees, u_held, float(g_min), mode, held)
+    # without held signs (no mode: the live comparisons, as the fixed-step solvers call it) a row of +1
+    signs = np.ascontiguousarray(mode, dtype=float) if held else np.ones(max(1, loop.n_guards))
+    status = module.evaluate_at(float(t), s, *pack(loop), wk, ds, sig, True, True, xm, tc, sees, u_held, float(g_min), signs, held)
     return int(status), ds, sig

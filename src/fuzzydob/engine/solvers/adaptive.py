@@ -18,7 +18,7 @@ import math
 import numpy as np
 
 from .. import codegen
-from .common import RawRun, buffers, call, check_record, reused, structure_array
+from .common import SOLVERS_COMPILE, RawRun, buffers, call, check_record, reused, structure_array
 
 METHODS = ("dopri5",)
 
@@ -56,7 +56,7 @@ def integrate(loop, settings, scratch: dict | None = None) -> RawRun:
             settings.state_bound, settings.g_min, *codegen.pack(loop), rec, s_fail, work, settings.dt, sample_every,
             noise, settings.events is not False, settings.sliding != "stop", MAX_STEPS, events, counts)
     status, n_rec, switches, t_fail, n_log = call(solver, args,
-                                                   when="once per installation, or per cache folder where the package's cannot be written; later runs load it from numba's cache")
+                                                   when=SOLVERS_COMPILE)
     stats = dict(zip(("n_rhs", "n_steps", "n_rejected", "n_events"), map(int, counts)))
     return RawRun(rec=rec[:n_rec], status=int(status), switches=int(switches), t_fail=float(t_fail), s_fail=s_fail,
                   counts=stats, events=events[: min(int(n_log), EVENT_LOG)].copy())

@@ -123,6 +123,10 @@ def call(module, args, entry: str = "integrate", when: str | None = None):
     return out
 
 
+#: When the solvers of ``_solvers.py`` compile (said at their first call, :func:`call`'s ``when``).
+SOLVERS_COMPILE = "once per installation, or per cache folder where the package's cannot be written; later runs load it from numba's cache"
+
+
 def _address(entry) -> int:
     """The address of the machine code of ``entry`` (compiled for its one signature), in numba's
     calling convention."""

@@ -10,7 +10,7 @@ conditions are the solver's; the maths is the generated right-hand side's.
 from __future__ import annotations
 
 from .. import codegen
-from .common import RawRun, buffers, call, check_record, structure_array
+from .common import SOLVERS_COMPILE, RawRun, buffers, call, check_record, structure_array
 
 METHODS = {"rk4": 0, "euler": 1}
 
@@ -26,5 +26,5 @@ def integrate(loop, settings, scratch: dict | None = None) -> RawRun:
             METHODS[settings.method], settings.state_bound, settings.g_min, *codegen.pack(loop), rec, s_fail, work,
             sample_every, noise)
     status, n_rec, switches, t_fail = call(solvers, args, "integrate_fixed",
-                                           when="once per installation, or per cache folder where the package's cannot be written; later runs load it from numba's cache")
+                                           when=SOLVERS_COMPILE)
     return RawRun(rec=rec[:n_rec], status=int(status), switches=int(switches), t_fail=float(t_fail), s_fail=s_fail)
