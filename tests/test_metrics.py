@@ -89,7 +89,7 @@ def test_the_compiled_reduction_is_numpys_to_the_bit(data):
     """metrics.reduce_record, which studies use, against metrics() on the same record: every
     measure to the bit, on records of any length (numpy's pairwise sums change form at 8 and 128
     numbers), uniform or not in time, with any window."""
-    from fuzzydob.metrics import RECORD_MEASURES, reduce_record
+    from fuzzydob.metrics import RECORD_COLUMNS, RECORD_MEASURES, reduce_record
 
     n = data.draw(st.integers(1, 700))
     scale = data.draw(st.floats(1e-6, 1e6))
@@ -101,7 +101,8 @@ def test_the_compiled_reduction_is_numpys_to_the_bit(data):
     window = data.draw(st.sampled_from([10.0, 1.0, 0.05, 1e3]))
     expected = metrics(r, window)
     out, work = np.empty(len(RECORD_MEASURES)), np.empty(n)
-    reduce_record(r.data, *(r.names.index(k) for k in ("e1", "u", "y_d", "d_hat", "D")), window, work, out)
+    assert RECORD_COLUMNS == ("e1", "u", "y_d", "d_hat", "D")
+    reduce_record(r.data, np.array([r.names.index(k) for k in ("e1", "u", "y_d", "d_hat", "D")]), window, work, out)
     got = dict(zip(RECORD_MEASURES, out.tolist()))
     for key in RECORD_MEASURES[:-1]:
         assert got[key] == expected[key], key

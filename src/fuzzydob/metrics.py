@@ -119,6 +119,8 @@ def _assembled(status: str, message: str, t_end: float, switch_events: int, stat
 
 # --- the compiled twin, for studies ----------------------------------------------------------
 
+#: The signals :func:`reduce_record` reads, in the order of its ``cols``.
+RECORD_COLUMNS = ("e1", "u", "y_d", "d_hat", "D")
 #: What :func:`reduce_record` writes, in order.
 RECORD_MEASURES = ("rms_e1_last10s", "max_abs_e1_last10s", "iae_e1", "max_abs_u", "control_energy", "final_D_error",
                    "peak_y_d")
@@ -202,10 +204,14 @@ def _max_abs(rec, col, first):
 
 
 @njit(cache=True, nogil=True)
-def reduce_record(rec, i_e1, i_u, i_yd, i_dhat, i_D, window, work, out):
+def reduce_record(rec, cols, window, work, out):
     """The measures of :func:`metrics` from a record of at least one row (``t`` in column 0), into
     ``out`` in the order of :data:`RECORD_MEASURES`, each equal to numpy's to the bit (a test
-    compares them); ``work`` holds at least as many numbers as rows."""
+    compares them); ``cols``: the columns of ``e1``, ``u``, ``y_d``, ``d_hat`` and ``D`` (int64,
+    :data:`RECORD_COLUMNS`); ``work`` holds at least as many numbers as rows.  The batches of the
+    solvers call it through its address, for the one signature Python calls it with (``REDUCE_TYPE``
+    of ``engine/solvers/_solvers.py``)."""
+    i_e1, i_u, i_yd, i_dhat, i_D = cols[0], cols[1], cols[2], cols[3], cols[4]
     n = rec.shape[0]
     threshold = rec[n - 1, 0] - window - 1e-12
     first = 0

@@ -11,7 +11,8 @@ import numpy as np
 
 from . import layout
 from . import metrics as metrics_mod
-from .engine.solvers import adaptive, fixed
+from .engine.codegen import structure_key
+from .engine.solvers import adaptive, batch, fixed
 from .engine.solvers.common import reused
 from .closed_loop import ClosedLoop
 from .result import Result, Status
@@ -257,11 +258,49 @@ def run_metrics(loop: ClosedLoop, cfg: Settings, window: float = 10.0, *, checke
     names = ("t", *loop.state_names, *loop.signal_names)
     out = np.empty(len(metrics_mod.RECORD_MEASURES))
     work = reused(scratch, ("work", len(raw.rec)), lambda: np.empty(len(raw.rec)))
-    metrics_mod.reduce_record(raw.rec, names.index("e1"), names.index("u"), names.index("y_d"), names.index("d_hat"),
-                              names.index("D"), float(window), work, out)
+    metrics_mod.reduce_record(raw.rec, _columns(names), float(window), work, out)
     measures = dict(zip(metrics_mod.RECORD_MEASURES, map(float, out)))
     return metrics_mod._assembled(Status.OK.value, COMPLETED, float(raw.rec[-1, 0]), raw.switches, raw.counts, True,
                                   window, measures, None, peak_y_d=measures["peak_y_d"])
+
+
+def run_metrics_batch(loops, cfg: Settings, window: float = 10.0, *, checked: bool = False,
+                      scratch: dict | None = None) -> list[dict]:
+    """``[run_metrics(loop, cfg, window, checked=checked, scratch=scratch) for loop in loops]``,
+    the same dicts to the bit, for loops that differ only in numbers (a study's): the loops of each
+    structure run in one compiled call (:mod:`fuzzydob.engine.solvers.batch`), which holds no
+    interpreter lock.  A run that does not complete is run again alone, for its message; a loop
+    with a measurement (whose noise is drawn per run), a state observer or an actuator runs alone.
+    ``checked`` and ``scratch`` as in :func:`run`."""
+    metrics_mod._check_window(window)
+    if not checked:
+        for loop in loops:
+            check_consistency(loop, cfg)
+    rows: list = [None] * len(loops)
+    groups: dict = {}
+    for k, loop in enumerate(loops):
+        if loop.measurement is not None or loop.state_observer is not None or loop.actuator is not None:
+            rows[k] = run_metrics(loop, cfg, window, checked=True, scratch=scratch)
+        else:
+            groups.setdefault(structure_key(loop), []).append(k)
+    for ks in groups.values():
+        names = ("t", *loops[ks[0]].state_names, *loops[ks[0]].signal_names)
+        raw = batch.integrate([loops[k] for k in ks], cfg, metrics_mod.reduce_record, _columns(names), window,
+                              len(metrics_mod.RECORD_MEASURES), scratch)
+        for j, k in enumerate(ks):
+            if raw.status[j] != 0 or raw.n_rec[j] == 0:
+                rows[k] = run_metrics(loops[k], cfg, window, checked=True, scratch=scratch)
+                continue
+            measures = dict(zip(metrics_mod.RECORD_MEASURES, map(float, raw.out[j])))
+            stats = None if raw.counts is None else dict(zip(adaptive.COUNTS, map(int, raw.counts[j])))
+            rows[k] = metrics_mod._assembled(Status.OK.value, COMPLETED, float(raw.t_last[j]), int(raw.switches[j]), stats,
+                                             True, window, measures, None, peak_y_d=measures["peak_y_d"])
+    return rows
+
+
+def _columns(names: tuple[str, ...]) -> np.ndarray:
+    """The columns of a record with ``names`` that :func:`fuzzydob.metrics.reduce_record` reads."""
+    return np.array([names.index(k) for k in metrics_mod.RECORD_COLUMNS], dtype=np.int64)
 
 
 def _integrate(loop: ClosedLoop, cfg: Settings, scratch: dict | None):

@@ -21,7 +21,7 @@ from .. import paper
 from ..io import config
 from ..metrics import metrics
 from ..simulate import run as simulate_run
-from ..simulate import run_metrics
+from ..simulate import run_metrics_batch
 from ..system.dob import ALL_OBSERVERS as OBSERVERS
 from . import variants
 from .spec import Run, Study, StudyError
@@ -179,6 +179,22 @@ def _head(run: Run) -> dict[str, Any]:
     return out
 
 
+#: The most runs of one compiled call (:func:`fuzzydob.simulate.run_metrics_batch`): their initial
+#: states and parameters are arrays of this many rows.
+BATCH = 256
+
+
+def _by_settings(built: list[tuple]) -> list[tuple[Any, list[tuple]]]:
+    """``built`` cut where a run's settings differ from the run before it: ``[(settings, runs)]``, in order."""
+    out: list = []
+    for item in built:
+        if out and out[-1][0] == item[2]:
+            out[-1][1].append(item)
+        else:
+            out.append((item[2], [item]))
+    return out
+
+
 def execute(study: Study, built: list[tuple[Run, Any, Any]]) -> list[dict]:
     """Simulate each ``(run, loop, settings)`` (the compiled loop releases the GIL, so threads run
     side by side) and return their rows; a run that fails is a row with its status.
@@ -186,13 +202,19 @@ def execute(study: Study, built: list[tuple[Run, Any, Any]]) -> list[dict]:
     Every run was checked when it was built (:func:`build`), and each is reduced to its row before
     the next one starts, so the runs of a call share one record (``scratch``).  Without kept
     signals or a ``reduce``, a row's metrics are :func:`fuzzydob.simulate.run_metrics`, the same
-    numbers as :func:`fuzzydob.metrics.metrics` of the run's result, reduced by compiled code."""
+    numbers as :func:`fuzzydob.metrics.metrics` of the run's result, reduced by compiled code; runs
+    with the same settings go to compiled code :data:`BATCH` at a time
+    (:func:`fuzzydob.simulate.run_metrics_batch`, the same rows to the bit)."""
     rows, signals = [], []
     scratch: dict = {}
+    if not study.keep and study.reduce is None:  # the metrics only: in batches, reduced by compiled code
+        for start in range(0, len(built), BATCH):
+            part = built[start : start + BATCH]
+            for settings, items in _by_settings(part):
+                measures = run_metrics_batch([loop for _, loop, _ in items], settings, checked=True, scratch=scratch)
+                rows.extend({**_head(r), **m} for (r, _, _), m in zip(items, measures))
+        built = []
     for r, loop, settings in built:
-        if not study.keep and study.reduce is None:  # the metrics only: reduced by compiled code
-            rows.append({**_head(r), **run_metrics(loop, settings, checked=True, scratch=scratch)})
-            continue
         result = simulate_run(loop, settings, checked=True, scratch=scratch)
         rows.append(row(study, r, result))
         signals.append(kept(study, result) if study.keep else None)

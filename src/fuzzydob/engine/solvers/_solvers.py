@@ -15,8 +15,9 @@
 # by this file's own contents, so it reads nothing compiled from another module (which is why both
 # solvers live in this one file); the codes of fuzzydob.layout it uses are written out below and
 # checked at import.  It knows no equation of the paper and allocates nothing (_nrt=False).  Only
-# `integrate` and `integrate_fixed` are called from Python: the other compiled functions have no
-# Python wrappers (no_cpython_wrapper, no_cfunc_wrapper).
+# `integrate`, `integrate_fixed` and their batches (`batch_adaptive`, `batch_fixed`, at the end) are
+# called from Python: the other compiled functions have no Python wrappers (no_cpython_wrapper,
+# no_cfunc_wrapper).
 #
 # Events.  With `events`, the disturbance's regime and the sides of every kink are held fixed over
 # a step (the signs `mode` of the loop's guards, fuzzydob.ClosedLoop.guard_names), so the
@@ -1001,3 +1002,74 @@ def integrate_fixed(lp, s0, t0, dt, n_steps, rec_every, method, bound, g_min, P,
     if status != OK:
         _copy(failed, s_fail)
     return status, n_rec, switches, t_fail
+
+
+# Batches: the runs of one structure that differ only in numbers (a study's chunk of runs reduced
+# to their metrics), in one call that holds no interpreter lock however many runs it makes.  Each
+# run is the single run's call of the solver, made through the solver's own address (so that
+# nothing of the solver compiles again here), on the same inputs: its initial state and parameters
+# (row k of S0 and of Ps), a workspace set to zero, counts set to zero, and the record and event
+# log as the previous run of the same thread left them (a solver reads only what it wrote).  A run
+# that completes with a record is reduced by `reduce`, a compiled function of REDUCE_TYPE given by
+# its address (the caller's: fuzzydob.metrics.reduce_record), into row k of `out`; the others'
+# rows are left as they were, and the caller runs them again alone for their messages.
+_A1F, _A1I, _A2F = (types.Array(types.float64, 1, "C"), types.Array(types.int64, 1, "C"),
+                    types.Array(types.float64, 2, "C"))
+_I64, _F64, _B = types.int64, types.float64, types.boolean
+#: integrate's one signature, as Python calls it (the batches call it through its address).
+INTEGRATE_TYPE = types.Tuple((_I64, _I64, _I64, _F64, _I64))(
+    _A1I, _A1F, _I64, _I64, _F64, _F64, _F64, _F64, _F64, _F64, _A1F, _A1I, _A2F, _A1F, _A2F, _F64, _I64, _A2F, _B, _B, _I64,
+    _A2F, _A1I)
+#: integrate_fixed's one signature, as Python calls it.
+INTEGRATE_FIXED_TYPE = types.Tuple((_I64, _I64, _I64, _F64))(
+    _A1I, _A1F, _F64, _F64, _I64, _I64, _I64, _F64, _F64, _A1F, _A1I, _A2F, _A1F, _A2F, _I64, _A2F)
+#: A reduction of a record: (rec, columns, window, workspace, out).
+REDUCE_TYPE = types.none(_A2F, _A1I, _F64, _A1F, _A1F)
+_integrate_at, _integrate_fixed_at, _reduce_at = map(_function_at, (INTEGRATE_TYPE, INTEGRATE_FIXED_TYPE, REDUCE_TYPE))
+
+
+@njit(cache=True, _nrt=False, inline="always")
+def _zeroed(work, counts):
+    for i in range(work.shape[0]):
+        for j in range(work.shape[1]):
+            work[i, j] = 0.0
+    for i in range(counts.size):
+        counts[i] = 0
+
+
+@njit(cache=True, _nrt=False, nogil=True)
+def batch_adaptive(solver, reduce, lp, S0, n_steps, rec_every, rtol, atol, h_max, bound, g_min, Ps, off, rec, S_fail,
+                   work, clock, noise, events, filippov, max_steps, ev, counts, cols, window, red, out, status, n_rec,
+                   switches, t_fail, t_last):
+    """integrate (at address `solver`) for each row of S0 and Ps, the other arguments shared (see
+    integrate; counts and S_fail get one row per run), each completed run reduced (at address
+    `reduce`, with `cols`, `window` and the workspace `red`) into its row of `out`; each run's
+    status, rows written, switches, failure time and last recorded time into `status`, `n_rec`,
+    `switches`, `t_fail` and `t_last`."""
+    f = _integrate_at(solver)
+    g = _reduce_at(reduce)
+    for k in range(S0.shape[0]):
+        _zeroed(work, counts[k])
+        st, rows, sw, tf, _ = f(lp, S0[k], n_steps, rec_every, rtol, atol, h_max, 0.0, bound, g_min, Ps[k], off, rec,
+                                S_fail[k], work, clock, 0, noise, events, filippov, max_steps, ev, counts[k])
+        status[k], n_rec[k], switches[k], t_fail[k] = st, rows, sw, tf
+        if st == OK and rows > 0:
+            t_last[k] = rec[rows - 1, 0]
+            g(rec[:rows], cols, window, red, out[k])
+
+
+@njit(cache=True, _nrt=False, nogil=True)
+def batch_fixed(solver, reduce, lp, S0, dt, n_steps, rec_every, method, bound, g_min, Ps, off, rec, S_fail, work,
+                noise, counts, cols, window, red, out, status, n_rec, switches, t_fail, t_last):
+    """integrate_fixed (at address `solver`) for each row of S0 and Ps, as batch_adaptive does
+    integrate (`counts`, one row per run, is only set to zero: the fixed steps count nothing)."""
+    f = _integrate_fixed_at(solver)
+    g = _reduce_at(reduce)
+    for k in range(S0.shape[0]):
+        _zeroed(work, counts[k])
+        st, rows, sw, tf = f(lp, S0[k], 0.0, dt, n_steps, rec_every, method, bound, g_min, Ps[k], off, rec, S_fail[k], work,
+                             0, noise)
+        status[k], n_rec[k], switches[k], t_fail[k] = st, rows, sw, tf
+        if st == OK and rows > 0:
+            t_last[k] = rec[rows - 1, 0]
+            g(rec[:rows], cols, window, red, out[k])

@@ -36,6 +36,9 @@ EVENT_LOG = 100_000
 #: solver's constants of the same names).
 CHATTER_COUNT, CHATTER_DT = 50, 1e-9
 
+#: What a run counts (``counts``, in order): right-hand side evaluations, steps, rejected steps, events.
+COUNTS = ("n_rhs", "n_steps", "n_rejected", "n_events")
+
 #: The kinds of a logged event, by code.
 EVENT_KINDS = ("crossing", "sliding-entry", "sliding-exit", "at-step-start")
 
@@ -57,6 +60,6 @@ def integrate(loop, settings, scratch: dict | None = None) -> RawRun:
             noise, settings.events is not False, settings.sliding != "stop", MAX_STEPS, events, counts)
     status, n_rec, switches, t_fail, n_log = call(solver, args,
                                                    when=SOLVERS_COMPILE)
-    stats = dict(zip(("n_rhs", "n_steps", "n_rejected", "n_events"), map(int, counts)))
+    stats = dict(zip(COUNTS, map(int, counts)))
     return RawRun(rec=rec[:n_rec], status=int(status), switches=int(switches), t_fail=float(t_fail), s_fail=s_fail,
                   counts=stats, events=events[: min(int(n_log), EVENT_LOG)].copy())

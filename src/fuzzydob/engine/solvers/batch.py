@@ -1,0 +1,129 @@
+"""Batches: the runs of one structure that differ only in numbers, in one compiled call.
+
+A study reduces most of its runs to their metrics.  Run one by one, each run costs the solver's
+time plus Python's around it (its buffers, its numbers, the solver's wrapper), and that Python
+holds the interpreter's lock, so the threads of a study wait for each other.  A batch hands the
+initial states and parameters of many runs to ``batch_adaptive`` or ``batch_fixed`` of
+``_solvers.py`` as arrays: they call the very solver a single run calls, through its address, on
+the same inputs (a workspace set to zero, the record and event log as the thread's previous run
+left them), and reduce each completed run by a compiled reduction given by its address.  So a
+batch's numbers are the single runs' to the bit, and a batch of any length holds no lock.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from .. import cache, codegen
+from . import adaptive, fixed
+from .common import SOLVERS_COMPILE, _cached, buffers, call, check_record, reused, structure_array
+
+log = logging.getLogger("fuzzydob")
+
+
+@dataclass(frozen=True)
+class BatchRun:
+    """What a batch hands back, one row per run: ``status`` (the codes of
+    :data:`fuzzydob.layout.STATUS`), rows recorded ``n_rec``, regime ``switches``, ``t_fail`` (the
+    time of a failure), ``t_last`` (the last recorded time of a completed run), the reduction's
+    ``out`` (rows of runs that did not complete are not written), and for ``dopri5`` its
+    ``counts`` (``n_rhs, n_steps, n_rejected, n_events``; ``None`` for the fixed steps)."""
+
+    status: np.ndarray
+    n_rec: np.ndarray
+    switches: np.ndarray
+    t_fail: np.ndarray
+    t_last: np.ndarray
+    out: np.ndarray
+    counts: np.ndarray | None
+
+
+def address(dispatcher, fntype) -> int:
+    """The address of the machine code of the compiled function ``dispatcher`` for the signature
+    ``fntype`` (numba's calling convention): compiled, or loaded from numba's cache, for exactly
+    those argument types under the cache's lock; a return type other than ``fntype``'s is refused,
+    since a call through the address would then read the wrong value."""
+    args = fntype.args
+    if args not in dispatcher.overloads:
+        module = dispatcher.__module__  # the lock of the module's first call (.common.call)
+        name = f"{module}.{dispatcher.__name__}"
+        with cache.compile_lock(module):
+            compiling = not _cached(dispatcher)
+            if compiling:
+                log.info("compiling %s (%s) ...", name, SOLVERS_COMPILE)
+            started = time.perf_counter()
+            dispatcher.compile(args)
+            if compiling:
+                log.info("compiled %s in %.1f s", name, time.perf_counter() - started)
+    compiled = dispatcher.overloads[args]
+    if compiled.signature.return_type != fntype.return_type:
+        raise TypeError(f"{dispatcher.__name__}: returns {compiled.signature.return_type} for {args}, "
+                        f"where its callers through an address expect {fntype.return_type}")
+    return compiled.library.get_pointer_to_function(compiled.fndesc.llvm_func_name)
+
+
+def integrate(loops, settings, reduce, columns: np.ndarray, window: float, n_out: int,
+              scratch: dict | None = None) -> BatchRun:
+    """Integrate every loop of ``loops`` with ``settings`` in one compiled call, each completed run
+    reduced by ``reduce`` (a numba function ``reduce(rec, columns, window, work, out)``, ``out``
+    of ``n_out`` numbers: :data:`_solvers.REDUCE_TYPE`).
+
+    The loops share one structure (:func:`fuzzydob.engine.codegen.structure_key`, checked) and
+    none has a measurement (its noise is drawn per run); each has passed
+    :func:`fuzzydob.simulate.check_consistency`.  ``scratch``: as for a single run
+    (:func:`.common.buffers`), and shared with the thread's single runs."""
+    loop = loops[0]
+    key = codegen.structure_key(loop)
+    for other in loops[1:]:
+        if codegen.structure_key(other) != key:
+            raise ValueError("a batch runs loops of one structure: two of these compile to different code")
+    if any(other.measurement is not None for other in loops):
+        raise ValueError("a batch runs loops without a measurement: a sampled-data loop draws its noise per run")
+    check_record(loop, settings)
+    module = codegen.load_solver(loop, "entries")
+    solvers = codegen.solvers()
+    adaptive_method = settings.method in adaptive.METHODS
+    s0, rec, _, work, _, noise = buffers(loop, settings, module, scratch,
+                                         None if adaptive_method else module.fixed_work_shape)
+    K = len(loops)
+    P, off = codegen.pack(loop)
+    S0, Ps = np.empty((K, s0.size)), np.empty((K, P.size))
+    S0[0], Ps[0] = s0, P
+    for k in range(1, K):
+        S0[k] = loops[k].initial_state()
+        Ps[k], off_k = codegen.pack(loops[k])
+        if not np.array_equal(off_k, off):
+            raise ValueError("a batch runs loops of one structure: their parameters are laid out differently")
+    S_fail = np.full_like(S0, np.nan)
+    counts = np.zeros((K, 4), dtype=np.int64)
+    red = reused(scratch, ("work", len(rec)), lambda: np.empty(len(rec)))
+    out = np.full((K, n_out), np.nan)
+    status, n_rec, switches = (np.zeros(K, dtype=np.int64) for _ in range(3))
+    t_fail, t_last = np.full(K, np.nan), np.full(K, np.nan)
+    results = (out, status, n_rec, switches, t_fail, t_last)
+    lp = structure_array(module, solvers)
+    f_reduce = address(reduce, solvers.REDUCE_TYPE)
+    if adaptive_method:
+        f_solver = address(solvers.integrate, solvers.INTEGRATE_TYPE)
+        events = reused(scratch, "events", lambda: np.empty((adaptive.EVENT_LOG, 6)))
+        rtol = adaptive.RTOL if settings.rtol is None else settings.rtol
+        atol = adaptive.ATOL if settings.atol is None else settings.atol
+        h_max = math.inf if settings.max_step is None else settings.max_step
+        args = (f_solver, f_reduce, lp, S0, settings.n_steps, settings.record_every, rtol, atol, h_max,
+                settings.state_bound, settings.g_min, Ps, off, rec, S_fail, work, settings.dt, noise,
+                settings.events is not False, settings.sliding != "stop", adaptive.MAX_STEPS, events, counts,
+                columns, float(window), red, *results)
+        call(solvers, args, "batch_adaptive", when=SOLVERS_COMPILE)
+    else:
+        f_solver = address(solvers.integrate_fixed, solvers.INTEGRATE_FIXED_TYPE)
+        args = (f_solver, f_reduce, lp, S0, settings.dt, settings.n_steps, settings.record_every,
+                fixed.METHODS[settings.method], settings.state_bound, settings.g_min, Ps, off, rec, S_fail, work, noise,
+                counts, columns, float(window), red, *results)
+        call(solvers, args, "batch_fixed", when=SOLVERS_COMPILE)
+    return BatchRun(status=status, n_rec=n_rec, switches=switches, t_fail=t_fail, t_last=t_last, out=out,
+                    counts=counts if adaptive_method else None)
