@@ -13,8 +13,10 @@ are timed in at least 30 interleaved repetitions (best, median and spread of eac
 of the best times).  Then, as separate processes: the compile time of every structure that
 ``fuzzydob reproduce`` uses, on an empty kernel cache; numba's time in each compiler pass for the
 structure of ``fuzzydob run --example 1``; that command on an empty cache against the same
-command warm; and ``fuzzydob reproduce``.
-Run:  python bench/bench_example1.py [--t-final 30] [--repeat 30] [--skip-cli] [--json FILE]
+command warm, with RK4 and with ``--method dopri5``; and ``fuzzydob reproduce``.  ``--only-cli``:
+the processes alone, without the library side by side.
+
+Run:  python bench/bench_example1.py [--t-final 30] [--repeat 30] [--skip-cli | --only-cli] [--json FILE]
 """
 
 from __future__ import annotations
@@ -149,39 +151,37 @@ def compile_passes() -> dict:
 
 
 def run_commands(t_final: float) -> list[dict]:
+    """``fuzzydob run --example 1`` as a whole process, with RK4 and with dopri5, each on an empty
+    kernel cache (the package's solvers built) and then warm (best of 3); then ``reproduce``."""
     exe = str(Path(sys.executable).with_name("fuzzydob"))
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
-        env = {**os.environ, "FUZZYDOB_CACHE_DIR": f"{tmp}/cache"}
-        cmd = [exe, "run", "--example", "1", "--observer", "state-gain", "--t-final", str(t_final), "--out", f"{tmp}/run"]
-        t0 = time.perf_counter()
-        subprocess.run(cmd, check=True, capture_output=True, env=env)  # an empty cache: compiles
-        cold = time.perf_counter() - t0
-        times = []
-        for _ in range(3):
+        for method, limit in (("rk4", 1.5), ("dopri5", 2.0)):
+            env = {**os.environ, "FUZZYDOB_CACHE_DIR": f"{tmp}/cache-{method}"}
+            cmd = [exe, "run", "--example", "1", "--observer", "state-gain", "--t-final", str(t_final), "--out",
+                   f"{tmp}/run-{method}", *(() if method == "rk4" else ("--method", method))]
             t0 = time.perf_counter()
-            subprocess.run(cmd, check=True, capture_output=True, env=env)
-            times.append(time.perf_counter() - t0)
-        rows.append({"name": "fuzzydob run --example 1 (whole process, empty cache)", "seconds": cold, "target": 1.5 * min(times)})
-        rows.append({"name": "fuzzydob run --example 1 (whole process, warm cache)", "seconds": min(times), "target": 3.0})
+            subprocess.run(cmd, check=True, capture_output=True, env=env)  # an empty cache: compiles
+            cold = time.perf_counter() - t0
+            times = []
+            for _ in range(3):
+                t0 = time.perf_counter()
+                subprocess.run(cmd, check=True, capture_output=True, env=env)
+                times.append(time.perf_counter() - t0)
+            flag = "" if method == "rk4" else f" --method {method}"
+            rows.append({"name": f"fuzzydob run --example 1{flag} (whole process, empty cache)", "seconds": cold,
+                         "target": limit * min(times), "ratio": cold / min(times), "ratio_target": limit})
+            rows.append({"name": f"fuzzydob run --example 1{flag} (whole process, warm cache)", "seconds": min(times),
+                         "target": 3.0})
+        env = {**os.environ, "FUZZYDOB_CACHE_DIR": f"{tmp}/cache-rk4"}
         t0 = time.perf_counter()
         subprocess.run([exe, "reproduce", "--out", f"{tmp}/rep", "--t-final", str(t_final)], check=True, capture_output=True, env=env)
         rows.append({"name": f"fuzzydob reproduce (10 runs, figures, {os.cpu_count()} cores)", "seconds": time.perf_counter() - t0, "target": 120.0})
     return rows
 
 
-def main() -> int:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--t-final", type=float, default=30.0)
-    p.add_argument("--dt", type=float, default=1e-3)
-    p.add_argument("--repeat", type=int, default=30, help="interleaved repetitions of fuzzydob and the hand-fused loop")
-    p.add_argument("--skip-cli", action="store_true", help="do not time the command-line processes")
-    p.add_argument("--json", help="also write the results to this file")
-    args = p.parse_args()
-
-    print(f"fuzzydob {fuzzydob.__version__}, numba {numba.__version__}, numpy {np.__version__}, scipy {scipy.__version__}, "
-          f"python-control {control.__version__}, Python {platform.python_version()}, {platform.machine()}, {os.cpu_count()} cores")
-    print(f"Example 1, state-gain observer, diagonal basis, t_final = {args.t_final:g} s, dt = {args.dt:g} s\n")
+def library(args) -> tuple[list[dict], dict, bool]:
+    """The library side by side: its table, the spread against the hand-fused loop, and whether all agree."""
     rows, spread = run_library_side_by_side(args.t_final, args.dt, max(args.repeat, 1))
     print(f"| {'implementation':<52} | {'time [s]':>9} | {'x fuzzydob':>10} | {'|y(T) - y_fuzzydob(T)|':>23} |")
     print(f"|{'-' * 54}|{'-' * 11}:|{'-' * 12}:|{'-' * 25}:|")
@@ -198,12 +198,29 @@ def main() -> int:
           f"Ratio of the best times {spread['ratio_best']:.2f}x (target <= 1.3x), of the medians {spread['ratio_median']:.2f}x.")
     ok = all(r["agrees"] for r in rows)
     print("all final outputs agree to 1e-6" if ok else "DISAGREEMENT beyond 1e-6: see the table")
-    compiled = [] if args.skip_cli else compile_times()
+    return rows, spread, ok
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--t-final", type=float, default=30.0)
+    p.add_argument("--dt", type=float, default=1e-3)
+    p.add_argument("--repeat", type=int, default=30, help="interleaved repetitions of fuzzydob and the hand-fused loop")
+    p.add_argument("--skip-cli", action="store_true", help="do not time the command-line processes")
+    p.add_argument("--only-cli", action="store_true", help="time the command-line processes only")
+    p.add_argument("--json", help="also write the results to this file")
+    args = p.parse_args()
+
+    print(f"fuzzydob {fuzzydob.__version__}, numba {numba.__version__}, numpy {np.__version__}, scipy {scipy.__version__}, "
+          f"python-control {control.__version__}, Python {platform.python_version()}, {platform.machine()}, {os.cpu_count()} cores")
+    print(f"Example 1, state-gain observer, diagonal basis, t_final = {args.t_final:g} s, dt = {args.dt:g} s\n")
+    rows, spread, ok = ([], {}, True) if args.only_cli else library(args)
+    compiled = [] if args.skip_cli or args.only_cli else compile_times()
     if compiled:
         print("\nCompile time per structure on an empty cache (first simulate minus a warm one):")
         for r in compiled:
             print(f"  example {r['example']} {r['observer']:<20} {r['seconds']:6.2f} s")
-    passes = {} if args.skip_cli else compile_passes()
+    passes = {} if args.skip_cli or args.only_cli else compile_passes()
     if passes:
         print("\nnumba's compiler passes for the structure of fuzzydob run --example 1, empty cache [s]:")
         for name, times in passes["passes"].items():
@@ -214,8 +231,10 @@ def main() -> int:
     cli = [] if args.skip_cli else run_commands(args.t_final)
     for r in cli:
         print(f"{r['name']}: {r['seconds']:.2f} s (target < {r['target']:.3g} s)")
-    if len(cli) >= 2:
-        print(f"first run on an empty cache / warm run: {cli[0]['seconds'] / cli[1]['seconds']:.2f}x (target <= 1.5x)")
+    for r in cli:
+        if "ratio" in r:
+            print(f"{r['name'].replace(' (whole process, empty cache)', '')}: first run on an empty cache / warm run "
+                  f"{r['ratio']:.2f}x (target <= {r['ratio_target']:g}x)")
     if args.json:
         Path(args.json).write_text(json.dumps({"library": rows, "spread": spread, "compile": compiled, "passes": passes,
                                                "commands": cli}, indent=2) + "\n")
