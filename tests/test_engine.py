@@ -382,6 +382,24 @@ def test_a_structure_key_is_kept_per_components_and_never_outlives_them():
     assert [table.get((s,), lambda v=v: v) for v in (1, 2)] == [1, 2]
 
 
+def test_a_loaded_structure_is_handed_out_while_another_thread_compiles():
+    """A thread compiling a structure holds codegen's lock for a second or two; a thread that
+    needs a structure loaded already does not wait for it (the lock is held here throughout)."""
+    import threading
+
+    loop = CATALOGUE["ex1-state-gain-diagonal"]
+    expected = (codegen.load(loop), codegen.load_solver(loop, "entries"), codegen.solvers())
+    got: list = []
+    with codegen._LOCK:  # as a thread compiling another structure holds it
+        worker = threading.Thread(target=lambda: got.append(
+            (codegen.load(loop), codegen.load_solver(loop, "entries"), codegen.solvers())))
+        worker.start()
+        worker.join(timeout=60)
+        finished = not worker.is_alive()
+    worker.join()
+    assert finished and got == [expected]
+
+
 @dataclasses.dataclass(frozen=True)
 class _LoudReference(fuzzydob.SinusoidReference):
     """A reference that declares more structure flags than a reference decides."""

@@ -267,6 +267,9 @@ def load(loop, plant: bool = True) -> ModuleType:
     disturbance, plant gain or the plant's signals), the source the C controller is printed
     from; the engine never compiles it."""
     key = (structure_key(loop), "rhs" if plant else "rhs-controller")
+    loaded = _LOADED.get(key)  # without the lock: another thread may be compiling another structure
+    if loaded is not None:
+        return loaded
     with _LOCK:
         return _LOADED[key] if key in _LOADED else _load_rhs(key, loop, plant)
 
@@ -317,6 +320,9 @@ def load_solver(loop, family: str) -> ModuleType:
     ``loop``'s structure: ``"entries"``, what the solvers (:func:`solvers`) call, or ``"step"``,
     the controller's step (:mod:`fuzzydob.discrete`); it imports the structure's right-hand side."""
     key = (structure_key(loop), family)
+    loaded = _LOADED.get(key)  # a module is put there whole, once: a loaded one needs no lock
+    if loaded is not None:
+        return loaded
     with _LOCK:
         return _LOADED[key] if key in _LOADED else _load_solver(key, loop, family)
 
@@ -368,6 +374,9 @@ def solvers() -> ModuleType:
     compiles them once; where that folder cannot be written (a read-only site-packages), a copy of
     the file in the cache folder (:func:`.cache.cache_dir`), named by the package's fingerprint, is
     compiled once per cache folder instead."""
+    loaded = _LOADED.get("solvers")
+    if loaded is not None:
+        return loaded
     with _LOCK:
         if "solvers" not in _LOADED:
             module = importlib.import_module(SOLVERS)
