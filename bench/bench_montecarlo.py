@@ -11,7 +11,10 @@ rounds interleave the trees, so that a shared machine slows both alike.  Reporte
 - the solver alone: one run of the study's loop through ``fuzzydob.simulate`` (best of 15), its
   right-hand side evaluations and steps, and the bound it sets on a study on ``--workers`` cores
   (the solver's time divided by the cores; the rest of a study's time is Python around the runs);
-- the memory: the peak resident size of each study's process and the difference per run.
+- the memory: the peak resident size of each study's process and the difference per run, and a
+  million runs' projected from them (the large study's peak plus that difference for each further run);
+- on one thread, 30 runs of the study's loop through ``run_metrics`` one at a time against one
+  ``run_metrics_batch`` (best of 7; the batch only where the tree has it).
 
 ``--dask``: the large study again on a real two-worker Dask cluster on 127.0.0.1 (``dask
 scheduler`` and two ``dask worker --nthreads 1``, this checkout only), against the local one.
@@ -54,6 +57,22 @@ if N == int(sys.argv[4]):  # the solver alone, once per tree and round
     best = min((lambda t0: (fuzzydob.simulate(loop, 30.0, method="dopri5", rtol=1e-6), time.perf_counter() - t0)[1])(time.perf_counter())
                for _ in range(15))
     out.update(solver=best, stats=r.stats)
+    # one thread, the study's first 30 loops: run_metrics one at a time against one batch (where the tree has batches)
+    import dataclasses, numpy as np
+    sim = sys.modules["fuzzydob.simulate"]
+    rng = np.random.default_rng(1)
+    loops = [dataclasses.replace(loop, controller=dataclasses.replace(loop.controller, c1=float(c)), x0=(float(x), *loop.x0[1:]))
+             for c, x in zip(rng.uniform(2.0, 5.0, 30), rng.uniform(0.0, 1.0, 30))]
+    cfg = sim.Settings(t_final=30.0, method="dopri5", rtol=1e-6)
+    def timed(f):
+        best = float("inf")
+        for _ in range(7):
+            t0 = time.perf_counter(); f(); best = min(best, time.perf_counter() - t0)
+        return best / len(loops)
+    scratch = {}
+    out["one_at_a_time"] = timed(lambda: [sim.run_metrics(l, cfg, checked=True, scratch=scratch) for l in loops])
+    if hasattr(sim, "run_metrics_batch"):
+        out["batch"] = timed(lambda: sim.run_metrics_batch(loops, cfg, checked=True, scratch=scratch))
 print(json.dumps(out))
 """
 
@@ -119,8 +138,16 @@ def main() -> int:
     s = summary["tree"]
     print(f"\nthe solver: {s['stats']['n_rhs']:,} right-hand side evaluations, {s['stats']['n_steps']} steps; a million runs "
           f"at the bound: {s['bound_ms'] * 1e3 / 60:.1f} min (target 15)")
+    projected = s["rss_large_mib"] * 2**20 + s["memory_kib_per_run"] * 1024 * (1e6 - args.large)
     print(f"memory: {s['rss_large_mib']:.0f} MiB at {args.large:,} runs, {s['memory_kib_per_run']:.2f} KiB a run more; "
-          f"a million runs: {s['memory_kib_per_run'] * 1e6 / 2**20:.2f} GiB more (target under 2 GB)")
+          f"a million runs: {projected / 1e9:.2f} GB in all (target under 2 GB)")
+    for label, r in results.items():
+        one = [x for x in r.get("small", []) if "one_at_a_time" in x]
+        if one:
+            a = min(x["one_at_a_time"] for x in one) * 1e3
+            b = min((x["batch"] for x in one if "batch" in x), default=None)
+            print(f"{label}: 30 runs on one thread, run_metrics one at a time {a:.3f} ms a run"
+                  + ("" if b is None else f", run_metrics_batch {b * 1e3:.3f} ms a run ({b * 1e3 / a:.3f}x)"))
     if "against" in summary:
         a = summary["against"]
         print(f"marginal rate, this tree / --against: {s['marginal_ms'] / a['marginal_ms']:.2f}; tables equal: "

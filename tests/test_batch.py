@@ -4,6 +4,7 @@ single run's to the bit, and the inputs a batch refuses."""
 from __future__ import annotations
 
 import dataclasses
+import importlib
 import json
 
 import numpy as np
@@ -11,13 +12,14 @@ import pytest
 from numba import njit
 
 import fuzzydob
-from fuzzydob.metrics import RECORD_MEASURES, reduce_record
+from fuzzydob.metrics import RECORD_COLUMNS, RECORD_REDUCTION, reduce_record
 from fuzzydob.engine import codegen
 from fuzzydob.engine.solvers import batch
 from fuzzydob.simulate import Settings, run_metrics, run_metrics_batch
 from fuzzydob.system.sensing.sampled import Measurement
 
 EX1 = fuzzydob.paper_example(1, observer="state-gain")
+simulate_mod = importlib.import_module("fuzzydob.simulate")  # the module, which fuzzydob.simulate (the function) hides
 
 
 def _variants(loop, n: int, seed: int = 3) -> list:
@@ -34,19 +36,25 @@ def _same(a: list[dict], b: list[dict]) -> bool:
 
 @pytest.mark.parametrize("cfg", [Settings(t_final=2.0), Settings(t_final=2.0, method="euler", dt=2e-4),
                                  Settings(t_final=2.0, method="dopri5", rtol=1e-6)], ids=["rk4", "euler", "dopri5"])
-def test_a_batch_is_its_single_runs_to_the_bit(cfg):
-    """Runs of two structures interleaved, one that diverges (run again alone for its message), and
-    a sampled-data loop (which runs alone): every row is run_metrics' own, in order."""
-    none = dataclasses.replace(fuzzydob.paper_example(1, observer="none"), x0=(3.0, 1.0, 0.5))  # diverges near t = 1 s
+def test_a_batch_is_its_single_runs_to_the_bit(cfg, monkeypatch):
+    """Runs of three structures interleaved, one that diverges (run again alone for its message),
+    and a sampled-data loop (which runs alone): every row is run_metrics' own, in order, and every
+    other row came from a batch."""
+    none = fuzzydob.paper_example(1, observer="none")  # completes 2 s
+    diverging = dataclasses.replace(none, x0=(3.0, 1.0, 0.5))  # diverges near t = 1 s: run again alone
     sampled = dataclasses.replace(fuzzydob.paper_example(2, observer="set-invariance"),
                                   measurement=Measurement(sample_time=0.002, noise_std=0.01, seed=4))
     loops = _variants(EX1, 5)
-    loops[2:2] = [none]
-    loops.insert(4, fuzzydob.paper_example(1, observer="constant-gain"))
+    loops[2:2] = [diverging, none]
+    loops[5:5] = _variants(fuzzydob.paper_example(1, observer="constant-gain"), 2)
     loops.append(sampled)
     single = [run_metrics(loop, cfg) for loop in loops]
+    alone = []  # the runs made one at a time inside the batch: only the diverging and the sampled one
+    real = simulate_mod.run_metrics
+    monkeypatch.setattr(simulate_mod, "run_metrics", lambda loop, *a, **k: alone.append(loop) or real(loop, *a, **k))
     rows = run_metrics_batch(loops, cfg, scratch={})
     assert _same(rows, single)
+    assert alone == [sampled, diverging]  # the sampled one runs alone, the diverging one again after its batch
     assert [r["status"] for r in rows].count("diverged") == 1 and rows[2]["status"] == "diverged"
     assert len({r["rms_e1_last10s"] for r in rows}) == len(rows)  # every run is its own
     if cfg.method == "dopri5":
@@ -58,25 +66,34 @@ def test_a_batch_gives_the_same_rows_on_a_scratch_its_thread_shares_with_single_
     scratch: dict = {}
     loops = _variants(EX1, 4, seed=8)
     first = run_metrics_batch(loops, cfg, scratch=scratch)
-    run_metrics(fuzzydob.paper_example(1, observer="none"), cfg, scratch=scratch)  # leaves its record and events there
+    other = _variants(EX1, 1, seed=9)[0]  # the same structure: it leaves its record and events there
+    run_metrics(other, cfg, scratch=scratch)
+    width = 1 + len(EX1.state_names) + len(EX1.signal_names)
+    assert set(scratch) == {("rec", (201, width)), "events", ("work", 201)}  # one record, event log, workspace
     assert _same(run_metrics_batch(loops[::-1], cfg, scratch=scratch), first[::-1])
     assert run_metrics_batch([], cfg) == []
+    assert _same(run_metrics_batch(iter(loops), cfg), first)  # any iterable
 
 
-def test_a_batch_refuses_two_structures_a_measurement_and_a_bad_window():
+def test_a_batch_refuses_two_structures_a_measurement_bad_columns_and_a_bad_window():
     cfg = Settings(t_final=1.0)
-    reduce = reduce_record
-    cols = np.zeros(5, dtype=np.int64)
-    n_out = len(RECORD_MEASURES)
+    names = ("t", *EX1.state_names, *EX1.signal_names)
+    cols = np.array([names.index(k) for k in RECORD_COLUMNS])
+    assert run_metrics_batch([EX1, EX1], cfg) == [run_metrics(EX1, cfg)] * 2
     with pytest.raises(ValueError, match="one structure"):
-        batch.integrate([EX1, fuzzydob.paper_example(1, observer="set-invariance")], cfg, reduce, cols, 10.0, n_out)
+        batch.integrate([EX1, fuzzydob.paper_example(1, observer="set-invariance")], cfg, RECORD_REDUCTION, cols, 10.0)
     sampled = dataclasses.replace(EX1, measurement=Measurement(sample_time=0.002))
     with pytest.raises(ValueError, match="without a measurement"):
-        batch.integrate([sampled, sampled], cfg, reduce, cols, 10.0, n_out)
+        batch.integrate([sampled, sampled], cfg, RECORD_REDUCTION, cols, 10.0)
+    for bad in (cols[:4], np.array([*cols[:4], len(names)]), np.array([*cols[:4], -1])):  # would read beyond the record
+        with pytest.raises(ValueError, match=f"columns: 5 column\\(s\\) of a record of {len(names)}"):
+            batch.integrate([EX1, EX1], cfg, RECORD_REDUCTION, bad, 10.0)
     with pytest.raises(ValueError, match="window"):
         run_metrics_batch([EX1], cfg, window=0.0)
     with pytest.raises(ValueError, match="state_bound"):  # each loop checked, as run_metrics does
         run_metrics_batch([dataclasses.replace(EX1, x0=(1e9, *EX1.x0[1:]))], cfg)
+    with pytest.raises(TypeError, match="for one loop, use run_metrics"):
+        run_metrics_batch(EX1, cfg)
 
 
 @njit(cache=False)

@@ -43,10 +43,24 @@ def test_a_vanishing_control_gain_stops_the_run_before_dividing():
     ({"dt": 0.0}, "dt"), ({"dt": -1e-3}, "dt"), ({"dt": 40.0}, "dt"), ({"record_dt": 0.0015}, "record_dt"),
     ({"method": "rk45"}, "method"), ({"t_final": float("nan")}, "t_final"), ({"t_final": 1.0005}, "t_final"),
     ({"t_final": 1e308}, r"^simulation.t_final: 1e\+308 s is too many steps of dt = 0.001 s$"),
+    ({"g_min": "0"}, "g_min"), ({"g_min": -1.0}, "g_min"), ({"method": "dopri5", "rtol": "1e-6"}, "rtol"),
 ])
 def test_invalid_settings_are_rejected_with_the_field_name(kwargs, match):
     with pytest.raises(ValueError, match=match):
         Settings(**{"t_final": 30.0, **kwargs})
+
+
+def test_whole_numbers_are_floats_so_they_compile_nothing_new():
+    """The solvers are compiled for float settings: an int tolerance or bound is made a float."""
+    cfg = Settings(t_final=1.0, method="dopri5", rtol=1, atol=1, max_step=1, g_min=0, state_bound=100)
+    assert all(type(getattr(cfg, k)) is float for k in ("rtol", "atol", "max_step", "g_min", "state_bound"))
+    assert type(Settings(g_min=0).g_min) is float
+    loop = fuzzydob.paper_example(1, observer="state-gain")
+    simulate(loop, t_final=0.1, method="dopri5", rtol=1e-6)
+    simulate(loop, t_final=0.1, method="dopri5", rtol=1, atol=1, max_step=1, g_min=0)
+    simulate(loop, t_final=0.1, g_min=0)
+    assert len(_compile.solvers().integrate.signatures) == 1
+    assert len(_compile.solvers().integrate_fixed.signatures) == 1
 
 
 def test_numbers_never_trigger_a_compilation():

@@ -11,6 +11,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numba import njit
 
+from .engine.solvers.batch import Reduction
+
 if TYPE_CHECKING:
     from .result import Result
 
@@ -235,3 +237,7 @@ def reduce_record(rec, cols, window, work, out):
     out[3] = _max_abs(rec, i_u, 0)
     out[5] = rec[n - 1, i_dhat] - rec[n - 1, i_D]
     out[6] = _max_abs(rec, i_yd, 0)
+
+
+#: :func:`reduce_record` as a batch of runs calls it (:mod:`fuzzydob.engine.solvers.batch`).
+RECORD_REDUCTION = Reduction(reduce_record, len(RECORD_COLUMNS), len(RECORD_MEASURES))

@@ -82,8 +82,9 @@ class Settings:
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"simulation.{name}: must be a finite number > 0, got {v!r}")
             object.__setattr__(self, name, float(v))
-        if not (math.isfinite(self.g_min) and self.g_min >= 0):
+        if not (isinstance(self.g_min, (int, float)) and math.isfinite(self.g_min) and self.g_min >= 0):
             raise ValueError(f"simulation.g_min: must be >= 0, got {self.g_min!r}")
+        object.__setattr__(self, "g_min", float(self.g_min))
         if self.method not in METHODS:
             raise ValueError(f"simulation.method: must be one of {', '.join(METHODS)}, got {self.method!r}")
         if self.method in fixed.METHODS:
@@ -95,6 +96,8 @@ class Settings:
             v = getattr(self, name)
             if v is not None and not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"simulation.{name}: must be a finite number > 0, got {v!r}")
+            if v is not None:  # a float, as the solvers are compiled for: an int would compile them again
+                object.__setattr__(self, name, float(v))
         if self.rtol is not None and self.rtol < 1e-14:
             raise ValueError(f"simulation.rtol: must be at least 1e-14 (about 100 times the rounding of a double), got {self.rtol!r}")
         if self.sliding not in (None, "filippov", "stop"):
@@ -273,6 +276,9 @@ def run_metrics_batch(loops, cfg: Settings, window: float = 10.0, *, checked: bo
     with a measurement (whose noise is drawn per run), a state observer or an actuator runs alone.
     ``checked`` and ``scratch`` as in :func:`run`."""
     metrics_mod._check_window(window)
+    if isinstance(loops, ClosedLoop):
+        raise TypeError("loops: a sequence of closed loops; for one loop, use run_metrics")
+    loops = list(loops)
     if not checked:
         for loop in loops:
             check_consistency(loop, cfg)
@@ -284,9 +290,11 @@ def run_metrics_batch(loops, cfg: Settings, window: float = 10.0, *, checked: bo
         else:
             groups.setdefault(structure_key(loop), []).append(k)
     for ks in groups.values():
+        if len(ks) == 1:  # a batch of one costs more than the run alone
+            rows[ks[0]] = run_metrics(loops[ks[0]], cfg, window, checked=True, scratch=scratch)
+            continue
         names = ("t", *loops[ks[0]].state_names, *loops[ks[0]].signal_names)
-        raw = batch.integrate([loops[k] for k in ks], cfg, metrics_mod.reduce_record, _columns(names), window,
-                              len(metrics_mod.RECORD_MEASURES), scratch)
+        raw = batch.integrate([loops[k] for k in ks], cfg, metrics_mod.RECORD_REDUCTION, _columns(names), window, scratch)
         for j, k in enumerate(ks):
             if raw.status[j] != 0 or raw.n_rec[j] == 0:
                 rows[k] = run_metrics(loops[k], cfg, window, checked=True, scratch=scratch)

@@ -16,6 +16,7 @@ import logging
 import math
 import time
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -24,6 +25,20 @@ from . import adaptive, fixed
 from .common import SOLVERS_COMPILE, _cached, buffers, call, check_record, reused, structure_array
 
 log = logging.getLogger("fuzzydob")
+
+
+@dataclass(frozen=True)
+class Reduction:
+    """A compiled reduction of a run's record, which a batch calls through its address:
+    ``function(rec, columns, window, work, out)`` (:data:`_solvers.REDUCE_TYPE`) reads the
+    ``n_columns`` columns ``columns`` of the rows ``rec`` (at least one) and writes ``size`` numbers
+    into ``out``; ``work`` holds as many numbers as rows.  The sizes are what the batch allocates
+    and checks ``columns`` against: they must be the function's own
+    (:data:`fuzzydob.metrics.RECORD_REDUCTION`)."""
+
+    function: Any
+    n_columns: int
+    size: int
 
 
 @dataclass(frozen=True)
@@ -67,11 +82,9 @@ def address(dispatcher, fntype) -> int:
     return compiled.library.get_pointer_to_function(compiled.fndesc.llvm_func_name)
 
 
-def integrate(loops, settings, reduce, columns: np.ndarray, window: float, n_out: int,
-              scratch: dict | None = None) -> BatchRun:
+def integrate(loops, settings, reduction: Reduction, columns, window: float, scratch: dict | None = None) -> BatchRun:
     """Integrate every loop of ``loops`` with ``settings`` in one compiled call, each completed run
-    reduced by ``reduce`` (a numba function ``reduce(rec, columns, window, work, out)``, ``out``
-    of ``n_out`` numbers: :data:`_solvers.REDUCE_TYPE`).
+    reduced by ``reduction`` (its ``columns`` of the record, the final ``window`` in seconds).
 
     The loops share one structure (:func:`fuzzydob.engine.codegen.structure_key`, checked) and
     none has a measurement (its noise is drawn per run); each has passed
@@ -85,6 +98,10 @@ def integrate(loops, settings, reduce, columns: np.ndarray, window: float, n_out
     if any(other.measurement is not None for other in loops):
         raise ValueError("a batch runs loops without a measurement: a sampled-data loop draws its noise per run")
     check_record(loop, settings)
+    width = 1 + sum(loop.sizes.values()) + len(loop.signal_names)
+    columns = np.ascontiguousarray(columns, dtype=np.int64)
+    if columns.shape != (reduction.n_columns,) or not np.all((columns >= 0) & (columns < width)):
+        raise ValueError(f"columns: {reduction.n_columns} column(s) of a record of {width}, got {columns.tolist()}")
     module = codegen.load_solver(loop, "entries")
     solvers = codegen.solvers()
     adaptive_method = settings.method in adaptive.METHODS
@@ -102,12 +119,12 @@ def integrate(loops, settings, reduce, columns: np.ndarray, window: float, n_out
     S_fail = np.full_like(S0, np.nan)
     counts = np.zeros((K, 4), dtype=np.int64)
     red = reused(scratch, ("work", len(rec)), lambda: np.empty(len(rec)))
-    out = np.full((K, n_out), np.nan)
+    out = np.full((K, reduction.size), np.nan)
     status, n_rec, switches = (np.zeros(K, dtype=np.int64) for _ in range(3))
     t_fail, t_last = np.full(K, np.nan), np.full(K, np.nan)
     results = (out, status, n_rec, switches, t_fail, t_last)
     lp = structure_array(module, solvers)
-    f_reduce = address(reduce, solvers.REDUCE_TYPE)
+    f_reduce = address(reduction.function, solvers.REDUCE_TYPE)
     if adaptive_method:
         f_solver = address(solvers.integrate, solvers.INTEGRATE_TYPE)
         events = reused(scratch, "events", lambda: np.empty((adaptive.EVENT_LOG, 6)))
