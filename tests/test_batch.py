@@ -37,24 +37,26 @@ def _same(a: list[dict], b: list[dict]) -> bool:
 @pytest.mark.parametrize("cfg", [Settings(t_final=2.0), Settings(t_final=2.0, method="euler", dt=2e-4),
                                  Settings(t_final=2.0, method="dopri5", rtol=1e-6)], ids=["rk4", "euler", "dopri5"])
 def test_a_batch_is_its_single_runs_to_the_bit(cfg, monkeypatch):
-    """Runs of three structures interleaved, one that diverges (run again alone for its message),
-    and a sampled-data loop (which runs alone): every row is run_metrics' own, in order, and every
+    """Runs of four structures interleaved, one that diverges (run again alone for its message),
+    and sampled-data loops of two sample times: every row is run_metrics' own, in order, and every
     other row came from a batch."""
     none = fuzzydob.paper_example(1, observer="none")  # completes 2 s
     diverging = dataclasses.replace(none, x0=(3.0, 1.0, 0.5))  # diverges near t = 1 s: run again alone
-    sampled = dataclasses.replace(fuzzydob.paper_example(2, observer="set-invariance"),
-                                  measurement=Measurement(sample_time=0.002, noise_std=0.01, seed=4))
+    ex2 = fuzzydob.paper_example(2, observer="set-invariance")
+    sampled = [dataclasses.replace(ex2, measurement=Measurement(sample_time=0.002, noise_std=std, seed=seed))
+               for std, seed in ((0.01, 4), (0.02, 5))]  # one batch, each with its own draw
+    slower = dataclasses.replace(ex2, measurement=Measurement(sample_time=0.004, noise_std=0.01, seed=4))  # alone
     loops = _variants(EX1, 5)
     loops[2:2] = [diverging, none]
     loops[5:5] = _variants(fuzzydob.paper_example(1, observer="constant-gain"), 2)
-    loops.append(sampled)
+    loops += [sampled[0], slower, sampled[1]]
     single = [run_metrics(loop, cfg) for loop in loops]
     alone = []  # the runs made one at a time inside the batch: only the diverging and the sampled one
     real = simulate_mod.run_metrics
     monkeypatch.setattr(simulate_mod, "run_metrics", lambda loop, *a, **k: alone.append(loop) or real(loop, *a, **k))
     rows = run_metrics_batch(loops, cfg, scratch={})
     assert _same(rows, single)
-    assert alone == [sampled, diverging]  # the sampled one runs alone, the diverging one again after its batch
+    assert alone == [diverging, slower]  # again after its batch; the one loop of its sample time
     assert [r["status"] for r in rows].count("diverged") == 1 and rows[2]["status"] == "diverged"
     assert len({r["rms_e1_last10s"] for r in rows}) == len(rows)  # every run is its own
     if cfg.method == "dopri5":
@@ -75,16 +77,16 @@ def test_a_batch_gives_the_same_rows_on_a_scratch_its_thread_shares_with_single_
     assert _same(run_metrics_batch(iter(loops), cfg), first)  # any iterable
 
 
-def test_a_batch_refuses_two_structures_a_measurement_bad_columns_and_a_bad_window():
+def test_a_batch_refuses_two_structures_two_sample_times_bad_columns_and_a_bad_window():
     cfg = Settings(t_final=1.0)
     names = ("t", *EX1.state_names, *EX1.signal_names)
     cols = np.array([names.index(k) for k in RECORD_COLUMNS])
     assert run_metrics_batch([EX1, EX1], cfg) == [run_metrics(EX1, cfg)] * 2
     with pytest.raises(ValueError, match="one structure"):
         batch.integrate([EX1, fuzzydob.paper_example(1, observer="set-invariance")], cfg, RECORD_REDUCTION, cols, 10.0)
-    sampled = dataclasses.replace(EX1, measurement=Measurement(sample_time=0.002))
-    with pytest.raises(ValueError, match="without a measurement"):
-        batch.integrate([sampled, sampled], cfg, RECORD_REDUCTION, cols, 10.0)
+    sampled = [dataclasses.replace(EX1, measurement=Measurement(sample_time=h)) for h in (0.002, 0.004)]
+    with pytest.raises(ValueError, match="one sample time"):
+        batch.integrate(sampled, cfg, RECORD_REDUCTION, cols, 10.0)
     for bad in (cols[:4], np.array([*cols[:4], len(names)]), np.array([*cols[:4], -1])):  # would read beyond the record
         with pytest.raises(ValueError, match=f"columns: 5 column\\(s\\) of a record of {len(names)}"):
             batch.integrate([EX1, EX1], cfg, RECORD_REDUCTION, bad, 10.0)
@@ -107,3 +109,20 @@ def test_a_function_called_through_its_address_must_return_what_its_callers_read
     with pytest.raises(TypeError, match="returns float64"):
         batch.address(_reduce_returning_a_number, solvers.REDUCE_TYPE)
     assert batch.address(reduce_record, solvers.REDUCE_TYPE) > 0
+
+
+def test_a_batch_of_sampled_runs_is_cut_to_bound_the_noise_it_draws(monkeypatch):
+    """Each batch draws its runs' noise beforehand: a group is cut into batches that hold at most
+    BATCH_NOISE bytes of it, and the rows stay the single runs'."""
+    cfg = Settings(t_final=2.0)
+    loops = [dataclasses.replace(EX1, measurement=Measurement(sample_time=0.002, noise_std=0.01, seed=seed))
+             for seed in range(5)]
+    per_run = batch.noise_bytes(loops[0], cfg)
+    assert per_run == 8 * 3 * (2000 // 2 + 1)
+    sizes = []
+    real = batch.integrate
+    monkeypatch.setattr(batch, "integrate", lambda ls, *a, **k: sizes.append(len(ls)) or real(ls, *a, **k))
+    monkeypatch.setattr(simulate_mod, "BATCH_NOISE", 2 * per_run)
+    rows = run_metrics_batch(loops, cfg)
+    assert sizes == [2, 2] and _same(rows, [run_metrics(loop, cfg) for loop in loops])  # the fifth alone
+    assert len({r["rms_e1_last10s"] for r in rows}) == 5

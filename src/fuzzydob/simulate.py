@@ -271,10 +271,11 @@ def run_metrics_batch(loops, cfg: Settings, window: float = 10.0, *, checked: bo
                       scratch: dict | None = None) -> list[dict]:
     """``[run_metrics(loop, cfg, window, checked=checked, scratch=scratch) for loop in loops]``,
     the same dicts to the bit, for loops that differ only in numbers (a study's): the loops of each
-    structure run in one compiled call (:mod:`fuzzydob.engine.solvers.batch`), which holds no
-    interpreter lock.  A run that does not complete is run again alone, for its message; a loop
-    with a measurement (whose noise is drawn per run), a state observer or an actuator runs alone.
-    ``checked`` and ``scratch`` as in :func:`run`."""
+    structure (and sample time) run in compiled calls (:mod:`fuzzydob.engine.solvers.batch`) that
+    hold no interpreter lock, each drawing its own measurement noise as its single run would.  A run
+    that does not complete is run again alone, for its message; so is a structure with one loop
+    (a batch of one costs more), and a loop with a state observer or an actuator, whose measures
+    come from its result.  ``checked`` and ``scratch`` as in :func:`run`."""
     metrics_mod._check_window(window)
     if isinstance(loops, ClosedLoop):
         raise TypeError("loops: a sequence of closed loops; for one loop, use run_metrics")
@@ -285,25 +286,36 @@ def run_metrics_batch(loops, cfg: Settings, window: float = 10.0, *, checked: bo
     rows: list = [None] * len(loops)
     groups: dict = {}
     for k, loop in enumerate(loops):
-        if loop.measurement is not None or loop.state_observer is not None or loop.actuator is not None:
+        if loop.state_observer is not None or loop.actuator is not None:
             rows[k] = run_metrics(loop, cfg, window, checked=True, scratch=scratch)
         else:
-            groups.setdefault(structure_key(loop), []).append(k)
+            groups.setdefault((structure_key(loop), batch.samples_every(loop, cfg)), []).append(k)
     for ks in groups.values():
-        if len(ks) == 1:  # a batch of one costs more than the run alone
-            rows[ks[0]] = run_metrics(loops[ks[0]], cfg, window, checked=True, scratch=scratch)
-            continue
-        names = ("t", *loops[ks[0]].state_names, *loops[ks[0]].signal_names)
-        raw = batch.integrate([loops[k] for k in ks], cfg, metrics_mod.RECORD_REDUCTION, _columns(names), window, scratch)
-        for j, k in enumerate(ks):
-            if raw.status[j] != 0 or raw.n_rec[j] == 0:
-                rows[k] = run_metrics(loops[k], cfg, window, checked=True, scratch=scratch)
-                continue
-            measures = dict(zip(metrics_mod.RECORD_MEASURES, map(float, raw.out[j])))
-            stats = None if raw.counts is None else dict(zip(adaptive.COUNTS, map(int, raw.counts[j])))
-            rows[k] = metrics_mod._assembled(Status.OK.value, COMPLETED, float(raw.t_last[j]), int(raw.switches[j]), stats,
-                                             True, window, measures, None, peak_y_d=measures["peak_y_d"])
+        size = max(1, BATCH_NOISE // batch.noise_bytes(loops[ks[0]], cfg))  # the noise of a batch is drawn beforehand
+        for part in (ks[i : i + size] for i in range(0, len(ks), size)):
+            _batched(loops, part, cfg, window, scratch, rows)
     return rows
+
+
+#: The most bytes of measurement noise one batch draws beforehand (its runs' samples).
+BATCH_NOISE = 32 * 2**20
+
+
+def _batched(loops: list, ks: list[int], cfg: Settings, window: float, scratch, rows: list) -> None:
+    """``rows[k]`` of the loops ``ks`` (one structure and sample time), in one batch."""
+    if len(ks) == 1:  # a batch of one costs more than the run alone
+        rows[ks[0]] = run_metrics(loops[ks[0]], cfg, window, checked=True, scratch=scratch)
+        return
+    names = ("t", *loops[ks[0]].state_names, *loops[ks[0]].signal_names)
+    raw = batch.integrate([loops[k] for k in ks], cfg, metrics_mod.RECORD_REDUCTION, _columns(names), window, scratch)
+    for j, k in enumerate(ks):
+        if raw.status[j] != 0 or raw.n_rec[j] == 0:
+            rows[k] = run_metrics(loops[k], cfg, window, checked=True, scratch=scratch)
+            continue
+        measures = dict(zip(metrics_mod.RECORD_MEASURES, map(float, raw.out[j])))
+        stats = None if raw.counts is None else dict(zip(adaptive.COUNTS, map(int, raw.counts[j])))
+        rows[k] = metrics_mod._assembled(Status.OK.value, COMPLETED, float(raw.t_last[j]), int(raw.switches[j]), stats,
+                                         True, window, measures, None, peak_y_d=measures["peak_y_d"])
 
 
 def _columns(names: tuple[str, ...]) -> np.ndarray:

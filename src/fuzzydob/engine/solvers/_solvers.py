@@ -1039,19 +1039,19 @@ def _zeroed(work, counts):
 
 @njit(cache=True, _nrt=False, nogil=True)
 def batch_adaptive(solver, reduce, lp, S0, n_steps, rec_every, rtol, atol, h_max, bound, g_min, Ps, off, rec, S_fail,
-                   work, clock, noise, events, filippov, max_steps, ev, counts, cols, window, red, out, status, n_rec,
-                   switches, t_fail, t_last):
+                   work, clock, sample_every, noise, events, filippov, max_steps, ev, counts, cols, window, red, out,
+                   status, n_rec, switches, t_fail, t_last):
     """integrate (at address `solver`) for each row of S0 and Ps, the other arguments shared (see
-    integrate; counts and S_fail get one row per run), each completed run reduced (at address
-    `reduce`, with `cols`, `window` and the workspace `red`) into its row of `out`; each run's
-    status, rows written, switches, failure time and last recorded time into `status`, `n_rec`,
-    `switches`, `t_fail` and `t_last`."""
+    integrate; counts, S_fail and the samples' noise get one row per run: noise[k]), each completed
+    run reduced (at address `reduce`, with `cols`, `window` and the workspace `red`) into its row of
+    `out`; each run's status, rows written, switches, failure time and last recorded time into
+    `status`, `n_rec`, `switches`, `t_fail` and `t_last`."""
     f = _integrate_at(solver)
     g = _reduce_at(reduce)
     for k in range(S0.shape[0]):
         _zeroed(work, counts[k])
         st, rows, sw, tf, _ = f(lp, S0[k], n_steps, rec_every, rtol, atol, h_max, 0.0, bound, g_min, Ps[k], off, rec,
-                                S_fail[k], work, clock, 0, noise, events, filippov, max_steps, ev, counts[k])
+                                S_fail[k], work, clock, sample_every, noise[k], events, filippov, max_steps, ev, counts[k])
         status[k], n_rec[k], switches[k], t_fail[k] = st, rows, sw, tf
         if st == OK and rows > 0:
             t_last[k] = rec[rows - 1, 0]
@@ -1060,7 +1060,7 @@ def batch_adaptive(solver, reduce, lp, S0, n_steps, rec_every, rtol, atol, h_max
 
 @njit(cache=True, _nrt=False, nogil=True)
 def batch_fixed(solver, reduce, lp, S0, dt, n_steps, rec_every, method, bound, g_min, Ps, off, rec, S_fail, work,
-                noise, counts, cols, window, red, out, status, n_rec, switches, t_fail, t_last):
+                sample_every, noise, counts, cols, window, red, out, status, n_rec, switches, t_fail, t_last):
     """integrate_fixed (at address `solver`) for each row of S0 and Ps, as batch_adaptive does
     integrate (`counts`, one row per run, is only set to zero: the fixed steps count nothing)."""
     f = _integrate_fixed_at(solver)
@@ -1068,7 +1068,7 @@ def batch_fixed(solver, reduce, lp, S0, dt, n_steps, rec_every, method, bound, g
     for k in range(S0.shape[0]):
         _zeroed(work, counts[k])
         st, rows, sw, tf = f(lp, S0[k], 0.0, dt, n_steps, rec_every, method, bound, g_min, Ps[k], off, rec, S_fail[k], work,
-                             0, noise)
+                             sample_every, noise[k])
         status[k], n_rec[k], switches[k], t_fail[k] = st, rows, sw, tf
         if st == OK and rows > 0:
             t_last[k] = rec[rows - 1, 0]

@@ -58,6 +58,17 @@ class BatchRun:
     counts: np.ndarray | None
 
 
+def samples_every(loop, settings) -> int:
+    """The steps ``dt`` between the samples of a sampled-data loop (0: it sees the true state)."""
+    return 0 if loop.measurement is None else loop.measurement.steps_per_sample(settings.dt)
+
+
+def noise_bytes(loop, settings) -> int:
+    """The bytes of one run's drawn noise in a batch (a sampled-data loop's: one row per sample)."""
+    every = samples_every(loop, settings)
+    return 8 * loop.n * (1 if every == 0 else settings.n_steps // every + 1)
+
+
 def address(dispatcher, fntype) -> int:
     """The address of the machine code of the compiled function ``dispatcher`` for the signature
     ``fntype`` (numba's calling convention): compiled, or loaded from numba's cache, for exactly
@@ -86,17 +97,18 @@ def integrate(loops, settings, reduction: Reduction, columns, window: float, scr
     """Integrate every loop of ``loops`` with ``settings`` in one compiled call, each completed run
     reduced by ``reduction`` (its ``columns`` of the record, the final ``window`` in seconds).
 
-    The loops share one structure (:func:`fuzzydob.engine.codegen.structure_key`, checked) and
-    none has a measurement (its noise is drawn per run); each has passed
-    :func:`fuzzydob.simulate.check_consistency`.  ``scratch``: as for a single run
+    The loops share one structure (:func:`fuzzydob.engine.codegen.structure_key`, checked) and,
+    when they sample, one sample time (each draws its own noise, as its single run would); each has
+    passed :func:`fuzzydob.simulate.check_consistency`.  ``scratch``: as for a single run
     (:func:`.common.buffers`), and shared with the thread's single runs."""
     loop = loops[0]
     key = codegen.structure_key(loop)
     for other in loops[1:]:
         if codegen.structure_key(other) != key:
             raise ValueError("a batch runs loops of one structure: two of these compile to different code")
-    if any(other.measurement is not None for other in loops):
-        raise ValueError("a batch runs loops without a measurement: a sampled-data loop draws its noise per run")
+    sample_every = samples_every(loop, settings)
+    if any(samples_every(other, settings) != sample_every for other in loops[1:]):
+        raise ValueError("a batch runs loops of one sample time: these sample at different steps")
     check_record(loop, settings)
     width = 1 + sum(loop.sizes.values()) + len(loop.signal_names)
     columns = np.ascontiguousarray(columns, dtype=np.int64)
@@ -105,9 +117,13 @@ def integrate(loops, settings, reduction: Reduction, columns, window: float, scr
     module = codegen.load_solver(loop, "entries")
     solvers = codegen.solvers()
     adaptive_method = settings.method in adaptive.METHODS
-    s0, rec, _, work, _, noise = buffers(loop, settings, module, scratch,
-                                         None if adaptive_method else module.fixed_work_shape)
+    s0, rec, _, work, _, noise0 = buffers(loop, settings, module, scratch,
+                                          None if adaptive_method else module.fixed_work_shape)
     K = len(loops)
+    noise = np.empty((K, *noise0.shape))
+    noise[0] = noise0
+    for k in range(1, K):  # each run's own draw, as buffers makes it
+        noise[k] = noise0 if sample_every == 0 else loops[k].measurement.noise(noise0.shape[0], loop.n)
     P, off = codegen.pack(loop)
     S0, Ps = np.empty((K, s0.size)), np.empty((K, P.size))
     S0[0], Ps[0] = s0, P
@@ -132,15 +148,15 @@ def integrate(loops, settings, reduction: Reduction, columns, window: float, scr
         atol = adaptive.ATOL if settings.atol is None else settings.atol
         h_max = math.inf if settings.max_step is None else settings.max_step
         args = (f_solver, f_reduce, lp, S0, settings.n_steps, settings.record_every, rtol, atol, h_max,
-                settings.state_bound, settings.g_min, Ps, off, rec, S_fail, work, settings.dt, noise,
+                settings.state_bound, settings.g_min, Ps, off, rec, S_fail, work, settings.dt, sample_every, noise,
                 settings.events is not False, settings.sliding != "stop", adaptive.MAX_STEPS, events, counts,
                 columns, float(window), red, *results)
         call(solvers, args, "batch_adaptive", when=SOLVERS_COMPILE)
     else:
         f_solver = address(solvers.integrate_fixed, solvers.INTEGRATE_FIXED_TYPE)
         args = (f_solver, f_reduce, lp, S0, settings.dt, settings.n_steps, settings.record_every,
-                fixed.METHODS[settings.method], settings.state_bound, settings.g_min, Ps, off, rec, S_fail, work, noise,
-                counts, columns, float(window), red, *results)
+                fixed.METHODS[settings.method], settings.state_bound, settings.g_min, Ps, off, rec, S_fail, work,
+                sample_every, noise, counts, columns, float(window), red, *results)
         call(solvers, args, "batch_fixed", when=SOLVERS_COMPILE)
     return BatchRun(status=status, n_rec=n_rec, switches=switches, t_fail=t_fail, t_last=t_last, out=out,
                     counts=counts if adaptive_method else None)
