@@ -12,11 +12,14 @@ import pytest
 from numba import njit
 
 import fuzzydob
-from fuzzydob.metrics import RECORD_COLUMNS, RECORD_REDUCTION, reduce_record
+from fuzzydob import Actuator
+from fuzzydob.metrics import RECORD_REDUCTION, record_columns, record_params, reduce_record
 from fuzzydob.engine import codegen
 from fuzzydob.engine.solvers import batch
 from fuzzydob.simulate import Settings, run_metrics, run_metrics_batch
 from fuzzydob.system.sensing.sampled import Measurement
+
+from conftest import CATALOGUE
 
 EX1 = fuzzydob.paper_example(1, observer="state-gain")
 simulate_mod = importlib.import_module("fuzzydob.simulate")  # the module, which fuzzydob.simulate (the function) hides
@@ -37,19 +40,21 @@ def _same(a: list[dict], b: list[dict]) -> bool:
 @pytest.mark.parametrize("cfg", [Settings(t_final=2.0), Settings(t_final=2.0, method="euler", dt=2e-4),
                                  Settings(t_final=2.0, method="dopri5", rtol=1e-6)], ids=["rk4", "euler", "dopri5"])
 def test_a_batch_is_its_single_runs_to_the_bit(cfg, monkeypatch):
-    """Runs of four structures interleaved, one that diverges (run again alone for its message),
-    and sampled-data loops of two sample times: every row is run_metrics' own, in order, and every
-    other row came from a batch."""
+    """Runs of six structures interleaved, one that diverges (run again alone for its message),
+    sampled-data loops of two sample times, output feedback and actuators of two saturation levels:
+    every row is run_metrics' own, in order, and every other row came from a batch."""
     none = fuzzydob.paper_example(1, observer="none")  # completes 2 s
     diverging = dataclasses.replace(none, x0=(3.0, 1.0, 0.5))  # diverges near t = 1 s: run again alone
     ex2 = fuzzydob.paper_example(2, observer="set-invariance")
     sampled = [dataclasses.replace(ex2, measurement=Measurement(sample_time=0.002, noise_std=std, seed=seed))
                for std, seed in ((0.01, 4), (0.02, 5))]  # one batch, each with its own draw
     slower = dataclasses.replace(ex2, measurement=Measurement(sample_time=0.004, noise_std=0.01, seed=4))  # alone
+    output_feedback = _variants(CATALOGUE["ex1-high-gain-sampled"], 2)  # a state observer: its errors reduced too
+    actuated = [dataclasses.replace(EX1, actuator=Actuator(u_max=u_max)) for u_max in (4.0, 8.0)]  # and its saturation
     loops = _variants(EX1, 5)
     loops[2:2] = [diverging, none]
     loops[5:5] = _variants(fuzzydob.paper_example(1, observer="constant-gain"), 2)
-    loops += [sampled[0], slower, sampled[1]]
+    loops += [sampled[0], slower, sampled[1], actuated[0], *output_feedback, actuated[1]]
     single = [run_metrics(loop, cfg) for loop in loops]
     alone = []  # the runs made one at a time inside the batch: only the diverging and the sampled one
     real = simulate_mod.run_metrics
@@ -59,6 +64,7 @@ def test_a_batch_is_its_single_runs_to_the_bit(cfg, monkeypatch):
     assert alone == [diverging, slower]  # again after its batch; the one loop of its sample time
     assert [r["status"] for r in rows].count("diverged") == 1 and rows[2]["status"] == "diverged"
     assert len({r["rms_e1_last10s"] for r in rows}) == len(rows)  # every run is its own
+    assert rows[-1]["time_saturated"] < rows[-4]["time_saturated"] and "max_abs_x_hat_error" in rows[-2]
     if cfg.method == "dopri5":
         assert all(r["n_rhs"] > 0 and r["n_steps"] > 0 for r in rows)
 
@@ -77,19 +83,23 @@ def test_a_batch_gives_the_same_rows_on_a_scratch_its_thread_shares_with_single_
     assert _same(run_metrics_batch(iter(loops), cfg), first)  # any iterable
 
 
-def test_a_batch_refuses_two_structures_two_sample_times_bad_columns_and_a_bad_window():
+def test_a_batch_refuses_two_structures_two_sample_times_bad_columns_and_params_and_a_bad_window():
     cfg = Settings(t_final=1.0)
     names = ("t", *EX1.state_names, *EX1.signal_names)
-    cols = np.array([names.index(k) for k in RECORD_COLUMNS])
+    cols = record_columns(EX1)
+    params = np.array([record_params(EX1, 10.0)] * 2)
     assert run_metrics_batch([EX1, EX1], cfg) == [run_metrics(EX1, cfg)] * 2
     with pytest.raises(ValueError, match="one structure"):
-        batch.integrate([EX1, fuzzydob.paper_example(1, observer="set-invariance")], cfg, RECORD_REDUCTION, cols, 10.0)
+        batch.integrate([EX1, fuzzydob.paper_example(1, observer="set-invariance")], cfg, RECORD_REDUCTION, cols, params)
     sampled = [dataclasses.replace(EX1, measurement=Measurement(sample_time=h)) for h in (0.002, 0.004)]
     with pytest.raises(ValueError, match="one sample time"):
-        batch.integrate(sampled, cfg, RECORD_REDUCTION, cols, 10.0)
-    for bad in (cols[:4], np.array([*cols[:4], len(names)]), np.array([*cols[:4], -1])):  # would read beyond the record
-        with pytest.raises(ValueError, match=f"columns: 5 column\\(s\\) of a record of {len(names)}"):
-            batch.integrate([EX1, EX1], cfg, RECORD_REDUCTION, bad, 10.0)
+        batch.integrate(sampled, cfg, RECORD_REDUCTION, cols, params)
+    for bad in (cols[:4], cols[:5], np.array([*cols[:4], len(names), -1]), np.array([*cols[:4], -1, -1]),
+                np.array([*cols, 3, -1])):  # too few, beyond the record, a missing signal, a missing state
+        with pytest.raises(ValueError, match=f"are not columns of this reduction of a record of {len(names)}"):
+            batch.integrate([EX1, EX1], cfg, RECORD_REDUCTION, bad, params)
+    with pytest.raises(ValueError, match=r"params: one row of 2 per loop, got the shape \(1, 2\)"):
+        batch.integrate([EX1, EX1], cfg, RECORD_REDUCTION, cols, params[:1])
     with pytest.raises(ValueError, match="window"):
         run_metrics_batch([EX1], cfg, window=0.0)
     with pytest.raises(ValueError, match="state_bound"):  # each loop checked, as run_metrics does

@@ -89,7 +89,7 @@ def test_the_compiled_reduction_is_numpys_to_the_bit(data):
     """metrics.reduce_record, which studies use, against metrics() on the same record: every
     measure to the bit, on records of any length (numpy's pairwise sums change form at 8 and 128
     numbers), uniform or not in time, with any window."""
-    from fuzzydob.metrics import RECORD_COLUMNS, RECORD_MEASURES, reduce_record
+    from fuzzydob.metrics import RECORD_COLUMNS, RECORD_MEASURES, record_columns, record_params, reduce_record
 
     n = data.draw(st.integers(1, 700))
     scale = data.draw(st.floats(1e-6, 1e6))
@@ -102,9 +102,11 @@ def test_the_compiled_reduction_is_numpys_to_the_bit(data):
     expected = metrics(r, window)
     out, work = np.empty(len(RECORD_MEASURES)), np.empty(n)
     assert RECORD_COLUMNS == ("e1", "u", "y_d", "d_hat", "D")
-    reduce_record(r.data, np.array([r.names.index(k) for k in ("e1", "u", "y_d", "d_hat", "D")]), window, work, out)
+    cols = np.array([*(r.names.index(k) for k in ("e1", "u", "y_d", "d_hat", "D")), -1])  # no actuator, no state observer
+    assert np.array_equal(record_columns(r.loop), cols)
+    reduce_record(r.data, cols, record_params(r.loop, window), work, out)
     got = dict(zip(RECORD_MEASURES, out.tolist()))
-    for key in RECORD_MEASURES[:-1]:
+    for key in RECORD_MEASURES[:6]:
         assert got[key] == expected[key], key
     assert got["peak_y_d"] == float(np.max(np.abs(r["y_d"])))
 
@@ -124,3 +126,63 @@ def test_run_metrics_is_metrics_of_the_run(method, window):
     stops = dataclasses.replace(cfg, state_bound=10.5)  # the observer state zeta_hat leaves |s_i| <= 10.5 on the way
     assert run(loop, stops).status is not Status.OK
     assert _same(run_metrics(loop, stops, window, scratch={}), metrics(run(loop, stops), window))
+
+
+def _output_feedback_behind_an_actuator(u_max):
+    """A loop with both a state observer and an actuator: every column the extra measures read."""
+    import dataclasses
+
+    from conftest import CATALOGUE
+
+    return dataclasses.replace(CATALOGUE["ex2-high-gain-saturated-full-model"], actuator=fuzzydob.Actuator(u_max=u_max))
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.data())
+def test_the_compiled_measures_of_an_actuator_and_a_state_observer_are_numpys_to_the_bit(data):
+    """max |u_applied|, the time saturated and the estimate's errors, against metrics() on the same
+    record: any length, saturation level and window, NaN in an estimate included (np.max's NaN)."""
+    from fuzzydob.metrics import RECORD_MEASURES, record_columns, record_params, reduce_record, reduced
+
+    u_max = data.draw(st.sampled_from([0.5, 1.0, 3.0]))
+    loop = _output_feedback_behind_an_actuator(u_max)
+    names = ("t", *loop.state_names, *loop.signal_names)
+    n = data.draw(st.integers(1, 400))
+    rng = np.random.default_rng(data.draw(st.integers(0, 2**32 - 1)))
+    t = np.cumsum(rng.uniform(0.001, 0.02, n))
+    rec = rng.standard_normal((n, len(names))) * data.draw(st.floats(0.1, 10.0))
+    rec[:, 0] = t
+    if data.draw(st.booleans()):
+        rec[rng.integers(n), names.index("x2_hat")] = np.nan
+    r = Result(t=t, data=rec, names=names, status=Status.OK, message="completed", t_end=float(t[-1]), switch_events=0,
+               final_state=np.zeros(0), loop=loop, settings=fuzzydob.Settings())
+    window = data.draw(st.sampled_from([10.0, 1.0, 0.05]))
+    expected = metrics(r, window)
+    out, work = np.empty(len(RECORD_MEASURES)), np.empty(n)
+    reduce_record(rec, record_columns(loop), record_params(loop, window), work, out)
+    measures, x_hat = reduced(loop, out)
+    assert set(measures) == {*RECORD_MEASURES[:6], "peak_y_d", "max_abs_u_applied", "time_saturated"}
+    for key, value in measures.items():
+        want = float(np.max(np.abs(r["y_d"]))) if key == "peak_y_d" else expected[key]
+        assert value == want or (math.isnan(value) and math.isnan(want)), key
+    got = dict(zip(("max_abs_x_hat_error", "max_abs_x_hat_error_last10s"), x_hat))
+    for key, value in got.items():
+        assert value == expected[key] or (math.isnan(value) and math.isnan(expected[key])), key
+    assert expected["time_saturated"] > 0.0 or n < 2 or np.all(np.abs(r["u"]) <= u_max)
+
+
+def test_a_completed_run_with_a_state_observer_or_an_actuator_is_reduced_by_compiled_code_to_its_metrics():
+    """run_metrics of output feedback and of a loop behind an actuator: metrics() of the run, to the bit."""
+    import dataclasses
+
+    from conftest import CATALOGUE
+
+    from fuzzydob.simulate import Settings, run_metrics
+
+    cfg = Settings(t_final=2.0)
+    ex1 = fuzzydob.paper_example(1, observer="state-gain")
+    for loop in (CATALOGUE["ex1-high-gain-sampled"], dataclasses.replace(ex1, actuator=fuzzydob.Actuator(u_max=6.0)),
+                 _output_feedback_behind_an_actuator(4.0)):
+        r = fuzzydob.simulate(loop, 2.0)
+        assert r.ok
+        assert _same(run_metrics(loop, cfg), metrics(r))

@@ -6,6 +6,7 @@ All are computed on the record grid (``record_dt``), integrals by the trapezoida
 
 from __future__ import annotations
 
+import math
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -121,11 +122,51 @@ def _assembled(status: str, message: str, t_end: float, switch_events: int, stat
 
 # --- the compiled twin, for studies ----------------------------------------------------------
 
-#: The signals :func:`reduce_record` reads, in the order of its ``cols``.
+#: The signals :func:`reduce_record` reads, in the order of its ``cols``; then ``u_applied`` (an
+#: actuator's; -1 without one) and the pairs ``x_i, x_i_hat`` (a state observer's; none without one).
 RECORD_COLUMNS = ("e1", "u", "y_d", "d_hat", "D")
-#: What :func:`reduce_record` writes, in order.
+#: What :func:`reduce_record` writes, in order (the last four NaN where the loop has no actuator,
+#: or no state observer).
 RECORD_MEASURES = ("rms_e1_last10s", "max_abs_e1_last10s", "iae_e1", "max_abs_u", "control_energy", "final_D_error",
-                   "peak_y_d")
+                   "peak_y_d", "max_abs_u_applied", "time_saturated", "max_abs_x_hat_error", "max_abs_x_hat_error_last10s")
+
+
+def record_columns(loop) -> np.ndarray:
+    """The ``cols`` of :func:`reduce_record` for a record of ``loop`` (its columns ``t``, states, signals)."""
+    names = ("t", *loop.state_names, *loop.signal_names)
+    cols = [names.index(k) for k in RECORD_COLUMNS]
+    cols.append(names.index("u_applied") if getattr(loop, "actuator", None) is not None else -1)
+    if getattr(loop, "state_observer", None) is not None:
+        for i in range(loop.n):
+            cols += [names.index(f"x{i + 1}"), names.index(f"x{i + 1}_hat")]
+    return np.array(cols, dtype=np.int64)
+
+
+def record_params(loop, window: float) -> np.ndarray:
+    """The ``params`` of :func:`reduce_record`: the window, and the actuator's saturation level
+    (infinite without one: :meth:`~fuzzydob.Actuator.saturated` is then false everywhere)."""
+    actuator = getattr(loop, "actuator", None)
+    u_max = math.inf if actuator is None or actuator.u_max is None else float(actuator.u_max)
+    return np.array([float(window), u_max])
+
+
+def _columns_fit(cols: np.ndarray, width: int) -> bool:
+    """Whether ``cols`` is a :func:`record_columns` of a record ``width`` columns wide."""
+    return (cols.ndim == 1 and cols.size >= 6 and cols.size % 2 == 0 and bool(np.all((cols[:5] >= 0) & (cols[:5] < width)))
+            and bool(np.all((cols[5:] >= -1) & (cols[5:] < width))) and bool(np.all(cols[6:] >= 0)))
+
+
+def reduced(loop, out: np.ndarray) -> tuple[dict, tuple | None]:
+    """``(measures, x_hat)`` of :func:`_assembled` from what :func:`reduce_record` wrote for a
+    run of ``loop``: the keys :func:`metrics` gives that loop, no others."""
+    values = dict(zip(RECORD_MEASURES, map(float, out)))
+    measures = {k: values[k] for k in RECORD_MEASURES[:7]}
+    if getattr(loop, "actuator", None) is not None:
+        measures.update(max_abs_u_applied=values["max_abs_u_applied"], time_saturated=values["time_saturated"])
+    x_hat = None
+    if getattr(loop, "state_observer", None) is not None:
+        x_hat = (values["max_abs_x_hat_error"], values["max_abs_x_hat_error_last10s"])
+    return measures, x_hat
 
 
 @njit(cache=True, nogil=True)
@@ -206,14 +247,14 @@ def _max_abs(rec, col, first):
 
 
 @njit(cache=True, nogil=True)
-def reduce_record(rec, cols, window, work, out):
+def reduce_record(rec, cols, params, work, out):
     """The measures of :func:`metrics` from a record of at least one row (``t`` in column 0), into
     ``out`` in the order of :data:`RECORD_MEASURES`, each equal to numpy's to the bit (a test
-    compares them); ``cols``: the columns of ``e1``, ``u``, ``y_d``, ``d_hat`` and ``D`` (int64,
-    :data:`RECORD_COLUMNS`); ``work`` holds at least as many numbers as rows.  The batches of the
-    solvers call it through its address, for the one signature Python calls it with (``REDUCE_TYPE``
-    of ``engine/solvers/_solvers.py``)."""
-    i_e1, i_u, i_yd, i_dhat, i_D = cols[0], cols[1], cols[2], cols[3], cols[4]
+    compares them); ``cols``: :func:`record_columns`, ``params``: :func:`record_params`; ``work``
+    holds at least as many numbers as rows.  The batches of the solvers call it through its address,
+    for the one signature Python calls it with (``REDUCE_TYPE`` of ``engine/solvers/_solvers.py``)."""
+    i_e1, i_u, i_yd, i_dhat, i_D, i_ua = cols[0], cols[1], cols[2], cols[3], cols[4], cols[5]
+    window, u_max = params[0], params[1]
     n = rec.shape[0]
     threshold = rec[n - 1, 0] - window - 1e-12
     first = 0
@@ -225,19 +266,50 @@ def reduce_record(rec, cols, window, work, out):
         work[i] = e * e
     out[0] = np.sqrt(_pairwise_sum(work, 0, m) / m)
     out[1] = _max_abs(rec, i_e1, first)
-    for k, col in ((2, i_e1), (4, i_u)):  # the trapezoidal rule of np.trapezoid: (dt (y1 + y0)) / 2 summed
+    for k in (2, 4, 8):  # the trapezoidal rule of np.trapezoid: (dt (y1 + y0)) / 2 summed
+        if k == 8 and i_ua < 0:
+            continue
         if n < 2:
             out[k] = 0.0
             continue
         for i in range(n - 1):
-            a, b = rec[i, col], rec[i + 1, col]
-            y0, y1 = (abs(a), abs(b)) if k == 2 else (a * a, b * b)
+            if k == 2:
+                y0, y1 = abs(rec[i, i_e1]), abs(rec[i + 1, i_e1])
+            elif k == 4:
+                y0, y1 = rec[i, i_u] * rec[i, i_u], rec[i + 1, i_u] * rec[i + 1, i_u]
+            else:  # the time the command asks for more than the saturation level (Actuator.saturated)
+                y0 = 1.0 if abs(rec[i, i_u]) > u_max else 0.0
+                y1 = 1.0 if abs(rec[i + 1, i_u]) > u_max else 0.0
             work[i] = (rec[i + 1, 0] - rec[i, 0]) * (y1 + y0) / 2.0
         out[k] = _pairwise_sum(work, 0, n - 1)
     out[3] = _max_abs(rec, i_u, 0)
     out[5] = rec[n - 1, i_dhat] - rec[n - 1, i_D]
     out[6] = _max_abs(rec, i_yd, 0)
+    if i_ua >= 0:
+        out[7] = _max_abs(rec, i_ua, 0)
+    else:
+        out[7] = np.nan
+        out[8] = np.nan
+    pairs = (cols.size - 6) // 2
+    out[9] = np.nan
+    out[10] = np.nan
+    if pairs > 0:  # max over time of max_i |x_i_hat - x_i|, NaN as soon as one is (as np.max)
+        whole, last = -np.inf, -np.inf
+        for r in range(n):
+            e = -np.inf
+            for i in range(pairs):
+                v = abs(rec[r, cols[7 + 2 * i]] - rec[r, cols[6 + 2 * i]])
+                if v != v or v > e:
+                    e = v
+                if e != e:
+                    break
+            if whole == whole and (e != e or e > whole):
+                whole = e
+            if r >= first and last == last and (e != e or e > last):
+                last = e
+        out[9] = whole
+        out[10] = last
 
 
 #: :func:`reduce_record` as a batch of runs calls it (:mod:`fuzzydob.engine.solvers.batch`).
-RECORD_REDUCTION = Reduction(reduce_record, len(RECORD_COLUMNS), len(RECORD_MEASURES))
+RECORD_REDUCTION = Reduction(reduce_record, len(RECORD_MEASURES), 2, _columns_fit)

@@ -250,21 +250,26 @@ def run_metrics(loop: ClosedLoop, cfg: Settings, window: float = 10.0, *, checke
     """``metrics(run(loop, cfg), window)`` (:func:`fuzzydob.metrics.metrics`), the same dict to the
     bit, for a caller that wants the measures only (a study): a run that completes is reduced by
     compiled code (:func:`fuzzydob.metrics.reduce_record`), without a :class:`Result`; one that
-    stops early, an output-feedback loop or one with an actuator goes through the result.  ``checked`` and
-    ``scratch`` as in :func:`run`."""
+    stops early goes through the result, for its message.  ``checked`` and ``scratch`` as in
+    :func:`run`."""
     metrics_mod._check_window(window)
     if not checked:
         check_consistency(loop, cfg)
     raw = _integrate(loop, cfg, scratch)
-    if raw.status != 0 or len(raw.rec) == 0 or loop.state_observer is not None or loop.actuator is not None:
+    if raw.status != 0 or len(raw.rec) == 0:
         return metrics_mod.metrics(_result(loop, cfg, raw), window)
-    names = ("t", *loop.state_names, *loop.signal_names)
     out = np.empty(len(metrics_mod.RECORD_MEASURES))
     work = reused(scratch, ("work", len(raw.rec)), lambda: np.empty(len(raw.rec)))
-    metrics_mod.reduce_record(raw.rec, _columns(names), float(window), work, out)
-    measures = dict(zip(metrics_mod.RECORD_MEASURES, map(float, out)))
-    return metrics_mod._assembled(Status.OK.value, COMPLETED, float(raw.rec[-1, 0]), raw.switches, raw.counts, True,
-                                  window, measures, None, peak_y_d=measures["peak_y_d"])
+    metrics_mod.reduce_record(raw.rec, metrics_mod.record_columns(loop), metrics_mod.record_params(loop, window), work, out)
+    return _completed(loop, window, out, float(raw.rec[-1, 0]), raw.switches, raw.counts)
+
+
+def _completed(loop, window: float, out: np.ndarray, t_end: float, switches: int, counts: dict | None) -> dict:
+    """The dict of :func:`fuzzydob.metrics.metrics` of a completed run of ``loop``, from what
+    :func:`fuzzydob.metrics.reduce_record` wrote (``out``) and what the solver counted."""
+    measures, x_hat = metrics_mod.reduced(loop, out)
+    return metrics_mod._assembled(Status.OK.value, COMPLETED, t_end, switches, counts, True, window, measures, x_hat,
+                                  peak_y_d=measures["peak_y_d"])
 
 
 def run_metrics_batch(loops, cfg: Settings, window: float = 10.0, *, checked: bool = False,
@@ -274,8 +279,7 @@ def run_metrics_batch(loops, cfg: Settings, window: float = 10.0, *, checked: bo
     structure (and sample time) run in compiled calls (:mod:`fuzzydob.engine.solvers.batch`) that
     hold no interpreter lock, each drawing its own measurement noise as its single run would.  A run
     that does not complete is run again alone, for its message; so is a structure with one loop
-    (a batch of one costs more), and a loop with a state observer or an actuator, whose measures
-    come from its result.  ``checked`` and ``scratch`` as in :func:`run`."""
+    (a batch of one costs more).  ``checked`` and ``scratch`` as in :func:`run`."""
     metrics_mod._check_window(window)
     if isinstance(loops, ClosedLoop):
         raise TypeError("loops: a sequence of closed loops; for one loop, use run_metrics")
@@ -286,10 +290,7 @@ def run_metrics_batch(loops, cfg: Settings, window: float = 10.0, *, checked: bo
     rows: list = [None] * len(loops)
     groups: dict = {}
     for k, loop in enumerate(loops):
-        if loop.state_observer is not None or loop.actuator is not None:
-            rows[k] = run_metrics(loop, cfg, window, checked=True, scratch=scratch)
-        else:
-            groups.setdefault((structure_key(loop), batch.samples_every(loop, cfg)), []).append(k)
+        groups.setdefault((structure_key(loop), batch.samples_every(loop, cfg)), []).append(k)
     for ks in groups.values():
         size = max(1, BATCH_NOISE // batch.noise_bytes(loops[ks[0]], cfg))  # the noise of a batch is drawn beforehand
         for part in (ks[i : i + size] for i in range(0, len(ks), size)):
@@ -306,21 +307,15 @@ def _batched(loops: list, ks: list[int], cfg: Settings, window: float, scratch, 
     if len(ks) == 1:  # a batch of one costs more than the run alone
         rows[ks[0]] = run_metrics(loops[ks[0]], cfg, window, checked=True, scratch=scratch)
         return
-    names = ("t", *loops[ks[0]].state_names, *loops[ks[0]].signal_names)
-    raw = batch.integrate([loops[k] for k in ks], cfg, metrics_mod.RECORD_REDUCTION, _columns(names), window, scratch)
+    part = [loops[k] for k in ks]
+    params = np.array([metrics_mod.record_params(loop, window) for loop in part])
+    raw = batch.integrate(part, cfg, metrics_mod.RECORD_REDUCTION, metrics_mod.record_columns(part[0]), params, scratch)
     for j, k in enumerate(ks):
         if raw.status[j] != 0 or raw.n_rec[j] == 0:
             rows[k] = run_metrics(loops[k], cfg, window, checked=True, scratch=scratch)
             continue
-        measures = dict(zip(metrics_mod.RECORD_MEASURES, map(float, raw.out[j])))
         stats = None if raw.counts is None else dict(zip(adaptive.COUNTS, map(int, raw.counts[j])))
-        rows[k] = metrics_mod._assembled(Status.OK.value, COMPLETED, float(raw.t_last[j]), int(raw.switches[j]), stats,
-                                         True, window, measures, None, peak_y_d=measures["peak_y_d"])
-
-
-def _columns(names: tuple[str, ...]) -> np.ndarray:
-    """The columns of a record with ``names`` that :func:`fuzzydob.metrics.reduce_record` reads."""
-    return np.array([names.index(k) for k in metrics_mod.RECORD_COLUMNS], dtype=np.int64)
+        rows[k] = _completed(loops[k], window, raw.out[j], float(raw.t_last[j]), int(raw.switches[j]), stats)
 
 
 def _integrate(loop: ClosedLoop, cfg: Settings, scratch: dict | None):

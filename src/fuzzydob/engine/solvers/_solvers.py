@@ -1023,8 +1023,8 @@ INTEGRATE_TYPE = types.Tuple((_I64, _I64, _I64, _F64, _I64))(
 #: integrate_fixed's one signature, as Python calls it.
 INTEGRATE_FIXED_TYPE = types.Tuple((_I64, _I64, _I64, _F64))(
     _A1I, _A1F, _F64, _F64, _I64, _I64, _I64, _F64, _F64, _A1F, _A1I, _A2F, _A1F, _A2F, _I64, _A2F)
-#: A reduction of a record: (rec, columns, window, workspace, out).
-REDUCE_TYPE = types.none(_A2F, _A1I, _F64, _A1F, _A1F)
+#: A reduction of a record: (rec, columns, params, workspace, out).
+REDUCE_TYPE = types.none(_A2F, _A1I, _A1F, _A1F, _A1F)
 _integrate_at, _integrate_fixed_at, _reduce_at = map(_function_at, (INTEGRATE_TYPE, INTEGRATE_FIXED_TYPE, REDUCE_TYPE))
 
 
@@ -1039,12 +1039,12 @@ def _zeroed(work, counts):
 
 @njit(cache=True, _nrt=False, nogil=True)
 def batch_adaptive(solver, reduce, lp, S0, n_steps, rec_every, rtol, atol, h_max, bound, g_min, Ps, off, rec, S_fail,
-                   work, clock, sample_every, noise, events, filippov, max_steps, ev, counts, cols, window, red, out,
+                   work, clock, sample_every, noise, events, filippov, max_steps, ev, counts, cols, params, red, out,
                    status, n_rec, switches, t_fail, t_last):
     """integrate (at address `solver`) for each row of S0 and Ps, the other arguments shared (see
     integrate; counts, S_fail and the samples' noise get one row per run: noise[k]), each completed
-    run reduced (at address `reduce`, with `cols`, `window` and the workspace `red`) into its row of
-    `out`; each run's status, rows written, switches, failure time and last recorded time into
+    run reduced (at address `reduce`, with `cols`, its row of `params` and the workspace `red`) into
+    its row of `out`; each run's status, rows written, switches, failure time and last recorded time into
     `status`, `n_rec`, `switches`, `t_fail` and `t_last`."""
     f = _integrate_at(solver)
     g = _reduce_at(reduce)
@@ -1055,12 +1055,12 @@ def batch_adaptive(solver, reduce, lp, S0, n_steps, rec_every, rtol, atol, h_max
         status[k], n_rec[k], switches[k], t_fail[k] = st, rows, sw, tf
         if st == OK and rows > 0:
             t_last[k] = rec[rows - 1, 0]
-            g(rec[:rows], cols, window, red, out[k])
+            g(rec[:rows], cols, params[k], red, out[k])
 
 
 @njit(cache=True, _nrt=False, nogil=True)
 def batch_fixed(solver, reduce, lp, S0, dt, n_steps, rec_every, method, bound, g_min, Ps, off, rec, S_fail, work,
-                sample_every, noise, counts, cols, window, red, out, status, n_rec, switches, t_fail, t_last):
+                sample_every, noise, counts, cols, params, red, out, status, n_rec, switches, t_fail, t_last):
     """integrate_fixed (at address `solver`) for each row of S0 and Ps, as batch_adaptive does
     integrate (`counts`, one row per run, is only set to zero: the fixed steps count nothing)."""
     f = _integrate_fixed_at(solver)
@@ -1072,4 +1072,4 @@ def batch_fixed(solver, reduce, lp, S0, dt, n_steps, rec_every, method, bound, g
         status[k], n_rec[k], switches[k], t_fail[k] = st, rows, sw, tf
         if st == OK and rows > 0:
             t_last[k] = rec[rows - 1, 0]
-            g(rec[:rows], cols, window, red, out[k])
+            g(rec[:rows], cols, params[k], red, out[k])

@@ -16,7 +16,7 @@ import logging
 import math
 import time
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -30,15 +30,17 @@ log = logging.getLogger("fuzzydob")
 @dataclass(frozen=True)
 class Reduction:
     """A compiled reduction of a run's record, which a batch calls through its address:
-    ``function(rec, columns, window, work, out)`` (:data:`_solvers.REDUCE_TYPE`) reads the
-    ``n_columns`` columns ``columns`` of the rows ``rec`` (at least one) and writes ``size`` numbers
-    into ``out``; ``work`` holds as many numbers as rows.  The sizes are what the batch allocates
-    and checks ``columns`` against: they must be the function's own
+    ``function(rec, columns, params, work, out)`` (:data:`_solvers.REDUCE_TYPE`) reads the columns
+    ``columns`` of the rows ``rec`` (at least one) with ``n_params`` numbers ``params`` (one row of
+    them per run) and writes ``size`` numbers into ``out``; ``work`` holds as many numbers as rows.
+    ``columns_fit(columns, width)``: whether ``columns`` may be read from a record ``width`` columns
+    wide (a batch refuses others before anything runs).  The sizes must be the function's own
     (:data:`fuzzydob.metrics.RECORD_REDUCTION`)."""
 
     function: Any
-    n_columns: int
     size: int
+    n_params: int
+    columns_fit: Callable[[np.ndarray, int], bool]
 
 
 @dataclass(frozen=True)
@@ -93,9 +95,9 @@ def address(dispatcher, fntype) -> int:
     return compiled.library.get_pointer_to_function(compiled.fndesc.llvm_func_name)
 
 
-def integrate(loops, settings, reduction: Reduction, columns, window: float, scratch: dict | None = None) -> BatchRun:
+def integrate(loops, settings, reduction: Reduction, columns, params, scratch: dict | None = None) -> BatchRun:
     """Integrate every loop of ``loops`` with ``settings`` in one compiled call, each completed run
-    reduced by ``reduction`` (its ``columns`` of the record, the final ``window`` in seconds).
+    reduced by ``reduction`` (its ``columns`` of the record, and row ``k`` of ``params`` for run ``k``).
 
     The loops share one structure (:func:`fuzzydob.engine.codegen.structure_key`, checked) and,
     when they sample, one sample time (each draws its own noise, as its single run would); each has
@@ -112,8 +114,11 @@ def integrate(loops, settings, reduction: Reduction, columns, window: float, scr
     check_record(loop, settings)
     width = 1 + sum(loop.sizes.values()) + len(loop.signal_names)
     columns = np.ascontiguousarray(columns, dtype=np.int64)
-    if columns.shape != (reduction.n_columns,) or not np.all((columns >= 0) & (columns < width)):
-        raise ValueError(f"columns: {reduction.n_columns} column(s) of a record of {width}, got {columns.tolist()}")
+    if not reduction.columns_fit(columns, width):
+        raise ValueError(f"columns: {columns.tolist()} are not columns of this reduction of a record of {width}")
+    params = np.ascontiguousarray(params, dtype=float)
+    if params.shape != (len(loops), reduction.n_params):
+        raise ValueError(f"params: one row of {reduction.n_params} per loop, got the shape {params.shape}")
     module = codegen.load_solver(loop, "entries")
     solvers = codegen.solvers()
     adaptive_method = settings.method in adaptive.METHODS
@@ -150,13 +155,13 @@ def integrate(loops, settings, reduction: Reduction, columns, window: float, scr
         args = (f_solver, f_reduce, lp, S0, settings.n_steps, settings.record_every, rtol, atol, h_max,
                 settings.state_bound, settings.g_min, Ps, off, rec, S_fail, work, settings.dt, sample_every, noise,
                 settings.events is not False, settings.sliding != "stop", adaptive.MAX_STEPS, events, counts,
-                columns, float(window), red, *results)
+                columns, params, red, *results)
         call(solvers, args, "batch_adaptive", when=SOLVERS_COMPILE)
     else:
         f_solver = address(solvers.integrate_fixed, solvers.INTEGRATE_FIXED_TYPE)
         args = (f_solver, f_reduce, lp, S0, settings.dt, settings.n_steps, settings.record_every,
                 fixed.METHODS[settings.method], settings.state_bound, settings.g_min, Ps, off, rec, S_fail, work,
-                sample_every, noise, counts, columns, float(window), red, *results)
+                sample_every, noise, counts, columns, params, red, *results)
         call(solvers, args, "batch_fixed", when=SOLVERS_COMPILE)
     return BatchRun(status=status, n_rec=n_rec, switches=switches, t_fail=t_fail, t_last=t_last, out=out,
                     counts=counts if adaptive_method else None)
