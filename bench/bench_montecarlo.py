@@ -17,7 +17,8 @@ rounds interleave the trees, so that a shared machine slows both alike.  Reporte
   ``run_metrics_batch`` (best of 7; the batch only where the tree has it).
 
 ``--dask``: the large study again on a real two-worker Dask cluster on 127.0.0.1 (``dask
-scheduler`` and two ``dask worker --nthreads 1``, this checkout only), against the local one.
+scheduler`` and two ``dask worker --nthreads 1``, this checkout only), ``--rounds`` times, its best
+against the local one's best.
 
 Run:  python bench/bench_montecarlo.py [--against OTHER/src] [--small 2000] [--large 20000]
                                        [--rounds 2] [--workers 2] [--dask] [--json FILE]
@@ -112,8 +113,10 @@ def main() -> int:
             from bench_study import Cluster
 
             cluster = Cluster(2)
-            try:
-                results["tree"]["dask"] = child(trees["tree"], args.large, args.workers, caches["tree"], cluster.address)
+            try:  # as many rounds as the local studies had, the best kept: the same footing
+                rounds = [child(trees["tree"], args.large, args.workers, caches["tree"], cluster.address)
+                          for _ in range(args.rounds)]
+                results["tree"]["dask"] = min(rounds, key=lambda x: x["wall"])
             finally:
                 cluster.close()
                 cluster.remove_logs()
