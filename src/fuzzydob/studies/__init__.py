@@ -69,9 +69,16 @@ class _Progress:
             self.bar.close()
 
 
-def _chunk_size(n_runs: int, workers: int) -> int:
-    """About eight chunks per worker, from 1 to 64 runs each."""
-    return max(1, min(64, math.ceil(n_runs / (8 * max(1, workers)))))
+#: The most runs of a chunk by default: on threads of this process, and on a Dask cluster, where
+#: each chunk also pays its trip through the scheduler (the study and its runs out, the rows back):
+#: a 20,000-run study on two workers took 1.08x to 1.11x the local time in chunks of 64 and 1.00x in
+#: chunks of 256 (both with the cluster up; bench/bench_montecarlo.py --dask measures the ratio).
+CHUNK_MAX, DASK_CHUNK_MAX = 64, 256
+
+
+def _chunk_size(n_runs: int, workers: int, largest: int = CHUNK_MAX) -> int:
+    """About eight chunks per worker, from 1 to ``largest`` runs each."""
+    return max(1, min(largest, math.ceil(n_runs / (8 * max(1, workers)))))
 
 
 def table(rows: list[dict]):
@@ -122,10 +129,12 @@ def plan(built: list[tuple], workers: int, chunk: int | None = None) -> tuple[li
     return _cut(groups, {key: items[0][1:] for key, items in groups.items()}, len(built), workers, chunk)
 
 
-def _cut(groups: dict, firsts: dict, n: int, workers: int, chunk: int | None) -> tuple[list[list], int, int]:
+def _cut(groups: dict, firsts: dict, n: int, workers: int, chunk: int | None,
+         largest: int = CHUNK_MAX) -> tuple[list[list], int, int]:
     """:func:`plan` of ``n`` runs already grouped by structure (``groups``), with a ``(loop,
-    settings)`` of each structure (``firsts``) to compile it by."""
-    size = chunk or _chunk_size(n, workers)
+    settings)`` of each structure (``firsts``) to compile it by; chunks of ``chunk`` runs, by
+    default :func:`_chunk_size` with at most ``largest``."""
+    size = chunk or _chunk_size(n, workers, largest)
     for key in groups:
         execute.warm(*firsts[key])
     return [c for items in groups.values() for c in execute.chunked(items, size)], size, len(groups)
@@ -225,7 +234,7 @@ def study(source: str | Path | dict | Study, out: str | Path | None = None, *, w
     n_todo, n_design = sum(map(len, groups.values())), len(design)
     if folder is not None:
         folder.open(restart)
-    chunks, size, n_structures = _cut(groups, firsts, n_todo, workers, chunk)
+    chunks, size, n_structures = _cut(groups, firsts, n_todo, workers, chunk, DASK_CHUNK_MAX if scheduler else CHUNK_MAX)
     where = f"the Dask cluster at {scheduler}" if scheduler else f"{workers} thread(s)"
     say(f"study: {n_design} runs, {len(done)} already done; {n_todo} to run in {n_structures} structure(s) "
         f"on {where}, {size} per chunk")
