@@ -71,8 +71,7 @@ class _Progress:
 
 #: The most runs of a chunk by default: on threads of this process, and on a Dask cluster, where
 #: each chunk also pays its trip through the scheduler (the study and its runs out, the rows back):
-#: a 20,000-run study on two workers took 1.08x to 1.11x the local time in chunks of 64 and 1.00x in
-#: chunks of 256 (both with the cluster up; bench/bench_montecarlo.py --dask measures the ratio).
+#: bench/bench_montecarlo.py --dask measured 1.22x the local time in chunks of 64, 1.12x in 256.
 CHUNK_MAX, DASK_CHUNK_MAX = 64, 256
 
 
