@@ -18,10 +18,10 @@ rounds interleave the trees, so that a shared machine slows both alike.  Reporte
 
 ``--dask``: the large study again on a real two-worker Dask cluster on 127.0.0.1 (``dask
 scheduler`` and two ``dask worker --nthreads 1``, this checkout only), ``--rounds`` times, its best
-against the local one's best.
+against the local one's best; ``--dask-chunks 64,256`` compares chunk sizes.
 
 Run:  python bench/bench_montecarlo.py [--against OTHER/src] [--small 2000] [--large 20000]
-                                       [--rounds 2] [--workers 2] [--dask] [--json FILE]
+                                       [--rounds 2] [--workers 2] [--dask] [--dask-chunks 0,64] [--json FILE]
 """
 
 from __future__ import annotations
@@ -48,7 +48,7 @@ quiet = dict(quiet=True, report=False, progress=lambda m: None)
 study(spec(8), workers=W, scheduler=scheduler, **quiet)  # compiles or loads the structure
 rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
 c, t = time.process_time(), time.perf_counter()
-df = study(spec(N), workers=W, scheduler=scheduler, **quiet)
+df = study(spec(N), workers=W, scheduler=scheduler, chunk=int(sys.argv[5]) or None, **quiet)
 wall, cpu = time.perf_counter() - t, time.process_time() - c
 out = {"wall": wall, "cpu": cpu, "rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
        "rss0_mib": rss0 / 1024, "rms_sum": float(df["rms_e1_last10s"].sum()), "ok": int((df["status"] == "ok").sum())}
@@ -78,9 +78,9 @@ print(json.dumps(out))
 """
 
 
-def child(src: Path, n: int, workers: int, cache: str, scheduler: str = "", small: int = 0) -> dict:
+def child(src: Path, n: int, workers: int, cache: str, scheduler: str = "", small: int = 0, chunk: int = 0) -> dict:
     env = {**os.environ, "PYTHONPATH": str(src), "FUZZYDOB_CACHE_DIR": cache}
-    done = subprocess.run([sys.executable, "-c", CHILD, str(n), str(workers), scheduler, str(small)], env=env,
+    done = subprocess.run([sys.executable, "-c", CHILD, str(n), str(workers), scheduler, str(small), str(chunk)], env=env,
                           check=True, capture_output=True, text=True)
     return json.loads(done.stdout.splitlines()[-1])
 
@@ -94,6 +94,8 @@ def main() -> int:
     p.add_argument("--rounds", type=int, default=2)
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--dask", action="store_true", help="the large study on a two-worker Dask cluster too")
+    p.add_argument("--dask-chunks", default="0", help="runs per chunk of the Dask study, comma-separated to compare "
+                                                     "(0: the study's default)")
     p.add_argument("--json")
     args = p.parse_args()
     trees = {"tree": args.tree.resolve(), **({"against": args.against.resolve()} if args.against else {})}
@@ -114,9 +116,10 @@ def main() -> int:
 
             cluster = Cluster(2)
             try:  # as many rounds as the local studies had, the best kept: the same footing
-                rounds = [child(trees["tree"], args.large, args.workers, caches["tree"], cluster.address)
-                          for _ in range(args.rounds)]
-                results["tree"]["dask"] = min(rounds, key=lambda x: x["wall"])
+                for size in map(int, args.dask_chunks.split(",")):
+                    rounds = [child(trees["tree"], args.large, args.workers, caches["tree"], cluster.address, chunk=size)
+                              for _ in range(args.rounds)]
+                    results["tree"]["dask" if size == 0 else f"dask-chunk-{size}"] = min(rounds, key=lambda x: x["wall"])
             finally:
                 cluster.close()
                 cluster.remove_logs()
@@ -155,11 +158,12 @@ def main() -> int:
         a = summary["against"]
         print(f"marginal rate, this tree / --against: {s['marginal_ms'] / a['marginal_ms']:.2f}; tables equal: "
               f"{s['rms_sum_large'] == a['rms_sum_large']}")
-    if "dask" in results["tree"]:
-        d = results["tree"]["dask"]
-        summary["dask"] = {"wall": d["wall"], "ratio": d["wall"] / s["large_s"], "rms_sum": d["rms_sum"]}
-        print(f"Dask, two workers: {d['wall']:.2f} s for {args.large:,} runs, {d['wall'] / s['large_s']:.2f}x the local study "
-              f"(target 1.15x); the same table: {d['rms_sum'] == s['rms_sum_large']}")
+    for name in [k for k in results["tree"] if k.startswith("dask")]:
+        d = results["tree"][name]
+        summary[name] = {"wall": d["wall"], "ratio": d["wall"] / s["large_s"], "rms_sum": d["rms_sum"]}
+        how = "" if name == "dask" else f", {name.split('-')[-1]} runs per chunk"
+        print(f"Dask, two workers{how}: {d['wall']:.2f} s for {args.large:,} runs, {d['wall'] / s['large_s']:.2f}x the local "
+              f"study (target 1.15x); the same table: {d['rms_sum'] == s['rms_sum_large']}")
     if args.json:
         Path(args.json).write_text(json.dumps({"args": {k: str(v) for k, v in vars(args).items()}, "summary": summary,
                                                "results": results}, indent=1))

@@ -238,8 +238,9 @@ def run_study(st, workers: int, chunk: int | None, scheduler: str | None = None)
     return df, messages
 
 
-def chunk_size(n_runs: int, workers: int, chunk: int | None) -> int:
-    return chunk or studies_pkg._chunk_size(n_runs, workers)
+def chunk_size(n_runs: int, workers: int, chunk: int | None, dask: bool = False) -> int:
+    """The chunk size a study of ``n_runs`` uses (on Dask, chunks may be larger)."""
+    return chunk or studies_pkg._chunk_size(n_runs, workers, studies_pkg.DASK_CHUNK_MAX if dask else studies_pkg.CHUNK_MAX)
 
 
 # --- a local Dask cluster -----------------------------------------------------------------
@@ -441,7 +442,7 @@ def part_dask(args, cluster: Cluster, say) -> dict:
     """Part 4: the same study of M runs on the local Dask cluster and on local threads."""
     run_chunk = execute.run_chunk
     st = make_study(args.dask_runs, args.t_final, args.dt)
-    size = chunk_size(args.dask_runs, args.workers, args.chunk)
+    size = chunk_size(args.dask_runs, args.workers, args.chunk, dask=True)
     design = spec.runs(st, runs.uses_noise(st))
     names = cluster.workers()
     with Meter() as m_warm:  # one warm-up chunk per worker: imports, cached machine code, the memo

@@ -13,7 +13,7 @@ from numba import njit
 
 import fuzzydob
 from fuzzydob import Actuator
-from fuzzydob.metrics import RECORD_REDUCTION, record_columns, record_params, reduce_record
+from fuzzydob.metrics import RECORD_REDUCTION, record_columns, record_params
 from fuzzydob.engine import codegen
 from fuzzydob.engine.solvers import batch
 from fuzzydob.simulate import Settings, run_metrics, run_metrics_batch
@@ -118,7 +118,7 @@ def test_a_function_called_through_its_address_must_return_what_its_callers_read
     solvers = codegen.solvers()
     with pytest.raises(TypeError, match="returns float64"):
         batch.address(_reduce_returning_a_number, solvers.REDUCE_TYPE)
-    assert batch.address(reduce_record, solvers.REDUCE_TYPE) > 0
+    assert batch.address(RECORD_REDUCTION.function, solvers.REDUCE_TYPE) > 0
 
 
 def test_a_batch_of_sampled_runs_is_cut_to_bound_the_noise_it_draws(monkeypatch):

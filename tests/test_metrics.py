@@ -1,4 +1,5 @@
 import math
+import sys
 
 import numpy as np
 import pytest
@@ -108,6 +109,7 @@ def test_the_compiled_reduction_is_numpys_to_the_bit(data):
     got = dict(zip(RECORD_MEASURES, out.tolist()))
     for key in RECORD_MEASURES[:6]:
         assert got[key] == expected[key], key
+    assert all(math.isnan(got[k]) for k in RECORD_MEASURES[7:])  # no actuator, no state observer: not measured
     assert got["peak_y_d"] == float(np.max(np.abs(r["y_d"])))
 
 
@@ -152,8 +154,11 @@ def test_the_compiled_measures_of_an_actuator_and_a_state_observer_are_numpys_to
     t = np.cumsum(rng.uniform(0.001, 0.02, n))
     rec = rng.standard_normal((n, len(names))) * data.draw(st.floats(0.1, 10.0))
     rec[:, 0] = t
-    if data.draw(st.booleans()):
-        rec[rng.integers(n), names.index("x2_hat")] = np.nan
+    for name in ("x2_hat", "x1", "u", "u_applied"):  # numpy's NaN, and inf, where they may appear
+        if data.draw(st.booleans()):
+            rec[rng.integers(n), names.index(name)] = data.draw(st.sampled_from([np.nan, np.inf, -np.inf]))
+    if data.draw(st.booleans()):  # exactly at the saturation level: not saturated (|u| > u_max)
+        rec[rng.integers(n), names.index("u")] = data.draw(st.sampled_from([u_max, -u_max]))
     r = Result(t=t, data=rec, names=names, status=Status.OK, message="completed", t_end=float(t[-1]), switch_events=0,
                final_state=np.zeros(0), loop=loop, settings=fuzzydob.Settings())
     window = data.draw(st.sampled_from([10.0, 1.0, 0.05]))
@@ -168,7 +173,7 @@ def test_the_compiled_measures_of_an_actuator_and_a_state_observer_are_numpys_to
     got = dict(zip(("max_abs_x_hat_error", "max_abs_x_hat_error_last10s"), x_hat))
     for key, value in got.items():
         assert value == expected[key] or (math.isnan(value) and math.isnan(expected[key])), key
-    assert expected["time_saturated"] > 0.0 or n < 2 or np.all(np.abs(r["u"]) <= u_max)
+    assert expected["time_saturated"] > 0.0 or n < 2 or np.all(~(np.abs(r["u"]) > u_max))
 
 
 def test_a_completed_run_with_a_state_observer_or_an_actuator_is_reduced_by_compiled_code_to_its_metrics():
@@ -181,8 +186,33 @@ def test_a_completed_run_with_a_state_observer_or_an_actuator_is_reduced_by_comp
 
     cfg = Settings(t_final=2.0)
     ex1 = fuzzydob.paper_example(1, observer="state-gain")
+    simulate_mod = sys.modules["fuzzydob.simulate"]
     for loop in (CATALOGUE["ex1-high-gain-sampled"], dataclasses.replace(ex1, actuator=fuzzydob.Actuator(u_max=6.0)),
                  _output_feedback_behind_an_actuator(4.0)):
         r = fuzzydob.simulate(loop, 2.0)
         assert r.ok
-        assert _same(run_metrics(loop, cfg), metrics(r))
+        expected = metrics(r)
+        with pytest.MonkeyPatch.context() as mp:  # no Result is reduced: metrics() is never called
+            mp.setattr(simulate_mod.metrics_mod, "metrics", lambda *a, **k: pytest.fail("reduced through a Result"))
+            got = run_metrics(loop, cfg)
+        assert _same(got, expected)
+
+
+def test_the_compiled_reduction_refuses_what_it_could_not_read():
+    """reduce_record checks its arguments before the compiled code, which checks no index."""
+    from fuzzydob.metrics import RECORD_MEASURES, record_columns, record_params, reduce_record
+
+    r = _synthetic(np.ones(5), np.ones(5), np.arange(5.0))
+    cols, params = record_columns(r.loop), record_params(r.loop, 10.0)
+    out, work = np.empty(len(RECORD_MEASURES)), np.empty(5)
+    reduce_record(r.data, cols, params, work, out)
+    assert out[0] == 1.0
+    width = r.data.shape[1]
+    for bad_cols in (cols[:5], np.array([*cols[:5], width]), np.array([*cols, 1, -1]), cols.astype(np.int32)):
+        with pytest.raises(ValueError, match=f"cols: .* are not record_columns of a record of {width} columns"):
+            reduce_record(r.data, bad_cols, params, work, out)
+    for name, args in (("out", (r.data, cols, params, work, np.empty(7))), ("work", (r.data, cols, params, np.empty(4), out)),
+                       ("params", (r.data, cols, np.array([10.0]), work, out)),
+                       ("rec", (r.data[:0], cols, params, work, out)), ("rec", (r.data.astype(np.float32), cols, params, work, out))):
+        with pytest.raises(ValueError, match=f"^{name}: "):
+            reduce_record(*args)

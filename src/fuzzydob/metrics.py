@@ -246,13 +246,29 @@ def _max_abs(rec, col, first):
     return m
 
 
-@njit(cache=True, nogil=True)
-def reduce_record(rec, cols, params, work, out):
+def reduce_record(rec, cols, params, work, out) -> None:
     """The measures of :func:`metrics` from a record of at least one row (``t`` in column 0), into
     ``out`` in the order of :data:`RECORD_MEASURES`, each equal to numpy's to the bit (a test
     compares them); ``cols``: :func:`record_columns`, ``params``: :func:`record_params`; ``work``
-    holds at least as many numbers as rows.  The batches of the solvers call it through its address,
-    for the one signature Python calls it with (``REDUCE_TYPE`` of ``engine/solvers/_solvers.py``)."""
+    holds at least as many numbers as rows.  Every argument is checked first (the compiled code
+    checks no index): a ``ValueError`` names the one that does not fit."""
+    rec = np.asarray(rec)
+    if rec.ndim != 2 or rec.shape[0] < 1 or rec.dtype != np.float64:
+        raise ValueError(f"rec: a float64 record of at least one row, got shape {rec.shape} of {rec.dtype}")
+    for name, a, size in (("params", params, 2), ("work", work, rec.shape[0]), ("out", out, len(RECORD_MEASURES))):
+        if not (isinstance(a, np.ndarray) and a.ndim == 1 and a.dtype == np.float64 and a.size >= size):
+            raise ValueError(f"{name}: a float64 array of at least {size} numbers")
+    cols = np.asarray(cols)
+    if cols.dtype != np.int64 or not _columns_fit(cols, rec.shape[1]):
+        raise ValueError(f"cols: {cols.tolist()} are not record_columns of a record of {rec.shape[1]} columns")
+    _reduce_record(np.ascontiguousarray(rec), np.ascontiguousarray(cols), params, work, out)
+
+
+@njit(cache=True, nogil=True)
+def _reduce_record(rec, cols, params, work, out):
+    """:func:`reduce_record` without its checks: what :func:`fuzzydob.simulate.run_metrics` calls
+    on the arguments it builds, and the batches of the solvers through its address, for the one
+    signature Python calls it with (``REDUCE_TYPE`` of ``engine/solvers/_solvers.py``)."""
     i_e1, i_u, i_yd, i_dhat, i_D, i_ua = cols[0], cols[1], cols[2], cols[3], cols[4], cols[5]
     window, u_max = params[0], params[1]
     n = rec.shape[0]
@@ -311,5 +327,6 @@ def reduce_record(rec, cols, params, work, out):
         out[10] = last
 
 
-#: :func:`reduce_record` as a batch of runs calls it (:mod:`fuzzydob.engine.solvers.batch`).
-RECORD_REDUCTION = Reduction(reduce_record, len(RECORD_MEASURES), 2, _columns_fit)
+#: :func:`reduce_record` as a batch of runs calls it (:mod:`fuzzydob.engine.solvers.batch`), which
+#: checks its columns with :func:`_columns_fit`.
+RECORD_REDUCTION = Reduction(_reduce_record, len(RECORD_MEASURES), 2, _columns_fit)

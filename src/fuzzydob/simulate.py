@@ -260,7 +260,7 @@ def run_metrics(loop: ClosedLoop, cfg: Settings, window: float = 10.0, *, checke
         return metrics_mod.metrics(_result(loop, cfg, raw), window)
     out = np.empty(len(metrics_mod.RECORD_MEASURES))
     work = reused(scratch, ("work", len(raw.rec)), lambda: np.empty(len(raw.rec)))
-    metrics_mod.reduce_record(raw.rec, metrics_mod.record_columns(loop), metrics_mod.record_params(loop, window), work, out)
+    metrics_mod._reduce_record(raw.rec, metrics_mod.record_columns(loop), metrics_mod.record_params(loop, window), work, out)
     return _completed(loop, window, out, float(raw.rec[-1, 0]), raw.switches, raw.counts)
 
 

@@ -94,7 +94,7 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument("--out", required=True, metavar="DIR", help="output folder (a folder of the same study is resumed)")
     st.add_argument("--workers", type=int, default=None, metavar="N", help="threads running runs side by side (default: every core)")
     st.add_argument("--scheduler", default=None, metavar="ADDRESS", help="run on the Dask cluster at tcp://HOST:PORT")
-    st.add_argument("--chunk", type=int, default=None, metavar="N", help="runs per chunk (default: about 8 chunks per worker)")
+    st.add_argument("--chunk", type=int, default=None, metavar="N", help="runs per chunk (default: about 8 chunks per worker, at most 64 runs, on Dask 256)")
     st.add_argument("--restart", action="store_true", help="discard the results of a different study in --out")
     st.add_argument("--quiet", action="store_true", help="a progress line every 10%% instead of a bar")
     st.add_argument("--max-runs", type=int, default=None, metavar="N", help="refuse a design of more runs (default 10^7)")

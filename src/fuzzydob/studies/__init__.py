@@ -189,7 +189,8 @@ def study(source: str | Path | dict | Study, out: str | Path | None = None, *, w
     overrides
         ``KEY=VALUE`` settings on top of the study's ``set``.
     chunk
-        Runs per chunk (default: about eight chunks per worker); the table does not depend on it.
+        Runs per chunk (default: about eight chunks per worker, at most :data:`CHUNK_MAX` runs, on
+        a Dask cluster :data:`DASK_CHUNK_MAX`); the table does not depend on it.
     restart
         Discard the results of a different study in ``out`` instead of refusing them.
     max_runs

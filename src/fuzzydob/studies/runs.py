@@ -179,8 +179,9 @@ def _head(run: Run) -> dict[str, Any]:
     return out
 
 
-#: The most runs of one compiled call (:func:`fuzzydob.simulate.run_metrics_batch`): their initial
-#: states and parameters are arrays of this many rows.
+#: The most runs handed to one call of :func:`fuzzydob.simulate.run_metrics_batch` (a chunk holds at
+#: most 256 runs: :data:`fuzzydob.studies.DASK_CHUNK_MAX`): their initial states, parameters and
+#: drawn noise are arrays of this many rows at most.
 BATCH = 256
 
 
