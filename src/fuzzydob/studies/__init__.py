@@ -70,8 +70,10 @@ class _Progress:
 
 
 #: The most runs of a chunk by default: on threads of this process, and on a Dask cluster, where
-#: each chunk also pays its trip through the scheduler (the study and its runs out, the rows back):
-#: bench/bench_montecarlo.py --dask measured 1.22x the local time in chunks of 64, 1.12x in 256.
+#: each chunk is also a task of the scheduler's, with its trip there and back (the study and its runs
+#: out, the rows back) and its own file in the study's folder: a million runs make 3,907 chunks of
+#: 256 instead of 15,625 of 64.  The time hardly depends on it (bench/bench_montecarlo.py --dask
+#: --dask-chunks 64,256: 1.16x the local study both; docs/performance.md).
 CHUNK_MAX, DASK_CHUNK_MAX = 64, 256
 
 
