@@ -77,22 +77,27 @@ _WARM: set = set()  # per worker process: the structures compiled or loaded, eac
 _MEMO_LOCK = threading.Lock()  # a worker's threads build and warm one at a time, then simulate side by side
 
 
+#: What computes a chunk's rows beside the kernels: the solvers' drivers are in ``engine``, the
+#: reduction to metrics and its batches here.
+ROW_SOURCES = ("metrics.py", "simulate.py", "studies")
+
+
 @functools.cache
 def _identity() -> tuple[tuple[str, str], ...]:
-    """What besides the study decides a chunk's rows: fuzzydob's version and the source of its
-    kernels (:data:`fuzzydob.engine.cache.KERNEL_SOURCES`), and the versions of the packages it
-    compiles and evaluates them with."""
+    """What besides the study decides a chunk's rows: fuzzydob's version, the source of its kernels
+    (:data:`fuzzydob.engine.cache.KERNEL_SOURCES`) and of what reduces a run to its row
+    (:data:`ROW_SOURCES`), and the versions of the packages it compiles and evaluates them with."""
     from importlib.metadata import version
 
     root = PACKAGE_ROOT
     h = hashlib.sha256()
     for path in sorted(root.rglob("*.py")):
         rel = path.relative_to(root).as_posix()
-        if "__pycache__" not in path.parts and rel.split("/")[0] in KERNEL_SOURCES:
+        if "__pycache__" not in path.parts and rel.split("/")[0] in (*KERNEL_SOURCES, *ROW_SOURCES):
             data = path.read_bytes()
             h.update(b"%s\0%d\0" % (rel.encode(), len(data)))
             h.update(data)
-    return (("fuzzydob", __version__), ("fuzzydob's kernels", h.hexdigest()[:16]),
+    return (("fuzzydob", __version__), ("fuzzydob's kernels and rows", h.hexdigest()[:16]),
             *((name, version(name)) for name in ("numba", "llvmlite", "numpy", "sympy")),
             ("Python", platform.python_version()))
 
