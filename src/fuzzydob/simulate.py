@@ -276,8 +276,9 @@ def run_metrics_batch(loops, cfg: Settings, window: float = 10.0, *, checked: bo
                       scratch: dict | None = None) -> list[dict]:
     """``[run_metrics(loop, cfg, window, checked=checked, scratch=scratch) for loop in loops]``,
     the same dicts to the bit, for loops that differ only in numbers (a study's): the loops of each
-    structure (and sample time) run in compiled calls (:mod:`fuzzydob.engine.solvers.batch`) that
-    hold no interpreter lock, each drawing its own measurement noise as its single run would.  A run
+    structure (and sample time) run in compiled calls (:mod:`fuzzydob.engine.solvers.batch`) of at
+    most :data:`BATCH_RUNS` runs that hold no interpreter lock, each drawing its own measurement
+    noise as its single run would.  A run
     that does not complete is run again alone, for its message; so is a structure with one loop
     (a batch of one costs more).  ``checked`` and ``scratch`` as in :func:`run`."""
     metrics_mod._check_window(window)
@@ -291,15 +292,16 @@ def run_metrics_batch(loops, cfg: Settings, window: float = 10.0, *, checked: bo
     groups: dict = {}
     for k, loop in enumerate(loops):
         groups.setdefault((structure_key(loop), batch.samples_every(loop, cfg)), []).append(k)
-    for ks in groups.values():
-        size = max(1, BATCH_NOISE // batch.noise_bytes(loops[ks[0]], cfg))  # the noise of a batch is drawn beforehand
+    for ks in groups.values():  # the noise of a batch is drawn beforehand: at most BATCH_NOISE bytes of it
+        size = max(1, min(BATCH_RUNS, BATCH_NOISE // batch.noise_bytes(loops[ks[0]], cfg)))
         for part in (ks[i : i + size] for i in range(0, len(ks), size)):
             _batched(loops, part, cfg, window, scratch, rows)
     return rows
 
 
-#: The most bytes of measurement noise one batch draws beforehand (its runs' samples).
-BATCH_NOISE = 32 * 2**20
+#: The most runs of one batch (their initial states and parameters are arrays of as many rows), and
+#: the most bytes of measurement noise it draws beforehand (its runs' samples).
+BATCH_RUNS, BATCH_NOISE = 256, 32 * 2**20
 
 
 def _batched(loops: list, ks: list[int], cfg: Settings, window: float, scratch, rows: list) -> None:

@@ -11,6 +11,7 @@ by name and list elements ``key[i]``); :func:`build` checks and builds it with t
 from __future__ import annotations
 
 import copy
+import itertools
 import json
 import re
 from typing import Any
@@ -179,23 +180,6 @@ def _head(run: Run) -> dict[str, Any]:
     return out
 
 
-#: The most runs handed to one call of :func:`fuzzydob.simulate.run_metrics_batch` (a chunk holds at
-#: most 256 runs: :data:`fuzzydob.studies.DASK_CHUNK_MAX`): their initial states, parameters and
-#: drawn noise are arrays of this many rows at most.
-BATCH = 256
-
-
-def _by_settings(built: list[tuple]) -> list[tuple[Any, list[tuple]]]:
-    """``built`` cut where a run's settings differ from the run before it: ``[(settings, runs)]``, in order."""
-    out: list = []
-    for item in built:
-        if out and out[-1][0] == item[2]:
-            out[-1][1].append(item)
-        else:
-            out.append((item[2], [item]))
-    return out
-
-
 def execute(study: Study, built: list[tuple[Run, Any, Any]]) -> list[dict]:
     """Simulate each ``(run, loop, settings)`` (the compiled loop releases the GIL, so threads run
     side by side) and return their rows; a run that fails is a row with its status.
@@ -204,21 +188,20 @@ def execute(study: Study, built: list[tuple[Run, Any, Any]]) -> list[dict]:
     the next one starts, so the runs of a call share one record (``scratch``).  Without kept
     signals or a ``reduce``, a row's metrics are :func:`fuzzydob.simulate.run_metrics`, the same
     numbers as :func:`fuzzydob.metrics.metrics` of the run's result, reduced by compiled code; runs
-    with the same settings go to compiled code :data:`BATCH` at a time
+    in a row with the same settings go to compiled code in batches
     (:func:`fuzzydob.simulate.run_metrics_batch`, the same rows to the bit)."""
     rows, signals = [], []
     scratch: dict = {}
     if not study.keep and study.reduce is None:  # the metrics only: in batches, reduced by compiled code
-        for start in range(0, len(built), BATCH):
-            part = built[start : start + BATCH]
-            for settings, items in _by_settings(part):
-                measures = run_metrics_batch([loop for _, loop, _ in items], settings, checked=True, scratch=scratch)
-                rows.extend({**_head(r), **m} for (r, _, _), m in zip(items, measures))
-        built = []
-    for r, loop, settings in built:
-        result = simulate_run(loop, settings, checked=True, scratch=scratch)
-        rows.append(row(study, r, result))
-        signals.append(kept(study, result) if study.keep else None)
+        for settings, group in itertools.groupby(built, key=lambda item: item[2]):
+            items = list(group)
+            measures = run_metrics_batch([loop for _, loop, _ in items], settings, checked=True, scratch=scratch)
+            rows.extend({**_head(r), **m} for (r, _, _), m in zip(items, measures))
+    else:
+        for r, loop, settings in built:
+            result = simulate_run(loop, settings, checked=True, scratch=scratch)
+            rows.append(row(study, r, result))
+            signals.append(kept(study, result) if study.keep else None)
     rows = json.loads(json.dumps(rows))  # as a chunk file holds them: a resumed table equals a whole one
     if study.keep:  # taken out by the command, which writes them apart from the table
         for r, kept_signals in zip(rows, signals):

@@ -12,20 +12,16 @@ batch's numbers are the single runs' to the bit, and a batch of any length holds
 
 from __future__ import annotations
 
-import logging
 import math
-import time
 from dataclasses import dataclass
 from typing import Any, Callable
 
 import numpy as np
 
-from .. import cache, codegen
+from .. import codegen
 from . import adaptive, fixed
-from .common import SOLVERS_COMPILE, _cached, buffers, call, check_record, reused, structure_array
-
-log = logging.getLogger("fuzzydob")
-
+from .common import (SOLVERS_COMPILE, address, buffers, call, check_record, noise_rows, reused, samples_every,
+                     structure_array)
 
 @dataclass(frozen=True)
 class Reduction:
@@ -60,39 +56,9 @@ class BatchRun:
     counts: np.ndarray | None
 
 
-def samples_every(loop, settings) -> int:
-    """The steps ``dt`` between the samples of a sampled-data loop (0: it sees the true state)."""
-    return 0 if loop.measurement is None else loop.measurement.steps_per_sample(settings.dt)
-
-
 def noise_bytes(loop, settings) -> int:
-    """The bytes of one run's drawn noise in a batch (a sampled-data loop's: one row per sample)."""
-    every = samples_every(loop, settings)
-    return 8 * loop.n * (1 if every == 0 else settings.n_steps // every + 1)
-
-
-def address(dispatcher, fntype) -> int:
-    """The address of the machine code of the compiled function ``dispatcher`` for the signature
-    ``fntype`` (numba's calling convention): compiled, or loaded from numba's cache, for exactly
-    those argument types under the cache's lock; a return type other than ``fntype``'s is refused,
-    since a call through the address would then read the wrong value."""
-    args = fntype.args
-    if args not in dispatcher.overloads:
-        module = dispatcher.__module__  # the lock of the module's first call (.common.call)
-        name = f"{module}.{dispatcher.__name__}"
-        with cache.compile_lock(module):
-            compiling = not _cached(dispatcher)
-            if compiling:
-                log.info("compiling %s (%s) ...", name, SOLVERS_COMPILE)
-            started = time.perf_counter()
-            dispatcher.compile(args)
-            if compiling:
-                log.info("compiled %s in %.1f s", name, time.perf_counter() - started)
-    compiled = dispatcher.overloads[args]
-    if compiled.signature.return_type != fntype.return_type:
-        raise TypeError(f"{dispatcher.__name__}: returns {compiled.signature.return_type} for {args}, "
-                        f"where its callers through an address expect {fntype.return_type}")
-    return compiled.library.get_pointer_to_function(compiled.fndesc.llvm_func_name)
+    """The bytes of one run's drawn noise in a batch."""
+    return 8 * loop.n * noise_rows(loop, settings)
 
 
 def integrate(loops, settings, reduction: Reduction, columns, params, scratch: dict | None = None) -> BatchRun:
@@ -112,10 +78,6 @@ def integrate(loops, settings, reduction: Reduction, columns, params, scratch: d
     if any(samples_every(other, settings) != sample_every for other in loops[1:]):
         raise ValueError("a batch runs loops of one sample time: these sample at different steps")
     check_record(loop, settings)
-    width = 1 + sum(loop.sizes.values()) + len(loop.signal_names)
-    columns = np.ascontiguousarray(columns, dtype=np.int64)
-    if not reduction.columns_fit(columns, width):
-        raise ValueError(f"columns: {columns.tolist()} are not columns of this reduction of a record of {width}")
     params = np.ascontiguousarray(params, dtype=float)
     if params.shape != (len(loops), reduction.n_params):
         raise ValueError(f"params: one row of {reduction.n_params} per loop, got the shape {params.shape}")
@@ -124,6 +86,9 @@ def integrate(loops, settings, reduction: Reduction, columns, params, scratch: d
     adaptive_method = settings.method in adaptive.METHODS
     s0, rec, _, work, _, noise0 = buffers(loop, settings, module, scratch,
                                           None if adaptive_method else module.fixed_work_shape)
+    columns = np.ascontiguousarray(columns, dtype=np.int64)
+    if not reduction.columns_fit(columns, rec.shape[1]):
+        raise ValueError(f"columns: {columns.tolist()} are not columns of this reduction of a record of {rec.shape[1]}")
     K = len(loops)
     noise = np.empty((K, *noise0.shape))
     noise[0] = noise0

@@ -3,6 +3,7 @@ call of a compiled solver (under the cache's lock, so that one process compiles 
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import time
 import warnings
@@ -19,8 +20,6 @@ log = logging.getLogger("fuzzydob")
 #: The most a run may record (the record is allocated before the run): 4 GiB.
 RECORD_LIMIT = 4 * 2**30
 
-log = logging.getLogger("fuzzydob")
-
 
 def _size(n_bytes: float) -> str:
     for unit in ("B", "KiB", "MiB", "GiB", "TiB", "PiB"):
@@ -35,7 +34,7 @@ def check_record(loop, settings) -> None:
     columns = 1 + sum(loop.sizes.values()) + len(loop.signal_names)  # the state's size, without building it
     n_bytes = 8.0 * rows * columns
     if loop.measurement is not None:  # the noise of every sample is drawn beforehand
-        n_bytes += 8.0 * (settings.n_steps // loop.measurement.steps_per_sample(settings.dt) + 1) * loop.n
+        n_bytes += 8.0 * noise_rows(loop, settings) * loop.n
     if n_bytes > RECORD_LIMIT:
         raise ValueError(
             f"simulation.record_dt: t_final = {settings.t_final:g} s at record_dt = {settings.record_dt:g} s would record "
@@ -66,6 +65,17 @@ class RawRun:
     events: np.ndarray | None = None
 
 
+def samples_every(loop, settings) -> int:
+    """The steps ``dt`` between the samples of a sampled-data loop (0: it sees the true state)."""
+    return 0 if loop.measurement is None else loop.measurement.steps_per_sample(settings.dt)
+
+
+def noise_rows(loop, settings) -> int:
+    """The rows of noise a run draws beforehand: one per sample (one row of zeros without sampling)."""
+    every = samples_every(loop, settings)
+    return 1 if every == 0 else settings.n_steps // every + 1
+
+
 def buffers(loop, settings, module, scratch: dict | None = None, work_shape=None) -> tuple:
     """What a solver writes into, allocated once per run: ``(s0, rec, s_fail, work, sample_every,
     noise)``: the initial state, the record (NaN until written), the failure state, the workspace,
@@ -83,11 +93,8 @@ def buffers(loop, settings, module, scratch: dict | None = None, work_shape=None
     rec = reused(scratch, ("rec", shape), lambda: np.full(shape, np.nan))
     s_fail = np.full_like(s0, np.nan)
     work = np.zeros((work_shape or module.work_shape)(module.wk_size(loop.basis.scratch_size())))
-    if loop.measurement is None:
-        sample_every, noise = 0, np.zeros((1, loop.n))
-    else:
-        sample_every = loop.measurement.steps_per_sample(settings.dt)
-        noise = loop.measurement.noise(settings.n_steps // sample_every + 1, loop.n)
+    sample_every = samples_every(loop, settings)
+    noise = np.zeros((1, loop.n)) if sample_every == 0 else loop.measurement.noise(noise_rows(loop, settings), loop.n)
     return s0, rec, s_fail, work, sample_every, noise
 
 
@@ -102,6 +109,20 @@ def reused(scratch: dict | None, key, allocate):
     return array
 
 
+@contextlib.contextmanager
+def compiling(lock: str, dispatcher, name: str, when: str):
+    """Hold the cache's lock ``lock`` while ``dispatcher`` compiles (or loads from numba's cache)
+    in the block, and say so when it compiles: ``name``, and ``when`` (which runs compile it)."""
+    with cache.compile_lock(lock):
+        first = not _cached(dispatcher)
+        if first:
+            log.info("compiling %s (%s) ...", name, when)
+        started = time.perf_counter()
+        yield
+        if first:
+            log.info("compiled %s in %.1f s", name, time.perf_counter() - started)
+
+
 def call(module, args, entry: str = "integrate", when: str | None = None):
     """``module.integrate(*args)`` (or another compiled ``entry``); its first call in this process
     compiles it (or loads it from the cache) under the cache's lock, and says so when it compiles
@@ -109,29 +130,43 @@ def call(module, args, entry: str = "integrate", when: str | None = None):
     fn = getattr(module, entry)
     if fn.overloads:  # compiled or loaded already (a dict: cheaper than .signatures)
         return fn(*args)
-    with cache.compile_lock(module.__name__):
-        compiling = not _cached(fn)
-        if compiling:
-            when = when or f"the first run of this structure; later runs load it from {cache.cache_dir()}"
-            log.info("compiling %s (%s) ...", module.__name__, when)
-        started = time.perf_counter()
-        with warnings.catch_warnings():  # the adaptive solver calls functions as values, a feature numba
-            warnings.simplefilter("ignore", NumbaExperimentalFeatureWarning)  # calls experimental, at its compile
-            out = fn(*args)
-        if compiling:
-            log.info("compiled %s in %.1f s", module.__name__, time.perf_counter() - started)
-    return out
+    when = when or f"the first run of this structure; later runs load it from {cache.cache_dir()}"
+    with compiling(module.__name__, fn, module.__name__, when), warnings.catch_warnings():
+        # the adaptive solver calls functions as values, a feature numba calls experimental, at its compile
+        warnings.simplefilter("ignore", NumbaExperimentalFeatureWarning)
+        return fn(*args)
+
+
+def address(dispatcher, fntype) -> int:
+    """The address of the machine code of the compiled function ``dispatcher`` for the signature
+    ``fntype`` (numba's calling convention): compiled, or loaded from numba's cache, for exactly
+    those argument types under the cache's lock of its module's first call (:func:`call`); a return
+    type other than ``fntype``'s is refused, since a call through the address would then read the
+    wrong value."""
+    args = fntype.args
+    if args not in dispatcher.overloads:
+        module = dispatcher.__module__
+        with compiling(module, dispatcher, f"{module}.{dispatcher.__name__}", SOLVERS_COMPILE):
+            dispatcher.compile(args)
+    compiled = dispatcher.overloads[args]
+    if compiled.signature.return_type != fntype.return_type:
+        raise TypeError(f"{dispatcher.__name__}: returns {compiled.signature.return_type} for {args}, "
+                        f"where its callers through an address expect {fntype.return_type}")
+    return _pointer(compiled)
 
 
 #: When the solvers of ``_solvers.py`` compile (said at their first call, :func:`call`'s ``when``).
 SOLVERS_COMPILE = "once per installation, or per cache folder where the package's cannot be written; later runs load it from numba's cache"
 
 
-def _address(entry) -> int:
-    """The address of the machine code of ``entry`` (compiled for its one signature), in numba's
-    calling convention."""
-    compiled = entry.overloads[entry.signatures[0]]
+def _pointer(compiled) -> int:
+    """The address of a compiled overload's machine code, in numba's calling convention."""
     return compiled.library.get_pointer_to_function(compiled.fndesc.llvm_func_name)
+
+
+def _address(entry) -> int:
+    """The address of the machine code of ``entry`` (compiled for its one signature)."""
+    return _pointer(entry.overloads[entry.signatures[0]])
 
 
 def structure_array(module, solvers) -> np.ndarray:
