@@ -14,7 +14,8 @@ rounds interleave the trees, so that a shared machine slows both alike.  Reporte
 - the memory: the peak resident size of each study's process and the difference per run, and a
   million runs' projected from them (the large study's peak plus that difference for each further run);
 - on one thread, 30 runs of the study's loop through ``run_metrics`` one at a time against one
-  ``run_metrics_batch`` (best of 7; the batch only where the tree has it).
+  ``run_metrics_batch`` and against 30 batches of one run (best of 7; the batches only where the
+  tree has them).
 
 ``--dask``: the large study again on a real two-worker Dask cluster on 127.0.0.1 (``dask
 scheduler`` and two ``dask worker --nthreads 1``, this checkout only), ``--rounds`` times, its best
@@ -74,6 +75,15 @@ if N == int(sys.argv[4]):  # the solver alone, once per tree and round
     out["one_at_a_time"] = timed(lambda: [sim.run_metrics(l, cfg, checked=True, scratch=scratch) for l in loops])
     if hasattr(sim, "run_metrics_batch"):
         out["batch"] = timed(lambda: sim.run_metrics_batch(loops, cfg, checked=True, scratch=scratch))
+        # each loop as a batch of one (which run_metrics_batch runs alone instead), its row made as a batch's
+        from fuzzydob.engine.solvers import batch as B
+        M = sys.modules["fuzzydob.metrics"]
+        cols = M.record_columns(loop)
+        def one(l):
+            raw = B.integrate([l], cfg, M.RECORD_REDUCTION, cols, M.record_params(l, 10.0)[None], scratch)
+            counts = dict(zip(("n_rhs", "n_steps", "n_rejected", "n_events"), map(int, raw.counts[0])))
+            return sim._completed(l, 10.0, raw.out[0], float(raw.t_last[0]), int(raw.switches[0]), counts)
+        out["batch_of_one"] = timed(lambda: [one(l) for l in loops])
 print(json.dumps(out))
 """
 
@@ -152,8 +162,10 @@ def main() -> int:
         if one:
             a = min(x["one_at_a_time"] for x in one) * 1e3
             b = min((x["batch"] for x in one if "batch" in x), default=None)
+            c = min((x["batch_of_one"] for x in one if "batch_of_one" in x), default=None)
             print(f"{label}: 30 runs on one thread, run_metrics one at a time {a:.3f} ms a run"
-                  + ("" if b is None else f", run_metrics_batch {b * 1e3:.3f} ms a run ({b * 1e3 / a:.3f}x)"))
+                  + ("" if b is None else f", run_metrics_batch {b * 1e3:.3f} ms a run ({b * 1e3 / a:.3f}x)")
+                  + ("" if c is None else f", each as a batch of one {c * 1e3:.3f} ms a run ({c * 1e3 / a:.3f}x)"))
     if "against" in summary:
         a = summary["against"]
         print(f"marginal rate, this tree / --against: {s['marginal_ms'] / a['marginal_ms']:.2f}; tables equal: "
