@@ -2,8 +2,7 @@
 
 ``fuzzydob study --example 1 --vary observer=state-gain,set-invariance,constant-gain,none`` (four
 structures, one 30 s RK4 run each, two workers), as a new process: first on an empty kernel cache
-(``FUZZYDOB_CACHE_DIR``; the package's solvers built beforehand, as after an installation's first
-run), then ``--repeat`` times on the cache it filled (the best is kept), each into a fresh output
+(``FUZZYDOB_CACHE_DIR``; the package's compiled code built beforehand, as by ``fuzzydob warmup``), then ``--repeat`` times on the cache it filled (the best is kept), each into a fresh output
 folder.  With ``--against OTHER/src`` the same for another checkout, the rounds alternating
 between the two, so the ratios compare on the same machine.  Wall time of each process.
 Run:  python bench/bench_cold_study.py [--against OTHER/src] [--rounds 2] [--repeat 3] [--json FILE]
@@ -22,7 +21,16 @@ import time
 from pathlib import Path
 
 OBSERVERS = "state-gain,set-invariance,constant-gain,none"
-_BUILD = "import fuzzydob; [fuzzydob.simulate(fuzzydob.paper_example(1), 0.01, method=m) for m in ('rk4', 'dopri5')]"
+_BUILD = """
+import fuzzydob
+[fuzzydob.simulate(fuzzydob.paper_example(1), 0.01, method=m) for m in ("rk4", "dopri5")]
+try:  # what fuzzydob warmup builds; a checkout from before the generic right-hand side has none
+    from fuzzydob.engine import generic
+except ImportError:
+    generic = None
+if generic is not None:
+    generic.build()
+"""
 
 
 def _process(src: Path, cache: str, out: str) -> float:

@@ -6,7 +6,9 @@ Example 1 of the paper (state-gain observer, diagonal rule base, 30 s, dt = 1e-3
 * python-control: the same closed loop as an ``nlsys`` (its right-hand side is the plain numpy
   ``ClosedLoop.rhs``), simulated by ``input_output_response`` (scipy RK45, tight tolerances);
 * scipy: ``solve_ivp`` with LSODA and the same Python right-hand side;
-* a hand-fused numba loop written only for this benchmark (``handfused.py``): the practical limit.
+* a hand-fused numba loop written only for this benchmark (``handfused.py``): the practical limit;
+* fuzzydob's generic right-hand side (``engine/generic.py``), what a structure's first runs in a
+  process use, against the structure's own code that ``simulate`` then runs.
 
 Every alternative must reach fuzzydob's final output to 1e-6.  fuzzydob and the hand-fused loop
 are timed in at least 30 interleaved repetitions (best, median and spread of each, and the ratio
@@ -39,6 +41,8 @@ import scipy
 from scipy.integrate import solve_ivp
 
 import fuzzydob
+from fuzzydob.engine import generic
+from fuzzydob.engine.solvers import fixed
 
 
 import handfused  # noqa: E402  (beside this script: running it puts its folder first on sys.path)
@@ -74,12 +78,21 @@ def run_library_side_by_side(t_final: float, dt: float, repeat: int) -> tuple[li
 
     ours = lambda: fuzzydob.simulate(loop, t_final=t_final, dt=dt)  # noqa: E731
     hand = lambda: handfused.simulate(handfused.S0, handfused.PARAMS, dt, n_steps, 10)  # noqa: E731
-    times = interleaved({"fuzzydob": ours, "hand": hand}, repeat)
+    settings = fuzzydob.Settings(t_final=t_final, dt=dt)
+    on_generic = lambda: fixed.integrate(loop, settings, tier="generic")  # noqa: E731
+    # simulate runs a structure on the generic right-hand side until its steps in this process pass
+    # generic.GENERIC_STEPS, then on its own code: the runs before that are left out of the timing
+    while generic.choose(loop, settings) == "generic":
+        ours()
+    times = interleaved({"fuzzydob": ours, "hand": hand, "generic": on_generic}, repeat)
     spread = {name: {"best": min(v), "median": float(np.median(v)), "worst": max(v), "n": len(v)} for name, v in times.items()}
     spread["ratio_best"] = spread["fuzzydob"]["best"] / spread["hand"]["best"]
     spread["ratio_median"] = spread["fuzzydob"]["median"] / spread["hand"]["median"]
+    spread["generic_ratio_best"] = spread["generic"]["best"] / spread["fuzzydob"]["best"]
     y_ref = float(ours().final_state[0])
     rows.append({"name": "fuzzydob simulate (compiled RK4)", "seconds": spread["fuzzydob"]["best"], "y_final": y_ref})
+    rows.append({"name": "fuzzydob, the generic right-hand side (first runs)", "seconds": spread["generic"]["best"],
+                 "y_final": float(on_generic().rec[-1, 1])})
     rows.append({"name": "hand-fused numba loop (practical limit)", "seconds": spread["hand"]["best"], "y_final": float(hand()[0][0])})
 
     sys_ct = fuzzydob.to_nlsys(loop)
@@ -101,22 +114,29 @@ def run_library_side_by_side(t_final: float, dt: float, repeat: int) -> tuple[li
 _COMPILE = """
 import sys, time, fuzzydob
 from fuzzydob import config, paper
+from fuzzydob.engine.solvers import fixed
 from fuzzydob.io.examples import example_data
+settings = fuzzydob.Settings(t_final=0.1)
 for ex in paper.EXAMPLES:
     for obs, kdot in [("state-gain", "exact"), ("set-invariance", "exact"), ("constant-gain", "exact"), ("none", "exact"), ("state-gain", "levant")]:
         loop = config.from_dict(example_data(ex, obs, kdot))[0]  # as reproduce builds them
-        t0 = time.perf_counter(); fuzzydob.simulate(loop, t_final=0.1); cold = time.perf_counter() - t0
-        t0 = time.perf_counter(); fuzzydob.simulate(loop, t_final=0.1); warm = time.perf_counter() - t0
-        print(f"{ex} {obs}{'-levant' if kdot == 'levant' else ''} {cold - warm:.3f}")
+        seconds = []
+        for tier in ("generic", "own"):  # the first run on each, less a second one
+            t0 = time.perf_counter(); fixed.integrate(loop, settings, tier=tier); cold = time.perf_counter() - t0
+            t0 = time.perf_counter(); fixed.integrate(loop, settings, tier=tier); seconds.append(cold - (time.perf_counter() - t0))
+        print(f"{ex} {obs}{'-levant' if kdot == 'levant' else ''} {seconds[0]:.3f} {seconds[1]:.3f}")
 """
 
 
 def compile_times() -> list[dict]:
-    """Seconds each structure of ``fuzzydob reproduce`` takes to compile, on an empty cache."""
+    """Seconds each structure of ``fuzzydob reproduce`` takes to compile on an empty cache, on the
+    generic right-hand side (its wrappers; a structure's come after the others', which it may share)
+    and as its own code."""
     with tempfile.TemporaryDirectory() as tmp:
         out = subprocess.run([sys.executable, "-c", _COMPILE], env={**os.environ, "FUZZYDOB_CACHE_DIR": tmp},
                              check=True, capture_output=True, text=True).stdout
-    return [{"example": int(ex), "observer": obs, "seconds": float(sec)} for ex, obs, sec in (line.split() for line in out.splitlines())]
+    return [{"example": int(ex), "observer": obs, "generic": float(g), "seconds": float(own)}
+            for ex, obs, g, own in (line.split() for line in out.splitlines())]
 
 
 _PASSES = """
@@ -154,7 +174,10 @@ def run_commands(t_final: float) -> list[dict]:
     """``fuzzydob run --example 1`` as a whole process, with RK4 and with dopri5, each on an empty
     kernel cache (the package's solvers built) and then warm (best of 3); then ``reproduce``."""
     exe = str(Path(sys.executable).with_name("fuzzydob"))
-    rows = []
+    t0 = time.perf_counter()
+    subprocess.run([exe, "warmup"], check=True, capture_output=True)  # the package's compiled code built
+    rows = [{"name": "fuzzydob warmup (the package's compiled code, built already or now)", "seconds": time.perf_counter() - t0,
+             "target": 600.0}]
     with tempfile.TemporaryDirectory() as tmp:
         for method, limit in (("rk4", 1.5), ("dopri5", 2.0)):
             env = {**os.environ, "FUZZYDOB_CACHE_DIR": f"{tmp}/cache-{method}"}
@@ -195,7 +218,9 @@ def library(args) -> tuple[list[dict], dict, bool]:
     print(f"Against the hand-fused loop, {f['n']} interleaved repetitions: fuzzydob best {f['best'] * 1e3:.2f} ms, "
           f"median {f['median'] * 1e3:.2f}, worst {f['worst'] * 1e3:.2f}; hand-fused best {h['best'] * 1e3:.2f} ms, "
           f"median {h['median'] * 1e3:.2f}, worst {h['worst'] * 1e3:.2f}.\n"
-          f"Ratio of the best times {spread['ratio_best']:.2f}x (target <= 1.3x), of the medians {spread['ratio_median']:.2f}x.")
+          f"Ratio of the best times {spread['ratio_best']:.2f}x (target <= 1.3x), of the medians {spread['ratio_median']:.2f}x.\n"
+          f"The generic right-hand side (a structure's first runs in a process) against the structure's own: "
+          f"{spread['generic_ratio_best']:.2f}x (best times).")
     ok = all(r["agrees"] for r in rows)
     print("all final outputs agree to 1e-6" if ok else "DISAGREEMENT beyond 1e-6: see the table")
     return rows, spread, ok
@@ -217,9 +242,10 @@ def main() -> int:
     rows, spread, ok = ([], {}, True) if args.only_cli else library(args)
     compiled = [] if args.skip_cli or args.only_cli else compile_times()
     if compiled:
-        print("\nCompile time per structure on an empty cache (first simulate minus a warm one):")
+        print("\nCompile time per structure on an empty cache (a first run minus a second), on the generic right-hand "
+              "side and as the structure's own code:")
         for r in compiled:
-            print(f"  example {r['example']} {r['observer']:<20} {r['seconds']:6.2f} s")
+            print(f"  example {r['example']} {r['observer']:<20} generic {r['generic']:6.2f} s, own {r['seconds']:6.2f} s")
     passes = {} if args.skip_cli or args.only_cli else compile_passes()
     if passes:
         print("\nnumba's compiler passes for the structure of fuzzydob run --example 1, empty cache [s]:")

@@ -85,7 +85,7 @@ def test_a_diverging_run_writes_its_files_says_why_and_exits_3(tmp_path, capsys)
     (["reproduce", "--out", "x", "--jobs", "0"], "argument --jobs: must be >= 1, got 0"),
     (["run", "--example", "1", "--observer", "none", "--kdot", "levant", "--out", "x"], "kdot: only the state-gain observer uses k_dot, not 'none'"),
     (["simulate"], "invalid choice: 'simulate' (choose from 'run', 'example', 'study', 'tune', 'theory', 'export', 'actuators', "
-                   "'benchmark', 'reproduce')"),
+                   "'benchmark', 'warmup', 'reproduce')"),
     (["example", "3"], "argument number: invalid choice: 3 (choose from 1, 2)"),
 ])
 def test_bad_arguments_exit_2_with_one_line(argv, expected, capsys, tmp_path, monkeypatch):

@@ -28,6 +28,7 @@ from __future__ import annotations
 import functools
 import hashlib
 import importlib
+import importlib.util
 import inspect
 import logging
 import re
@@ -188,6 +189,11 @@ def _flags(loop, plant: bool) -> dict:
     return own
 
 
+def flags(loop) -> dict:
+    """The structure flags of ``loop`` (:data:`FLAGS`), its plant's side on."""
+    return _flags(loop, True)
+
+
 def _constants(loop, plant: bool = True) -> str:
     flags = _flags(loop, plant)
     return "\n".join([_block_constants(tuple(loop.sizes.items()), loop.actuator is not None),
@@ -199,7 +205,7 @@ def _block_constants(sizes: tuple, actuated: bool) -> str:
     return layout.constants(dict(sizes), actuated)
 
 
-def _named(prefix: str, source: str) -> str:
+def named(prefix: str, source: str) -> str:
     h = hashlib.sha256(source.encode())
     h.update(cache.package_fingerprint().encode())
     return f"fuzzydob_{prefix}_{h.hexdigest()[:16]}"
@@ -299,19 +305,30 @@ def _pasted_and_folded(source: str, kernels: dict) -> str:
     return specialise.fold(source, _INLINED_INTO, known={"evaluate": {"mode": None}})
 
 
-def _load_rhs(key, loop, plant: bool = True) -> ModuleType:
+@functools.cache
+def expanded_template() -> str:
+    """``_rhs_template.py`` with its UNPACK markers written out (the parameters' slices each names)."""
+    return re.sub(r"(?m)^( +)# @@UNPACK ?([\w ]*)@@$",  # the marker names the slices read there (none: all)
+                  lambda m: m[1] + layout.unpack_params(indent=m[1], names=tuple(m[2].split()) or None),
+                  _template("_rhs_template.py"))
+
+
+def _rhs_source(loop, plant: bool = True) -> str:
+    """The right-hand side's source before the kernels are pasted in, which names its module."""
     kernels = structure(loop)
     imports = "\n".join(_import_line(r, k) for r, k in kernels.items())
     sized = "".join(_sized_role(r, k) for r, k in kernels.items() if isinstance(k, Sized))
-    body = re.sub(r"(?m)^( +)# @@UNPACK ?([\w ]*)@@$",  # the marker names the slices read there (none: all)
-                  lambda m: m[1] + layout.unpack_params(indent=m[1], names=tuple(m[2].split()) or None),
-                  _template("_rhs_template.py"))
-    source = _header("The right-hand side of a closed loop", "_rhs_template.py", loop) + body.replace(
+    return _header("The right-hand side of a closed loop", "_rhs_template.py", loop) + expanded_template().replace(
         "# @@STRUCTURE@@", f"{imports}\n{sized}\n{_constants(loop, plant)}")
+
+
+def _load_rhs(key, loop, plant: bool = True) -> ModuleType:
+    source = _rhs_source(loop, plant)
     # named by the source before the kernels are pasted in: the pasting follows from it, from the
     # package (in the name, engine/inline.py too) and from the kernels' modules (the expression
     # and function ones are named by their content), so a later process need not paste again
-    _LOADED[key] = cache.write_and_import(_named("rhs", source), lambda: _pasted_and_folded(source, kernels))
+    kernels = structure(loop)
+    _LOADED[key] = cache.write_and_import(named("rhs", source), lambda: _pasted_and_folded(source, kernels))
     return _LOADED[key]
 
 
@@ -327,17 +344,32 @@ def load_solver(loop, family: str) -> ModuleType:
         return _LOADED[key] if key in _LOADED else _load_solver(key, loop, family)
 
 
-def _load_solver(key, loop, family: str) -> ModuleType:
+def _solver_source(loop, family: str, rhs_name: str) -> str:
+    """The source of the structure's module of ``family``, which imports its right-hand side ``rhs_name``."""
     template = f"_{family}_template.py"
-    line = (f"from {load(loop).__name__} import actuator_guards, branch_at, discrete_update, evaluate, evaluate_held, guards, "
+    line = (f"from {rhs_name} import actuator_guards, branch_at, discrete_update, evaluate, evaluate_held, guards, "
             "phi_sample, regime_of, wk_size"
             f"\n\n{_constants(loop)}")
     what = "entries into the solvers" if family == "entries" else f"{family} solver"
-    source = _header(f"The {what} of a closed loop", f"solvers/{template}", loop) + _template(
+    return _header(f"The {what} of a closed loop", f"solvers/{template}", loop) + _template(
         "solvers", template).replace("# @@RHS@@", line)
-    name = _named(family, source)
+
+
+def own_ready(loop) -> bool:
+    """Whether the structure's own entries into the solvers are loaded in this process, or
+    compiled in the kernel cache (then loading them costs a fraction of compiling them)."""
+    if (structure_key(loop), "entries") in _LOADED:
+        return True
+    name = named("entries", _solver_source(loop, "entries", named("rhs", _rhs_source(loop))))
+    folder = cache.cache_dir()
+    return (folder / f"{name}.py").is_file() and any((folder / "__pycache__").glob(f"{name}.*.nbi"))
+
+
+def _load_solver(key, loop, family: str) -> ModuleType:
+    source = _solver_source(loop, family, load(loop).__name__)
+    name = named(family, source)
     if family == "entries":  # they compile on import, for their one signature each: under the lock
-        _LOADED[key] = _import_compiling(name, source)
+        _LOADED[key] = import_compiling(name, source)
         return _LOADED[key]
     # the structure's constants folded, as in the right-hand side; named by the source before,
     # so a later process loads the file without folding again (40 to 80 ms of every start)
@@ -345,7 +377,7 @@ def _load_solver(key, loop, family: str) -> ModuleType:
     return _LOADED[key]
 
 
-def _import_compiling(name: str, source: str) -> ModuleType:
+def import_compiling(name: str, source: str) -> ModuleType:
     """Module ``name`` of ``source`` (:func:`.cache.write_and_import`), imported under the
     cache's lock: its functions compile on import, or load from numba's cache.  Its first import
     writes its file and says that it compiles."""
@@ -379,12 +411,35 @@ def solvers() -> ModuleType:
         return loaded
     with _LOCK:
         if "solvers" not in _LOADED:
-            module = importlib.import_module(SOLVERS)
-            if cache.why_unwritable(Path(module.__file__).parent / "__pycache__") is not None:
-                source = Path(module.__file__).read_text(encoding="utf-8")
-                module = cache.write_and_import(_named("solvers", source), source)
-            _LOADED["solvers"] = module
+            _LOADED["solvers"] = package_module(SOLVERS, "solvers")
         return _LOADED["solvers"]
+
+
+def package_module(name: str, prefix: str, compiles_on_import: bool = False) -> ModuleType:
+    """The package's compiled module ``name`` (the solvers, the generic right-hand side), whose
+    machine code numba caches beside the package, once per installation; where that folder cannot
+    be written, a copy of its file in the cache folder, named ``prefix`` and the package's
+    fingerprint, compiled once per cache folder.  A module whose functions ``compiles_on_import``
+    (their signatures given) is imported under the cache's lock, saying when it compiles."""
+    spec = importlib.util.find_spec(name)
+    path = Path(spec.origin)
+    writable = cache.why_unwritable(path.parent / "__pycache__") is None
+    if writable and not compiles_on_import:
+        return importlib.import_module(name)
+    if writable:
+        if name in sys.modules:
+            return sys.modules[name]
+        with cache.compile_lock(name):
+            first = not any((path.parent / "__pycache__").glob(f"{path.stem}.*.nbi"))
+            if first:
+                log.info("compiling %s (once per installation; later runs load it from numba's cache) ...", name)
+            started = time.perf_counter()
+            module = importlib.import_module(name)
+            if first:
+                log.info("compiled %s in %.1f s", name, time.perf_counter() - started)
+        return module
+    source = path.read_text(encoding="utf-8")
+    return (import_compiling if compiles_on_import else cache.write_and_import)(named(prefix, source), source)
 
 
 def pack(loop) -> tuple[np.ndarray, np.ndarray]:

@@ -148,6 +148,8 @@ def build_parser() -> argparse.ArgumentParser:
     be.add_argument("--workers", type=int, default=None, metavar="N", help="threads running runs side by side (default: every core)")
     be.add_argument("--out", required=True, metavar="DIR", help="output folder")
 
+    sub.add_parser("warmup", help="compile what the package compiles once per installation (solvers, the generic "
+                   "right-hand side, the built-in kernels): later first runs compile only what is their own")
     rep = sub.add_parser("reproduce", help="both examples with every observer: figures, tables, index.html")
     rep.add_argument("--jobs", type=int, default=None, metavar="N", help="parallel processes (default: every core)")
     sim_options(rep)
@@ -503,6 +505,11 @@ def _main(argv: list[str] | None) -> int:
             return _cmd_actuators(args)
         if args.command == "benchmark":
             return _cmd_benchmark(args)
+        if args.command == "warmup":
+            from ..engine import generic
+
+            print(f"fuzzydob: the package's compiled code is ready ({generic.build():.1f} s)")
+            return 0
         return _cmd_reproduce(args)
     except (UsageError, CacheError) as exc:  # CacheError: no writable folder for the compiled code
         print(f"fuzzydob: error: {exc}", file=sys.stderr)

@@ -1,0 +1,584 @@
+"""The generic right-hand side: one compiled assembly for every structure it covers, its sizes,
+flags and kernels read as data.
+
+A structure's own right-hand side (:mod:`.codegen`) is the fastest code the engine makes, but
+numba takes a second or more to compile it, once per structure: a first run of Example 1, or a
+study whose observer takes four values, spends most of its time there.  The generic right-hand
+side is the same assembly (``_rhs_template.py``, rendered by :func:`source` into
+``solvers/_generic.py``, compiled once per installation), in which
+
+* the sizes of the state's blocks and the flags a structure may vary (:data:`RUNTIME`) are read
+  from the offsets array ``off``, after the offsets of the parameters, at the indices ``G_*``;
+* every kernel is called through an address, read from ``off`` at the indices ``R_*``: each role
+  has one binary interface (:data:`ROLE_ABI`: an array is its address and its length), served by a
+  small wrapper of the kernel: a built-in kernel's is the package's (``solvers/_builtin_roles.py``,
+  compiled at its first use, once per installation), the others' compile in the kernel cache, one
+  module per slot, shared by every structure with the same kernels there (:func:`_wrappers`);
+* the flags a covered structure cannot vary (:data:`FOLDED`) are folded in, and the guards' held
+  signs are left out: it serves the fixed-step solvers, which evaluate the regimes live.
+
+It performs the same operations in the same order as the structure's own code, so its numbers are
+the same to the bit (tests/test_generic.py runs both).  :func:`covers` says which structures it
+serves, :func:`choose` when a run uses it, :func:`build` compiles what it needs once per
+installation (``fuzzydob warmup``).  Both package files are written by ``python -m
+fuzzydob.front.generated``; each carries a digest of what it is made from, and where that no longer
+matches (an edited template or kernel) the package does not use it.
+"""
+
+from __future__ import annotations
+
+import ast
+import hashlib
+import inspect
+import logging
+import threading
+from pathlib import Path
+
+import numpy as np
+
+from .. import layout
+from .._version import __version__
+from ..system.base import Sized
+from . import cache, specialise
+
+log = logging.getLogger("fuzzydob")
+
+#: Each role the generic assembly calls: its arguments (``a`` an array, passed as its address and
+#: length; ``f`` a float) and its result (``f`` a float, ``ff`` two, ``-`` none).
+ROLE_ABI = {
+    "plant_f": ("aa", "f"),
+    "plant_g": ("aa", "f"),
+    "dist_eta_dot": ("afaaa", "-"),
+    "dist_d": ("afaa", "f"),
+    "dist_D": ("afaa", "f"),
+    "dist_phi": ("aa", "f"),
+    "dist_phi_dot": ("aa", "f"),
+    "dist_branch": ("afaa", "f"),
+    "reference": ("faa", "-"),
+    "basis": ("aaaa", "-"),
+    "filtered_error": ("aaa", "ff"),
+    "control": ("fffffa", "f"),
+    "adaptation": ("faaaaa", "-"),
+    "obs_gain": ("fa", "f"),
+    "obs_d_hat": ("aaffa", "f"),
+    "obs_z_dot": ("aaffffffaa", "-"),
+    "obs_k_dot": ("afa", "f"),
+    "obs_update": ("afffa", "-"),
+}
+
+
+def _role_type(role: str):
+    from numba import types
+
+    args, result = ROLE_ABI[role]
+    parts = []
+    for a in args:
+        parts += [types.CPointer(types.float64), types.int64] if a == "a" else [types.float64]
+    res = {"f": types.float64, "ff": types.UniTuple(types.float64, 2), "-": types.none}[result]
+    return res(*parts)
+
+
+#: Each role's signature, from :data:`ROLE_ABI`.
+ROLE_TYPES = {role: _role_type(role) for role in ROLE_ABI}
+
+#: The structure constants a covered structure may vary, read at run time from ``off``.  A block's
+#: bounds ``B_b`` take two places (start, stop).
+RUNTIME = ("N_S", "N_x", "N_W_hat", "B_x", "B_eta", "B_W_hat", "B_z", "MEASURED", "STATE_GAIN", "FUZZY",
+           "READS_OUTPUT")
+
+#: The structure constants every covered structure shares, folded into the assembly.
+FOLDED = {"PLANT": True, "STATE_OBSERVER": False, "OBS_ESTIMATE": False, "ESTIMATED": False, "ACTUATED": False,
+          "DZ_INVERSE": False, "N_chi": 0, "HELD_RATES": False}
+
+#: The functions of the template the generic module holds (``evaluate`` without its held signs).
+FUNCTIONS = ("evaluate", "phi_sample", "discrete_update")
+
+#: The generic module in the package, compiled once per installation.
+MODULE = "fuzzydob.engine.solvers._generic"
+PATH = Path(__file__).parent / "solvers" / "_generic.py"
+
+
+def _indices() -> tuple[dict, dict, int]:
+    """Where ``off`` holds each run-time constant (``G_*``) and each role's address (``R_*``),
+    after the parameters' offsets; and its length."""
+    at = len(layout.PARAMS) + 1
+    g = {}
+    for name in RUNTIME:
+        g[name] = at
+        at += 2 if name.startswith("B_") else 1
+    r = {}
+    for role in ROLE_ABI:
+        r[role] = at
+        at += 1
+    return g, r, at
+
+
+G, R, N_OFF_G = _indices()
+
+
+def covers(loop) -> str | None:
+    """Why the generic right-hand side cannot run ``loop`` (None: it can).  It covers loops
+    without a state observer, an actuator, an auxiliary (anti-windup) state or an observer that
+    estimates the state; sampled-data control and a differentiator's discrete update are in."""
+    if loop.state_observer is not None:
+        return "a state observer"
+    if loop.actuator is not None:
+        return "an actuator"
+    if loop.sizes["chi"] > 0:
+        return "an auxiliary (anti-windup) state"
+    if loop.observer.estimates_state:
+        return "an observer that estimates the state"
+    return None
+
+
+# --- the generic module's source -------------------------------------------------------------------
+
+def _abi_type(role: str) -> str:
+    args, result = ROLE_ABI[role]
+    parts = [("_F, _I" if a == "a" else "_D") for a in args]
+    res = {"f": "_D", "ff": "types.UniTuple(_D, 2)", "-": "types.none"}[result]
+    return f"{res}({', '.join(parts)})"
+
+
+def _stub(role: str) -> str:
+    """The role's function in the generic module: the kernel at its address in ``off``."""
+    args, _ = ROLE_ABI[role]
+    names = [f"a{i}" for i in range(len(args))]
+    passed = ", ".join(f"{n}.ctypes, {n}.size" if a == "a" else n for n, a in zip(names, args))
+    return (f'@njit(_nrt=False, inline="always")\ndef {role}(off, {", ".join(names)}):\n'
+            f"    return _{role}_at(off[{R[role]}])({passed})\n")
+
+
+class _Generic(ast.NodeTransformer):
+    """The template's functions made generic: the held signs off, the run-time constants read
+    from ``off``, ``off`` passed to every role."""
+
+    def visit_Name(self, node):
+        if isinstance(node.ctx, ast.Load) and node.id == "held":
+            return ast.copy_location(ast.Constant(False), node)
+        if isinstance(node.ctx, ast.Load) and node.id in G and not node.id.startswith("B_"):
+            read = _off(G[node.id], node)
+            if node.id in ("MEASURED", "STATE_GAIN", "FUZZY", "READS_OUTPUT"):
+                return ast.copy_location(ast.Compare(read, [ast.NotEq()], [ast.Constant(0)]), node)
+            return read
+        return node
+
+    def visit_BoolOp(self, node):
+        self.generic_visit(node)  # `... and held and ...` is false however its other terms fall
+        if isinstance(node.op, ast.And) and any(isinstance(v, ast.Constant) and v.value is False for v in node.values):
+            return ast.copy_location(ast.Constant(False), node)
+        return node
+
+    def visit_Subscript(self, node):
+        if (isinstance(node.value, ast.Name) and node.value.id in G and isinstance(node.slice, ast.Constant)
+                and node.slice.value in (0, 1)):
+            return _off(G[node.value.id] + node.slice.value, node)
+        self.generic_visit(node)
+        return node
+
+    def visit_Call(self, node):
+        self.generic_visit(node)
+        if isinstance(node.func, ast.Name) and node.func.id in ROLE_ABI:
+            node.args.insert(0, ast.Name("off", ast.Load()))
+        return node
+
+
+def _off(index: int, like) -> ast.expr:
+    return ast.copy_location(ast.Subscript(ast.Name("off", ast.Load()), ast.Constant(index), ast.Load()), like)
+
+
+def _template_functions() -> dict[str, ast.FunctionDef]:
+    from . import codegen
+
+    body = codegen.expanded_template()
+    folded = "\n".join(f"{k} = {v}" for k, v in {**FOLDED, **_layout_constants()}.items())
+    source = body.replace("# @@STRUCTURE@@", folded)
+    source = specialise.fold(source, FUNCTIONS, known={"evaluate": {"mode": "not None"}})
+    tree = ast.parse(source)
+    out = {}
+    for node in tree.body:
+        if isinstance(node, ast.FunctionDef) and node.name in FUNCTIONS:
+            out[node.name] = node
+    return out
+
+
+def _layout_constants() -> dict:
+    """The layout's constants a covered structure shares: the signals' indices and the codes."""
+    names = layout.signals(False)
+    out = {f"SIG_{s}": i for i, s in enumerate(names)}
+    out["N_SIG"] = len(names)
+    out.update({layout._code(k): v for k, v in layout.STATUS.items()})
+    out.update({f"SEES_{layout._code(k)}": v for k, v in layout.SEES.items()})
+    return out
+
+
+def source() -> str:
+    """The source of ``solvers/_generic.py``, from the template (``_rhs_template.py``)."""
+    from .solvers import _solvers
+
+    functions = _template_functions()
+    ev = functions["evaluate"]
+    # the held signs are gone: evaluate takes neither mode nor held
+    ev.args.args = [a for a in ev.args.args if a.arg not in ("mode", "held")]
+    ev.name = "evaluate_generic"
+    for node in functions.values():
+        # fold held = False first: the held branches then fall away, then the constants move to off
+        _Generic().visit(node)
+        ast.fix_missing_locations(node)
+    folded = {name: specialise.fold(ast.unparse(ast.Module([node], [])), None) for name, node in functions.items()}
+    for name, text in folded.items():
+        leftover = _unknown_names(ast.parse(text))
+        if leftover:
+            raise AssertionError(f"generic {name}: structure constants left unread: {sorted(leftover)}")
+    abi_types = ("#: each role's signature, from ROLE_ABI\nROLE_TYPES = {\n"
+                 + "".join(f"    {role!r}: {_abi_type(role)},\n" for role in ROLE_ABI) + "}\n"
+                 + "\n".join(f"_{role}_at = _function_at(ROLE_TYPES[{role!r}])" for role in ROLE_ABI))
+    stubs = "\n\n".join(_stub(role) for role in ROLE_ABI)
+    intrinsic = inspect.getsource(_solvers._function_at)
+    g = "\n".join(f"G_{k} = {v}" for k, v in G.items())
+    r = "\n".join(f"R_{k} = {v}" for k, v in R.items())
+    abi = "ROLE_ABI = {\n" + "".join(f"    {k!r}: {v!r},\n" for k, v in ROLE_ABI.items()) + "}\n"
+    return _HEADER.format(version=__version__) + f"DIGEST = {_sources_digest(GENERIC_FILES)!r}\n\n" + _IMPORTS + "\n\n" + intrinsic + f"""
+
+{abi}
+#: where off holds the run-time constants (G_*) and the kernels' addresses (R_*), and its length
+{g}
+{r}
+N_OFF_G = {N_OFF_G}
+N_OFF = {len(layout.PARAMS) + 1}
+N_SIG = {len(layout.signals(False))}
+
+_F, _I, _D = types.CPointer(types.float64), types.int64, types.float64
+{abi_types}
+
+
+{stubs}
+
+""" + "\n\n".join(_decorated(name, text) for name, text in folded.items()) + _ENTRIES
+
+
+_EVALUATE_DOC = """The template's evaluate (fuzzydob/engine/_rhs_template.py) for the live regimes (held false),
+    its structure constants read from off (G_*) and its kernels called at their addresses (R_*)."""
+
+
+def _decorated(name: str, text: str) -> str:
+    deco = ('@njit(cache=True, _nrt=False, forceinline=True, no_cpython_wrapper=True, no_cfunc_wrapper=True)'
+            if name == "evaluate" else '@njit(cache=True, _nrt=False, inline="always")')
+    tree = ast.parse(text)
+    fn = tree.body[0]
+    fn.decorator_list = []
+    if name == "evaluate":
+        fn.body[0] = ast.Expr(ast.Constant(_EVALUATE_DOC))
+    return deco + "\n" + ast.unparse(tree) + "\n"
+
+
+def _unknown_names(tree) -> set:
+    known_consts = set(_layout_constants()) | set(FOLDED) | {f"N_{b}" for b in layout.BLOCKS} | {
+        f"B_{b}" for b in layout.BLOCKS} | {"N_GUARD", "N_GUARD_D", "N_GUARD_P", "N_GUARD_R", "N_GUARD_S",
+                                            "N_GUARD_A", "G_S", "G_A", "DISCRETE", "MEASURED", "STATE_GAIN",
+                                            "FUZZY", "READS_OUTPUT", "N_S"}
+    return {n.id for n in ast.walk(tree) if isinstance(n, ast.Name) and n.id in known_consts}
+
+
+_HEADER = """\
+# The generic right-hand side, generated by fuzzydob {version} from fuzzydob/engine/_rhs_template.py by
+# fuzzydob/engine/generic.py (python -m fuzzydob.front.generated writes it; a test checks it is current);
+# do not edit.  It is the template's assembly with the sizes and the flags a structure may vary read
+# from off (G_*), every kernel called through its address (R_*), and the held signs left out (the
+# fixed-step solvers evaluate the regimes live): compiled once per installation, for every structure
+# fuzzydob.engine.generic.covers.  numba caches it by this file's own contents, so it imports nothing
+# compiled.
+"""
+
+_IMPORTS = """\
+import math
+
+from numba import carray, njit, types
+from numba.core import cgutils
+from numba.extending import intrinsic
+
+from fuzzydob.engine.solvers._solvers import ENTRY_TYPES
+"""
+
+_ENTRIES = '''
+
+_OPTIONS = {"cache": True, "nogil": True, "no_cpython_wrapper": True, "no_cfunc_wrapper": True}
+
+
+@njit(ENTRY_TYPES[0], **_OPTIONS)
+def evaluate_entry(t, s, P, off, wk, ds, sig, full, deriv, xm, tc, sees, u_held, g_min, mode, held, n_P, n_wk):
+    o = carray(off, (N_OFF_G,))
+    ns = o[G_N_S]
+    nx = o[G_N_x]
+    return evaluate_generic(t, carray(s, (ns,)), carray(P, (n_P,)), o, carray(wk, (n_wk,)), carray(ds, (ns,)),
+                            carray(sig, (N_SIG + nx,)), full, deriv, carray(xm, (nx,)), tc, sees, u_held, g_min)
+
+
+@njit(ENTRY_TYPES[4], **_OPTIONS)
+def phi_entry(x, P, off, n_P):
+    o = carray(off, (N_OFF_G,))
+    return phi_sample(carray(x, (o[G_N_x],)), carray(P, (n_P,)), o)
+
+
+@njit(ENTRY_TYPES[5], **_OPTIONS)
+def update_entry(s, phi_prev, phi_new, h, P, off, n_P):
+    o = carray(off, (N_OFF_G,))
+    discrete_update(carray(s, (o[G_N_S],)), phi_prev, phi_new, h, carray(P, (n_P,)), o)
+
+
+#: The entries the fixed-step solvers call, in the order of the solver's F_* indices (0: one they never call).
+ENTRIES = (evaluate_entry, None, None, None, phi_entry, update_entry, None)
+'''
+
+
+
+
+# --- a structure on the generic right-hand side ------------------------------------------------------
+
+def _wrapper(role: str, kernel) -> tuple[str, str]:
+    """The import of ``kernel`` and its wrapper for ``role``'s binary interface (an array arrives
+    as its address and length and is made an array again)."""
+    from . import codegen
+
+    line = codegen._import_line(role, kernel).rsplit(" as ", 1)[0] + f" as _k_{role}"
+    args, result = ROLE_ABI[role]
+    params, passed = [], []
+    for i, a in enumerate(args):
+        if a == "a":
+            params += [f"p{i}", f"n{i}"]
+            passed.append(f"carray(p{i}, (n{i},))")
+        else:
+            params.append(f"v{i}")
+            passed.append(f"v{i}")
+    if isinstance(kernel, Sized):
+        passed.append(repr(kernel.shape))
+    call = f"_k_{role}({', '.join(passed)})"
+    body = call if result == "-" else f"return {call}"
+    return line, f"@njit(ROLE_TYPES[{role!r}], **_OPTIONS)\ndef {role}({', '.join(params)}):\n    {body}\n"
+
+
+def wrappers_source(kernels: dict) -> str:
+    """The source of the module of wrappers of ``kernels`` (role -> kernel), each compiled on
+    import for its role's one signature (:data:`ROLE_ABI`)."""
+    parts = [_wrapper(role, kernel) for role, kernel in kernels.items()]
+    imports = "\n".join(line for line, _ in parts)
+    defs = "\n\n".join(d for _, d in parts)
+    return (f"# Kernels for the generic right-hand side, generated by fuzzydob {__version__} "
+            "(fuzzydob/engine/generic.py); do not edit.\n"
+            "from numba import carray, njit\n\n"
+            f"from {__name__} import ROLE_TYPES\n{imports}\n\n"
+            '_OPTIONS = {"cache": True, "nogil": True, "no_cpython_wrapper": True, "no_cfunc_wrapper": True}\n\n\n'
+            f"{defs}")
+
+
+_LOCK = threading.RLock()
+_LOADED: dict = {}
+
+
+#: The files :func:`source` reads: the generic module is current while its DIGEST is theirs.
+GENERIC_FILES = ("engine/_rhs_template.py", "engine/generic.py", "engine/specialise.py", "engine/inline.py",
+                 "engine/solvers/_solvers.py", "layout.py")
+
+
+def module():
+    """The generic module, compiled once per installation: ``solvers/_generic.py`` (numba caches it
+    beside the package, or where that folder cannot be written, a copy in the kernel cache); where
+    that file is older than what it is made from (an edited template), its current source in the
+    kernel cache instead, compiled once per cache folder."""
+    from . import codegen
+
+    loaded = _LOADED.get("module")
+    if loaded is not None:
+        return loaded
+    with _LOCK:
+        if "module" not in _LOADED:
+            if f"DIGEST = {_sources_digest(GENERIC_FILES)!r}" in PATH.read_text(encoding="utf-8"):
+                _LOADED["module"] = codegen.package_module(MODULE, "generic", compiles_on_import=True)
+            else:
+                log.info("%s is older than the template (python -m fuzzydob.front.generated writes it): "
+                         "the generic right-hand side compiles in the kernel cache", PATH.name)
+                text = source()
+                _LOADED["module"] = codegen.import_compiling(codegen.named("generic", text), text)
+        return _LOADED["module"]
+
+
+def _wrappers(loop) -> dict:
+    """Each role's compiled wrapper: a built-in kernel's from the package (:data:`BUILTIN`, compiled
+    once per installation), the others' from one module per slot in the kernel cache (shared by
+    every structure whose component in that slot has the same kernels)."""
+    from . import codegen
+    from .solvers.common import address
+
+    kernels = codegen.structure(loop)
+    builtin = builtin_module()
+    out, by_slot = {}, {}
+    for role in ROLE_ABI:
+        kernel = kernels[role]
+        fn = None if isinstance(kernel, Sized) else kernel.py_func
+        wrapper = None if builtin is None or fn is None else builtin.WRAPPERS.get((role, fn.__module__, fn.__name__))
+        if wrapper is not None:
+            out[role] = address(wrapper, ROLE_TYPES[role])
+        else:
+            by_slot.setdefault(codegen.ROLES[role], {})[role] = kernel
+    for ks in by_slot.values():
+        src = wrappers_source(ks)
+        mod = codegen.import_compiling(codegen.named("roles", src), src)
+        out.update({role: _pointer_of(getattr(mod, role)) for role in ks})
+    return out
+
+
+def _pointer_of(dispatcher) -> int:
+    from .solvers.common import _address
+
+    return _address(dispatcher)
+
+
+class Structure:
+    """A structure on the generic right-hand side: what the fixed-step solvers read of it (``lp``),
+    the end of ``off`` after its parameters' offsets (sizes, flags and the kernels' addresses), and
+    the sizes of its workspace."""
+
+    def __init__(self, loop):
+        from . import codegen
+        from .solvers import _solvers as S
+        from .solvers.common import _address
+
+        gm = module()
+        flags = codegen.flags(loop)
+        sizes, bounds = loop.sizes, layout.block_slices(loop.sizes)
+        self.n_s, self.n_x, self.n_w = sum(sizes.values()), loop.n, sizes["W_hat"]
+        self.n_guard = loop.n_guards
+        names = layout.signals(False)
+        lp = np.zeros(S.N_LP, dtype=np.int64)
+        for i, entry in enumerate(gm.ENTRIES):
+            if entry is not None:
+                lp[i] = _address(entry)
+        for index, value in ((S.S_NS, self.n_s), (S.S_NX, self.n_x), (S.S_NSIG, len(names)),
+                             (S.S_NGUARD, self.n_guard), (S.S_NGUARD_S, 0), (S.S_BX0, bounds["x"][0]),
+                             (S.S_BETA1, bounds["eta"][1]), (S.S_MEASURED, flags["MEASURED"]),
+                             (S.S_DISCRETE, flags["DISCRETE"]), (S.S_SIG_U, names.index("u")),
+                             (S.S_SIG_G, names.index("g")), (S.S_SIG_BRANCH, names.index("branch")),
+                             (S.S_NGUARD_A, 0)):
+            lp[index] = int(value)
+        tail = np.zeros(N_OFF_G - (len(layout.PARAMS) + 1), dtype=np.int64)
+        base = len(layout.PARAMS) + 1
+        values = {"N_S": self.n_s, "N_x": self.n_x, "N_W_hat": self.n_w}
+        for name in RUNTIME:
+            if name.startswith("B_"):
+                tail[G[name] - base: G[name] - base + 2] = bounds[name[2:]]
+            else:
+                tail[G[name] - base] = int(values[name] if name in values else flags[name])
+        for role, pointer in _wrappers(loop).items():
+            tail[R[role] - base] = pointer
+        self.lp, self.tail = lp, tail
+        self.fixed_work_rows = S.FIXED_WORK_ROWS
+
+    def wk_size(self, n_basis_scratch: int) -> int:
+        """The right-hand side's workspace, as the structure's own (``_rhs_template.wk_size``)."""
+        return 3 * self.n_x + 2 + self.n_w + n_basis_scratch
+
+    def fixed_work_shape(self, wk_len: int) -> tuple[int, int]:
+        """The fixed-step solvers' workspace, as the structure's own (``_entries_template.fixed_work_shape``)."""
+        return (self.fixed_work_rows, max(self.n_s, len(layout.signals(False)) + self.n_x, wk_len, max(self.n_guard, 1)))
+
+    def off(self, off: np.ndarray) -> np.ndarray:
+        """The offsets of a run's parameters followed by the structure's tail."""
+        return np.concatenate([off, self.tail])
+
+
+_STRUCTURES: dict = {}
+_RUNS: dict = {}  # the steps this process has run each structure on the generic right-hand side
+
+
+def structure(loop) -> Structure:
+    """The :class:`Structure` of ``loop`` (once per structure and process)."""
+    from . import codegen
+
+    key = codegen.structure_key(loop)
+    found = _STRUCTURES.get(key)
+    if found is None:
+        with _LOCK:
+            found = _STRUCTURES.get(key) or _STRUCTURES.setdefault(key, Structure(loop))
+    return found
+
+
+#: The steps a structure runs on the generic right-hand side in one process, its runs added up,
+#: before its own code compiles: the generic one costs about 0.6 times more per step (Example 1 on
+#: RK4, bench/bench_example1.py), which over this many steps is a fraction of what compiling the
+#: structure's own code costs (about a second and a half), so a sweep of many runs pays little.
+GENERIC_STEPS = 300_000
+
+
+def choose(loop, settings) -> str:
+    """Which right-hand side a fixed-step run of ``loop`` uses: the structure's ``"own"`` where its
+    code is ready (loaded in this process or compiled in the kernel cache), where this run would
+    take the structure past :data:`GENERIC_STEPS` in this process, or where :func:`covers` says
+    no; else the ``"generic"`` one, which compiles only the wrappers of the kernels it has not met."""
+    if covers(loop) is not None:
+        return "own"
+    from . import codegen
+
+    key = codegen.structure_key(loop)
+    steps = _RUNS.get(key, 0) + settings.n_steps + 1
+    if steps > GENERIC_STEPS or codegen.own_ready(loop):
+        return "own"
+    _RUNS[key] = steps
+    return "generic"
+
+
+# --- the built-in components' wrappers, compiled once per installation ----------------------------------
+
+#: The package's module of wrappers of the built-in components' kernels (those without a shape):
+#: each compiles at its first use, once per installation.  Written by :func:`write` with the
+#: generic module.
+BUILTIN = "fuzzydob.engine.solvers._builtin_roles"
+BUILTIN_PATH = Path(__file__).parent / "solvers" / "_builtin_roles.py"
+
+
+def _wrapper_name(role: str, module: str, name: str) -> str:
+    return f"{role}__{module.rsplit('.', 1)[-1]}_{name.lstrip('_')}"
+
+
+def _sources_digest(files) -> str:
+    h = hashlib.sha256()
+    for rel in files:
+        h.update(rel.encode())
+        h.update((cache.PACKAGE_ROOT / rel).read_bytes())
+    return h.hexdigest()[:16]
+
+
+def builtin_module():
+    """The package's wrappers of built-in kernels, or None where they are older than the kernels."""
+    import importlib
+
+    if "builtin" not in _LOADED:
+        with _LOCK:
+            if "builtin" not in _LOADED:
+                mod = importlib.import_module(BUILTIN)
+                current = _sources_digest(mod.FILES) == mod.DIGEST
+                if not current:
+                    log.info(
+                        "%s is older than the kernels it wraps (python -m fuzzydob.front.generated writes it): "
+                        "their wrappers compile in the kernel cache", BUILTIN_PATH.name)
+                _LOADED["builtin"] = mod if current else None
+    return _LOADED["builtin"]
+
+
+def build() -> float:
+    """Compile (or load from numba's cache) what the package compiles once per installation: the
+    solvers, the generic right-hand side and the wrappers of the built-in kernels.  Returns the
+    seconds it took."""
+    import time
+
+    from . import codegen
+    from .solvers import common
+
+    started = time.perf_counter()
+    solvers = codegen.solvers()
+    for fn, fntype in ((solvers.integrate, solvers.INTEGRATE_TYPE), (solvers.integrate_fixed, solvers.INTEGRATE_FIXED_TYPE)):
+        common.address(fn, fntype)
+    module()
+    builtin = builtin_module()
+    for (role, _, _), wrapper in ({} if builtin is None else builtin.WRAPPERS).items():
+        common.address(wrapper, ROLE_TYPES[role])
+    return time.perf_counter() - started

@@ -1,0 +1,153 @@
+"""The generic right-hand side (fuzzydob.engine.generic) against each structure's own: the same
+records to the bit, on every catalogue loop it covers, with both fixed-step methods."""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+
+import fuzzydob
+from fuzzydob import ClosedLoop, Settings
+from fuzzydob.engine import codegen, generic
+from fuzzydob.engine.solvers import fixed
+
+from conftest import CATALOGUE, by_structure
+
+COVERED = sorted(name for name, loop in CATALOGUE.items() if generic.covers(loop) is None)
+
+
+def _same(a, b) -> None:
+    assert (a.status, a.switches) == (b.status, b.switches)
+    assert a.t_fail == b.t_fail or (np.isnan(a.t_fail) and np.isnan(b.t_fail))
+    assert a.rec.shape == b.rec.shape
+    assert np.array_equal(a.rec, b.rec, equal_nan=True), np.nanmax(np.abs(a.rec - b.rec))
+    assert np.array_equal(a.s_fail, b.s_fail, equal_nan=True)
+
+
+def test_the_generated_package_files_are_current():
+    """solvers/_generic.py and solvers/_builtin_roles.py are what their sources make of them now
+    (python -m fuzzydob.front.generated writes them), and the package uses them."""
+    from fuzzydob.front import generated
+
+    assert generic.PATH.read_text(encoding="utf-8") == generic.source()
+    assert generic.BUILTIN_PATH.read_text(encoding="utf-8") == generated.builtin_source()
+    assert generic.module().__name__ == generic.MODULE
+    assert generic.builtin_module() is not None and len(generic.builtin_module().WRAPPERS) >= 30
+
+
+def test_the_catalogue_has_loops_on_both_sides():
+    assert len(COVERED) >= 15
+    assert {generic.covers(loop) for loop in CATALOGUE.values()} >= {
+        None, "a state observer", "an observer that estimates the state"}
+
+
+@pytest.mark.parametrize("name", [by_structure(n) for n in COVERED])
+def test_generic_records_are_the_structures_own_to_the_bit(name):
+    loop = CATALOGUE[name]
+    for method in ("rk4", "euler"):
+        settings = Settings(t_final=1.5, dt=1e-3, record_dt=0.01, method=method)
+        _same(fixed.integrate(loop, settings, tier="generic"), fixed.integrate(loop, settings, tier="own"))
+
+
+def test_a_failing_run_fails_alike():
+    """A run that diverges stops at the same step, with the same state, on both."""
+    loop = fuzzydob.paper_example(1)
+    loop = dataclasses.replace(loop, x0=(3.0, 3.0, 3.0))
+    settings = Settings(t_final=5.0, dt=0.05, record_dt=0.05)
+    a, b = fixed.integrate(loop, settings, tier="generic"), fixed.integrate(loop, settings, tier="own")
+    assert a.status != 0
+    _same(a, b)
+
+
+def test_sampled_data_runs_alike():
+    loop = CATALOGUE["ex2-sampled-noisy"]
+    assert loop.measurement is not None and loop.observer.discrete
+    settings = Settings(t_final=2.0, dt=1e-3, record_dt=0.005)
+    _same(fixed.integrate(loop, settings, tier="generic"), fixed.integrate(loop, settings, tier="own"))
+
+
+def test_what_it_does_not_cover_is_named():
+    assert generic.covers(CATALOGUE["ex1-eso"]) == "an observer that estimates the state"
+    assert generic.covers(CATALOGUE["ex2-high-gain-saturated-full-model"]) == "a state observer"
+    actuated = dataclasses.replace(fuzzydob.paper_example(1), actuator=fuzzydob.Actuator(u_max=20.0))
+    assert generic.covers(actuated) == "an actuator"
+    with pytest.raises(ValueError, match="tier: 'own' or 'generic', got 'fast'"):
+        fixed.integrate(fuzzydob.paper_example(1), Settings(t_final=0.1), tier="fast")
+
+
+def _fresh_structure(c1: float = 3.5) -> ClosedLoop:
+    """A structure no other test runs: the reference's amplitude list is one longer."""
+    loop = fuzzydob.paper_example(2)
+    return dataclasses.replace(loop, reference=fuzzydob.SinusoidReference(amplitudes=(0.5, 0.25, 0.125),
+                                                                          omegas=(1.0, 0.5, 0.25), phases=(0.0, 0.0, 0.0)))
+
+
+def test_a_structure_runs_generic_until_its_steps_would_pay_for_its_own_code():
+    loop = _fresh_structure()
+    if codegen.own_ready(loop):
+        pytest.skip("this structure's own code is in the kernel cache already")
+    run = Settings(t_final=30.0)  # 30,001 evaluations of the right-hand side a run
+    runs = generic.GENERIC_STEPS // (run.n_steps + 1)
+    assert [generic.choose(loop, run) for _ in range(runs + 1)] == ["generic"] * runs + ["own"]
+    assert generic.choose(loop, Settings(t_final=0.1)) == "generic"  # a short run still fits
+    assert generic.choose(CATALOGUE["ex1-eso"], Settings(t_final=0.1)) == "own"  # not covered
+    long_run = Settings(t_final=generic.GENERIC_STEPS * 1e-3)
+    assert generic.choose(fuzzydob.paper_example(1, basis="grid"), long_run) == "own"  # one run past it
+
+
+def test_own_code_ready_is_used_at_once():
+    loop = dataclasses.replace(fuzzydob.paper_example(1), observer=fuzzydob.ConstantGainObserver(L=4.0, z0=1.0))
+    fixed.integrate(loop, Settings(t_final=0.1), tier="own")
+    assert codegen.own_ready(loop)
+    assert generic.choose(loop, Settings(t_final=0.1)) == "own"
+
+
+def test_simulate_is_the_same_on_either():
+    loop = fuzzydob.paper_example(1, "set-invariance")
+    settings = Settings(t_final=1.0)
+    a = fuzzydob.simulate(loop, 1.0)
+    raw = fixed.integrate(loop, settings, tier="generic")
+    assert np.array_equal(a.data, raw.rec, equal_nan=True)
+
+
+_COLD = textwrap.dedent("""
+    import sys
+    from fuzzydob.engine import codegen, generic
+    from fuzzydob.front.cli import main
+    assert main(["run", "--example", "1", "--t-final", "0.1", "--out", sys.argv[1]]) == 0
+    families = sorted(key[1] for key in codegen._LOADED if isinstance(key, tuple))
+    roles = [m for name, m in sys.modules.items() if name.startswith("fuzzydob_roles_")]
+    misses = sum(sum(getattr(m, r).stats.cache_misses.values()) for m in roles for r in generic.ROLE_ABI if hasattr(m, r))
+    print(len(generic._STRUCTURES), len(roles) > 0, misses, *families)
+""")
+
+
+def test_a_cold_start_on_the_generic_right_hand_side(tmp_path):
+    """Three processes started together on an empty kernel cache, on an installation whose compiled
+    code is built (``fuzzydob warmup``), each run ``fuzzydob run --example 1`` on the generic right-hand
+    side: one compiles the wrappers of the kernels that are not built in (the file's expressions,
+    the basis of its size) and says so; the others load them; none compiles the structure's own
+    code.  A later run says nothing."""
+    build = subprocess.run([sys.executable, "-m", "fuzzydob.front.cli", "warmup"], capture_output=True, text=True)
+    assert build.returncode == 0 and "the package's compiled code is ready" in build.stdout
+    env = {**os.environ, "FUZZYDOB_CACHE_DIR": str(tmp_path / "cache")}
+    procs = [subprocess.Popen([sys.executable, "-c", _COLD, str(tmp_path / f"run{i}")], env=env,
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for i in range(3)]
+    done = [(p, *p.communicate(timeout=600)) for p in procs]
+    assert all(p.returncode == 0 for p, _, _ in done), [err for _, _, err in done]
+    counts = [out.splitlines()[-1].split() for _, out, _ in done]
+    assert all(c[:2] == ["1", "True"] and len(c) == 3 for c in counts), counts  # generic, and no own module
+    compiled = [i for i, (_, _, err) in enumerate(done) if "compiling fuzzydob_roles_" in err]
+    assert len(compiled) == 1, [err for _, _, err in done]
+    assert int(counts[compiled[0]][2]) > 0 and all(int(c[2]) == 0 for i, c in enumerate(counts) if i != compiled[0])
+    assert all("compil" not in err for i, (_, _, err) in enumerate(done) if i != compiled[0])
+    assert "compiling fuzzydob_entries_" not in done[compiled[0]][2]
+    later = subprocess.run([sys.executable, "-m", "fuzzydob.front.cli", "run", "--example", "1", "--t-final", "0.2",
+                            "--out", str(tmp_path / "later")], env=env, capture_output=True, text=True)
+    assert later.returncode == 0 and later.stderr == ""
