@@ -151,3 +151,59 @@ def test_a_cold_start_on_the_generic_right_hand_side(tmp_path):
     later = subprocess.run([sys.executable, "-m", "fuzzydob.front.cli", "run", "--example", "1", "--t-final", "0.2",
                             "--out", str(tmp_path / "later")], env=env, capture_output=True, text=True)
     assert later.returncode == 0 and later.stderr == ""
+
+
+def test_asking_for_the_generic_side_where_it_does_not_cover_is_refused():
+    with pytest.raises(ValueError, match="tier: the generic right-hand side does not cover a loop with an observer "
+                                         "that estimates the state"):
+        fixed.integrate(CATALOGUE["ex1-eso"], Settings(t_final=0.1), tier="generic")
+
+
+def test_a_component_whose_flags_differ_from_the_folded_ones_is_not_covered():
+    class Odd(fuzzydob.ConstantGainObserver):
+        def structure_flags(self, n):
+            return {**super().structure_flags(n), "OBS_ESTIMATE": True}
+
+    loop = dataclasses.replace(fuzzydob.paper_example(1), observer=Odd(L=3.0))
+    assert generic.covers(loop) == "the structure flag OBS_ESTIMATE = True"
+    assert generic.choose(loop, Settings(t_final=0.1)) == "own"
+
+
+def _stale_copy(path, tmp_path, old: str, new: str):
+    text = path.read_text(encoding="utf-8")
+    assert old in text
+    copy = tmp_path / path.name
+    copy.write_text(text.replace(old, new, 1), encoding="utf-8")
+    return copy
+
+
+def test_stale_wrappers_of_built_in_kernels_are_not_used(tmp_path, monkeypatch, caplog):
+    """_builtin_roles.py whose digest is not its files' (an edited kernel), or which lists a file
+    that is gone, is not imported: every wrapper compiles in the kernel cache, and the numbers stay."""
+    digest = generic._declared(generic.BUILTIN_PATH)["DIGEST"]
+    for old, new in ((f"DIGEST = {digest!r}", "DIGEST = '0000000000000000'"),
+                     ("FILES = ('", "FILES = ('system/gone.py', '")):
+        monkeypatch.setattr(generic, "BUILTIN_PATH", _stale_copy(generic.BUILTIN_PATH, tmp_path, old, new))
+        monkeypatch.delitem(generic._LOADED, "builtin", raising=False)
+        with caplog.at_level("INFO", logger="fuzzydob"):
+            assert generic.builtin_module() is None
+        assert "is older than the kernels it wraps" in caplog.text
+    loop = fuzzydob.paper_example(2, "set-invariance")
+    monkeypatch.setattr(generic, "_STRUCTURES", {})
+    settings = Settings(t_final=0.5)
+    _same(fixed.integrate(loop, settings, tier="generic"), fixed.integrate(loop, settings, tier="own"))
+
+
+def test_a_stale_generic_module_is_compiled_afresh_in_the_cache(tmp_path, monkeypatch, caplog):
+    """_generic.py whose digest is not that of the files it is made from (an edited template) is
+    not imported: its current source compiles in the kernel cache, and the numbers stay."""
+    digest = generic._declared(generic.PATH)["DIGEST"]
+    monkeypatch.setattr(generic, "PATH", _stale_copy(generic.PATH, tmp_path, f"DIGEST = {digest!r}", "DIGEST = 'stale'"))
+    monkeypatch.delitem(generic._LOADED, "module", raising=False)
+    monkeypatch.setattr(generic, "_STRUCTURES", {})
+    with caplog.at_level("INFO", logger="fuzzydob"):
+        mod = generic.module()
+    assert "is older than the template" in caplog.text and mod.__name__.startswith("fuzzydob_generic_")
+    loop = fuzzydob.paper_example(1, "none")
+    settings = Settings(t_final=0.5)
+    _same(fixed.integrate(loop, settings, tier="generic"), fixed.integrate(loop, settings, tier="own"))

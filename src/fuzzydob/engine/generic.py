@@ -119,7 +119,9 @@ G, R, N_OFF_G = _indices()
 def covers(loop) -> str | None:
     """Why the generic right-hand side cannot run ``loop`` (None: it can).  It covers loops
     without a state observer, an actuator, an auxiliary (anti-windup) state or an observer that
-    estimates the state; sampled-data control and a differentiator's discrete update are in."""
+    estimates the state; sampled-data control and a differentiator's discrete update are in.  A
+    component whose structure flags differ from what the generic side folds (:data:`FOLDED`) is
+    named by the flag."""
     if loop.state_observer is not None:
         return "a state observer"
     if loop.actuator is not None:
@@ -128,7 +130,11 @@ def covers(loop) -> str | None:
         return "an auxiliary (anti-windup) state"
     if loop.observer.estimates_state:
         return "an observer that estimates the state"
-    return None
+    from . import codegen
+
+    flags = codegen.flags(loop)
+    differ = [name for name, value in FOLDED.items() if name in flags and flags[name] != value]
+    return f"the structure flag {differ[0]} = {flags[differ[0]]!r}" if differ else None
 
 
 # --- the generic module's source -------------------------------------------------------------------
@@ -375,9 +381,10 @@ _LOCK = threading.RLock()
 _LOADED: dict = {}
 
 
-#: The files :func:`source` reads: the generic module is current while its DIGEST is theirs.
-GENERIC_FILES = ("engine/_rhs_template.py", "engine/generic.py", "engine/specialise.py", "engine/inline.py",
-                 "engine/solvers/_solvers.py", "layout.py")
+#: The files :func:`source` reads (``codegen`` writes out the template's markers, ``specialise`` folds
+#: with helpers of ``inline``): the generic module is current while its DIGEST is theirs.
+GENERIC_FILES = ("engine/_rhs_template.py", "engine/generic.py", "engine/codegen.py", "engine/specialise.py",
+                 "engine/inline.py", "engine/solvers/_solvers.py", "layout.py")
 
 
 def module():
@@ -392,7 +399,8 @@ def module():
         return loaded
     with _LOCK:
         if "module" not in _LOADED:
-            if f"DIGEST = {_sources_digest(GENERIC_FILES)!r}" in PATH.read_text(encoding="utf-8"):
+            digest = _sources_digest(GENERIC_FILES)
+            if digest is not None and _declared(PATH).get("DIGEST") == digest:
                 _LOADED["module"] = codegen.package_module(MODULE, "generic", compiles_on_import=True)
             else:
                 log.info("%s is older than the template (python -m fuzzydob.front.generated writes it): "
@@ -488,6 +496,7 @@ class Structure:
 
 _STRUCTURES: dict = {}
 _RUNS: dict = {}  # the steps this process has run each structure on the generic right-hand side
+_COUNT_LOCK = threading.Lock()
 
 
 def structure(loop) -> Structure:
@@ -511,19 +520,25 @@ GENERIC_STEPS = 300_000
 
 def choose(loop, settings) -> str:
     """Which right-hand side a fixed-step run of ``loop`` uses: the structure's ``"own"`` where its
-    code is ready (loaded in this process or compiled in the kernel cache), where this run would
-    take the structure past :data:`GENERIC_STEPS` in this process, or where :func:`covers` says
-    no; else the ``"generic"`` one, which compiles only the wrappers of the kernels it has not met."""
+    code is ready (loaded in this process, or compiled in the kernel cache when the process first
+    met the structure), where this run would take the structure past :data:`GENERIC_STEPS` in this
+    process, or where :func:`covers` says no; else the ``"generic"`` one, which compiles only the
+    wrappers of the kernels it has not met.  The count is per process: a structure that only ever
+    runs in short processes (single ``fuzzydob run`` commands) stays on the generic side."""
     if covers(loop) is not None:
         return "own"
     from . import codegen
 
     key = codegen.structure_key(loop)
-    steps = _RUNS.get(key, 0) + settings.n_steps + 1
-    if steps > GENERIC_STEPS or codegen.own_ready(loop):
-        return "own"
-    _RUNS[key] = steps
-    return "generic"
+    with _COUNT_LOCK:
+        before = _RUNS.get(key)
+        steps = (before or 0) + settings.n_steps + 1
+        if steps > GENERIC_STEPS or (key, "entries") in codegen._LOADED:
+            return "own"
+        if before is None and codegen.own_ready(loop):  # looked up once per structure and process
+            return "own"
+        _RUNS[key] = steps
+        return "generic"
 
 
 # --- the built-in components' wrappers, compiled once per installation ----------------------------------
@@ -539,28 +554,53 @@ def _wrapper_name(role: str, module: str, name: str) -> str:
     return f"{role}__{module.rsplit('.', 1)[-1]}_{name.lstrip('_')}"
 
 
-def _sources_digest(files) -> str:
+def _sources_digest(files) -> str | None:
+    """A digest of the package's ``files`` (paths from its folder); None where one is missing."""
     h = hashlib.sha256()
     for rel in files:
+        try:
+            data = (cache.PACKAGE_ROOT / rel).read_bytes()
+        except OSError:
+            return None
         h.update(rel.encode())
-        h.update((cache.PACKAGE_ROOT / rel).read_bytes())
+        h.update(data)
     return h.hexdigest()[:16]
 
 
+def _declared(path: Path) -> dict:
+    """The literal assignments at the top of a generated file (``DIGEST``, ``FILES``), read
+    without importing it: an import would run its imports of kernels that may be gone."""
+    out = {}
+    try:
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+    except (OSError, SyntaxError):
+        return out
+    for node in tree.body:
+        if isinstance(node, ast.Assign) and len(node.targets) == 1 and isinstance(node.targets[0], ast.Name):
+            try:
+                out[node.targets[0].id] = ast.literal_eval(node.value)
+            except ValueError:
+                continue
+    return out
+
+
 def builtin_module():
-    """The package's wrappers of built-in kernels, or None where they are older than the kernels."""
+    """The package's wrappers of built-in kernels, or None where the file is older than the files
+    it was made from (an edited, renamed or removed kernel): then every wrapper compiles in the
+    kernel cache instead."""
     import importlib
 
     if "builtin" not in _LOADED:
         with _LOCK:
             if "builtin" not in _LOADED:
-                mod = importlib.import_module(BUILTIN)
-                current = _sources_digest(mod.FILES) == mod.DIGEST
+                declared = _declared(BUILTIN_PATH)
+                files = declared.get("FILES")
+                digest = _sources_digest(files) if isinstance(files, tuple) else None
+                current = digest is not None and declared.get("DIGEST") == digest
                 if not current:
-                    log.info(
-                        "%s is older than the kernels it wraps (python -m fuzzydob.front.generated writes it): "
-                        "their wrappers compile in the kernel cache", BUILTIN_PATH.name)
-                _LOADED["builtin"] = mod if current else None
+                    log.info("%s is older than the kernels it wraps (python -m fuzzydob.front.generated writes it): "
+                             "their wrappers compile in the kernel cache", BUILTIN_PATH.name)
+                _LOADED["builtin"] = importlib.import_module(BUILTIN) if current else None
     return _LOADED["builtin"]
 
 

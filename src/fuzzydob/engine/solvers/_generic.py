@@ -5,7 +5,7 @@
 # fixed-step solvers evaluate the regimes live): compiled once per installation, for every structure
 # fuzzydob.engine.generic.covers.  numba caches it by this file's own contents, so it imports nothing
 # compiled.
-DIGEST = '998d8e91f86221cd'
+DIGEST = '3ef49a75a6b55182'
 
 import math
 

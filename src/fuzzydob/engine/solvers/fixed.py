@@ -25,6 +25,9 @@ def integrate(loop, settings, scratch: dict | None = None, tier: str | None = No
     solvers = codegen.solvers()
     P, off = codegen.pack(loop)
     if tier == "generic":
+        why = generic.covers(loop)
+        if why is not None:
+            raise ValueError(f"tier: the generic right-hand side does not cover a loop with {why}")
         module = generic.structure(loop)
         lp, off = module.lp, module.off(off)
     elif tier == "own":
