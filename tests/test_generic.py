@@ -4,6 +4,7 @@ records to the bit, on every catalogue loop it covers, with both fixed-step meth
 from __future__ import annotations
 
 import dataclasses
+import json
 import os
 import subprocess
 import sys
@@ -15,7 +16,7 @@ import pytest
 import fuzzydob
 from fuzzydob import ClosedLoop, Settings
 from fuzzydob.engine import codegen, generic
-from fuzzydob.engine.solvers import fixed
+from fuzzydob.engine.solvers import adaptive, fixed
 
 from conftest import CATALOGUE, by_structure
 
@@ -47,12 +48,36 @@ def test_the_catalogue_has_loops_on_both_sides():
         None, "a state observer", "an observer that estimates the state"}
 
 
+def _same_adaptive(a, b) -> None:
+    _same(a, b)
+    assert a.counts == b.counts
+    assert np.array_equal(a.events, b.events, equal_nan=True)
+
+
 @pytest.mark.parametrize("name", [by_structure(n) for n in COVERED])
 def test_generic_records_are_the_structures_own_to_the_bit(name):
+    """RK4, Euler and dopri5 (its events located, its regimes held): the same records, counts and
+    event logs."""
     loop = CATALOGUE[name]
     for method in ("rk4", "euler"):
         settings = Settings(t_final=1.5, dt=1e-3, record_dt=0.01, method=method)
         _same(fixed.integrate(loop, settings, tier="generic"), fixed.integrate(loop, settings, tier="own"))
+    settings = Settings(t_final=1.5, dt=1e-3, record_dt=0.01, method="dopri5")
+    _same_adaptive(adaptive.integrate(loop, settings, tier="generic"), adaptive.integrate(loop, settings, tier="own"))
+
+
+@pytest.mark.parametrize("which", ["friction-in-the-plant", "expression-reference"])
+def test_guards_of_a_plant_and_a_reference_and_held_rates_alike(which):
+    """The expression loops of test_adaptive whose plant (with a kink in a rate: held rates) and
+    whose reference have guards, and which slide: dopri5 on both sides."""
+    from test_adaptive import _expression_reference, _friction_in_the_plant
+
+    loop, settings = (_friction_in_the_plant if which == "friction-in-the-plant" else _expression_reference)()
+    assert generic.covers(loop) is None and loop.n_guards > 0
+    settings = dataclasses.replace(settings, t_final=min(settings.t_final, 3.0))
+    a, b = adaptive.integrate(loop, settings, tier="generic"), adaptive.integrate(loop, settings, tier="own")
+    assert a.counts["n_events"] > 0
+    _same_adaptive(a, b)
 
 
 def test_a_failing_run_fails_alike():
@@ -117,23 +142,23 @@ def test_simulate_is_the_same_on_either():
 
 
 _COLD = textwrap.dedent("""
-    import sys
+    import json, sys
     from fuzzydob.engine import codegen, generic
     from fuzzydob.front.cli import main
     assert main(["run", "--example", "1", "--t-final", "0.1", "--out", sys.argv[1]]) == 0
     families = sorted(key[1] for key in codegen._LOADED if isinstance(key, tuple))
-    roles = [m for name, m in sys.modules.items() if name.startswith("fuzzydob_roles_")]
-    misses = sum(sum(getattr(m, r).stats.cache_misses.values()) for m in roles for r in generic.ROLE_ABI if hasattr(m, r))
-    print(len(generic._STRUCTURES), len(roles) > 0, misses, *families)
+    misses = {name: sum(sum(getattr(m, r).stats.cache_misses.values()) for r in generic.ROLE_ABI if hasattr(m, r))
+              for name, m in sys.modules.items() if name.startswith("fuzzydob_roles_")}
+    print(json.dumps({"structures": len(generic._STRUCTURES), "families": families, "misses": misses}))
 """)
 
 
 def test_a_cold_start_on_the_generic_right_hand_side(tmp_path):
     """Three processes started together on an empty kernel cache, on an installation whose compiled
     code is built (``fuzzydob warmup``), each run ``fuzzydob run --example 1`` on the generic right-hand
-    side: one compiles the wrappers of the kernels that are not built in (the file's expressions,
-    the basis of its size) and says so; the others load them; none compiles the structure's own
-    code.  A later run says nothing."""
+    side and compile none of the structure's own code.  Each module of wrappers of the kernels that
+    are not built in (the file's expressions, the basis of its size) is compiled by one of them,
+    which says so, while the others wait for it and load it.  A later run says nothing."""
     build = subprocess.run([sys.executable, "-m", "fuzzydob.front.cli", "warmup"], capture_output=True, text=True)
     assert build.returncode == 0 and "the package's compiled code is ready" in build.stdout
     env = {**os.environ, "FUZZYDOB_CACHE_DIR": str(tmp_path / "cache")}
@@ -141,13 +166,16 @@ def test_a_cold_start_on_the_generic_right_hand_side(tmp_path):
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for i in range(3)]
     done = [(p, *p.communicate(timeout=600)) for p in procs]
     assert all(p.returncode == 0 for p, _, _ in done), [err for _, _, err in done]
-    counts = [out.splitlines()[-1].split() for _, out, _ in done]
-    assert all(c[:2] == ["1", "True"] and len(c) == 3 for c in counts), counts  # generic, and no own module
-    compiled = [i for i, (_, _, err) in enumerate(done) if "compiling fuzzydob_roles_" in err]
-    assert len(compiled) == 1, [err for _, _, err in done]
-    assert int(counts[compiled[0]][2]) > 0 and all(int(c[2]) == 0 for i, c in enumerate(counts) if i != compiled[0])
-    assert all("compil" not in err for i, (_, _, err) in enumerate(done) if i != compiled[0])
-    assert "compiling fuzzydob_entries_" not in done[compiled[0]][2]
+    reports = [json.loads(out.splitlines()[-1]) for _, out, _ in done]
+    assert all(r["structures"] == 1 and r["families"] == [] for r in reports), reports  # generic, no own module
+    modules = set(reports[0]["misses"])
+    assert modules and all(set(r["misses"]) == modules for r in reports)
+    for name in modules:
+        compilers = [i for i, r in enumerate(reports) if r["misses"][name] > 0]
+        assert len(compilers) == 1, (name, reports)  # compiled once, by one process
+        said = [i for i, (_, _, err) in enumerate(done) if f"compiling {name} " in err]
+        assert said == compilers, (name, said, compilers)
+    assert all("compiling fuzzydob_entries_" not in err for _, _, err in done)
     later = subprocess.run([sys.executable, "-m", "fuzzydob.front.cli", "run", "--example", "1", "--t-final", "0.2",
                             "--out", str(tmp_path / "later")], env=env, capture_output=True, text=True)
     assert later.returncode == 0 and later.stderr == ""

@@ -14,8 +14,8 @@ side is the same assembly (``_rhs_template.py``, rendered by :func:`source` into
   small wrapper of the kernel: a built-in kernel's is the package's (``solvers/_builtin_roles.py``,
   compiled at its first use, once per installation), the others' compile in the kernel cache, one
   module per slot, shared by every structure with the same kernels there (:func:`_wrappers`);
-* the flags a covered structure cannot vary (:data:`FOLDED`) are folded in, and the guards' held
-  signs are left out: it serves the fixed-step solvers, which evaluate the regimes live.
+* the flags a covered structure cannot vary (:data:`FOLDED`) are folded in.  It serves the
+  fixed-step solvers and dopri5 (its guards, its regimes held at the guards' signs).
 
 It performs the same operations in the same order as the structure's own code, so its numbers are
 the same to the bit (tests/test_generic.py runs both).  :func:`covers` says which structures it
@@ -64,6 +64,18 @@ ROLE_ABI = {
     "obs_z_dot": ("aaffffffaa", "-"),
     "obs_k_dot": ("afa", "f"),
     "obs_update": ("afffa", "-"),
+    # dopri5's: the kinks and regimes held at the guards' signs `mode` (the first array), and the guards
+    "plant_f_held": ("aaa", "f"),
+    "plant_g_held": ("aaa", "f"),
+    "dist_d_held": ("aafaa", "f"),
+    "dist_phi_held": ("aaa", "f"),
+    "dist_phi_dot_held": ("aaa", "f"),
+    "dist_eta_dot_held": ("aafaaa", "-"),
+    "dist_regime": ("aa", "f"),
+    "reference_held": ("afaa", "-"),
+    "dist_guards": ("afaaa", "-"),
+    "plant_guards": ("aaa", "-"),
+    "reference_guards": ("faa", "-"),
 }
 
 
@@ -84,14 +96,16 @@ ROLE_TYPES = {role: _role_type(role) for role in ROLE_ABI}
 #: The structure constants a covered structure may vary, read at run time from ``off``.  A block's
 #: bounds ``B_b`` take two places (start, stop).
 RUNTIME = ("N_S", "N_x", "N_W_hat", "B_x", "B_eta", "B_W_hat", "B_z", "MEASURED", "STATE_GAIN", "FUZZY",
-           "READS_OUTPUT")
+           "READS_OUTPUT", "N_GUARD", "N_GUARD_D", "N_GUARD_P", "N_GUARD_R", "HELD_RATES")
+
+_FLAGS = ("MEASURED", "STATE_GAIN", "FUZZY", "READS_OUTPUT", "HELD_RATES")  # of RUNTIME, the booleans
 
 #: The structure constants every covered structure shares, folded into the assembly.
 FOLDED = {"PLANT": True, "STATE_OBSERVER": False, "OBS_ESTIMATE": False, "ESTIMATED": False, "ACTUATED": False,
-          "DZ_INVERSE": False, "N_chi": 0, "HELD_RATES": False}
+          "DZ_INVERSE": False, "N_chi": 0, "N_GUARD_S": 0, "N_GUARD_A": 0}
 
-#: The functions of the template the generic module holds (``evaluate`` without its held signs).
-FUNCTIONS = ("evaluate", "phi_sample", "discrete_update")
+#: The functions of the template the generic module holds (``evaluate`` for a ``mode`` that is an array).
+FUNCTIONS = ("evaluate", "branch_at", "guards", "regime_of", "phi_sample", "discrete_update")
 
 #: The generic module in the package, compiled once per installation.
 MODULE = "fuzzydob.engine.solvers._generic"
@@ -156,23 +170,15 @@ def _stub(role: str) -> str:
 
 
 class _Generic(ast.NodeTransformer):
-    """The template's functions made generic: the held signs off, the run-time constants read
-    from ``off``, ``off`` passed to every role."""
+    """The template's functions made generic: the run-time constants read from ``off``, ``off``
+    passed to every role."""
 
     def visit_Name(self, node):
-        if isinstance(node.ctx, ast.Load) and node.id == "held":
-            return ast.copy_location(ast.Constant(False), node)
         if isinstance(node.ctx, ast.Load) and node.id in G and not node.id.startswith("B_"):
             read = _off(G[node.id], node)
-            if node.id in ("MEASURED", "STATE_GAIN", "FUZZY", "READS_OUTPUT"):
+            if node.id in _FLAGS:
                 return ast.copy_location(ast.Compare(read, [ast.NotEq()], [ast.Constant(0)]), node)
             return read
-        return node
-
-    def visit_BoolOp(self, node):
-        self.generic_visit(node)  # `... and held and ...` is false however its other terms fall
-        if isinstance(node.op, ast.And) and any(isinstance(v, ast.Constant) and v.value is False for v in node.values):
-            return ast.copy_location(ast.Constant(False), node)
         return node
 
     def visit_Subscript(self, node):
@@ -223,12 +229,8 @@ def source() -> str:
     from .solvers import _solvers
 
     functions = _template_functions()
-    ev = functions["evaluate"]
-    # the held signs are gone: evaluate takes neither mode nor held
-    ev.args.args = [a for a in ev.args.args if a.arg not in ("mode", "held")]
-    ev.name = "evaluate_generic"
+    functions["evaluate"].name = "evaluate_generic"
     for node in functions.values():
-        # fold held = False first: the held branches then fall away, then the constants move to off
         _Generic().visit(node)
         ast.fix_missing_locations(node)
     folded = {name: specialise.fold(ast.unparse(ast.Module([node], [])), None) for name, node in functions.items()}
@@ -263,8 +265,8 @@ _F, _I, _D = types.CPointer(types.float64), types.int64, types.float64
 """ + "\n\n".join(_decorated(name, text) for name, text in folded.items()) + _ENTRIES
 
 
-_EVALUATE_DOC = """The template's evaluate (fuzzydob/engine/_rhs_template.py) for the live regimes (held false),
-    its structure constants read from off (G_*) and its kernels called at their addresses (R_*)."""
+_EVALUATE_DOC = """The template's evaluate (fuzzydob/engine/_rhs_template.py) for the guards' signs mode (held) or the live
+    regimes (held false), its structure constants read from off (G_*) and its kernels called at their addresses (R_*)."""
 
 
 def _decorated(name: str, text: str) -> str:
@@ -290,8 +292,7 @@ _HEADER = """\
 # The generic right-hand side, generated by fuzzydob {version} from fuzzydob/engine/_rhs_template.py by
 # fuzzydob/engine/generic.py (python -m fuzzydob.front.generated writes it; a test checks it is current);
 # do not edit.  It is the template's assembly with the sizes and the flags a structure may vary read
-# from off (G_*), every kernel called through its address (R_*), and the held signs left out (the
-# fixed-step solvers evaluate the regimes live): compiled once per installation, for every structure
+# from off (G_*) and every kernel called through its address (R_*): compiled once per installation, for every structure
 # fuzzydob.engine.generic.covers.  numba caches it by this file's own contents, so it imports nothing
 # compiled.
 """
@@ -317,7 +318,26 @@ def evaluate_entry(t, s, P, off, wk, ds, sig, full, deriv, xm, tc, sees, u_held,
     ns = o[G_N_S]
     nx = o[G_N_x]
     return evaluate_generic(t, carray(s, (ns,)), carray(P, (n_P,)), o, carray(wk, (n_wk,)), carray(ds, (ns,)),
-                            carray(sig, (N_SIG + nx,)), full, deriv, carray(xm, (nx,)), tc, sees, u_held, g_min)
+                            carray(sig, (N_SIG + nx,)), full, deriv, carray(xm, (nx,)), tc, sees, u_held, g_min,
+                            carray(mode, (max(o[G_N_GUARD], 1),)), held)
+
+
+@njit(ENTRY_TYPES[1], **_OPTIONS)
+def guards_entry(t, s, P, off, out, n_P):
+    o = carray(off, (N_OFF_G,))
+    guards(t, carray(s, (o[G_N_S],)), carray(P, (n_P,)), o, carray(out, (max(o[G_N_GUARD], 1),)))
+
+
+@njit(ENTRY_TYPES[2], **_OPTIONS)
+def regime_entry(mode, P, off, n_P):
+    o = carray(off, (N_OFF_G,))
+    return regime_of(carray(mode, (max(o[G_N_GUARD], 1),)), carray(P, (n_P,)), o)
+
+
+@njit(ENTRY_TYPES[3], **_OPTIONS)
+def branch_entry(t, s, P, off, n_P):
+    o = carray(off, (N_OFF_G,))
+    return branch_at(t, carray(s, (o[G_N_S],)), carray(P, (n_P,)), o)
 
 
 @njit(ENTRY_TYPES[4], **_OPTIONS)
@@ -332,14 +352,11 @@ def update_entry(s, phi_prev, phi_new, h, P, off, n_P):
     discrete_update(carray(s, (o[G_N_S],)), phi_prev, phi_new, h, carray(P, (n_P,)), o)
 
 
-#: The entries the fixed-step solvers call, in the order of the solver's F_* indices (0: one they never call).
-ENTRIES = (evaluate_entry, None, None, None, phi_entry, update_entry, None)
+#: In the order of the solvers' F_* indices; None: the actuator's guards, which no covered loop has
+#: (the solvers call them only where the structure has actuator guards).
+ENTRIES = (evaluate_entry, guards_entry, regime_entry, branch_entry, phi_entry, update_entry, None)
 '''
 
-
-
-
-# --- a structure on the generic right-hand side ------------------------------------------------------
 
 def _wrapper(role: str, kernel) -> tuple[str, str]:
     """The import of ``kernel`` and its wrapper for ``role``'s binary interface (an array arrives
@@ -470,7 +487,7 @@ class Structure:
             lp[index] = int(value)
         tail = np.zeros(N_OFF_G - (len(layout.PARAMS) + 1), dtype=np.int64)
         base = len(layout.PARAMS) + 1
-        values = {"N_S": self.n_s, "N_x": self.n_x, "N_W_hat": self.n_w}
+        values = {"N_S": self.n_s, "N_x": self.n_x, "N_W_hat": self.n_w, "N_GUARD": self.n_guard}
         for name in RUNTIME:
             if name.startswith("B_"):
                 tail[G[name] - base: G[name] - base + 2] = bounds[name[2:]]
@@ -479,7 +496,7 @@ class Structure:
         for role, pointer in _wrappers(loop).items():
             tail[R[role] - base] = pointer
         self.lp, self.tail = lp, tail
-        self.fixed_work_rows = S.FIXED_WORK_ROWS
+        self.fixed_work_rows, self.work_rows, self.n_ctx = S.FIXED_WORK_ROWS, S.WORK_ROWS, S.N_CTX
 
     def wk_size(self, n_basis_scratch: int) -> int:
         """The right-hand side's workspace, as the structure's own (``_rhs_template.wk_size``)."""
@@ -488,6 +505,10 @@ class Structure:
     def fixed_work_shape(self, wk_len: int) -> tuple[int, int]:
         """The fixed-step solvers' workspace, as the structure's own (``_entries_template.fixed_work_shape``)."""
         return (self.fixed_work_rows, max(self.n_s, len(layout.signals(False)) + self.n_x, wk_len, max(self.n_guard, 1)))
+
+    def work_shape(self, wk_len: int) -> tuple[int, int]:
+        """The adaptive solver's workspace, as the structure's own (``_entries_template.work_shape``)."""
+        return (self.work_rows, max(self.n_s, len(layout.signals(False)) + self.n_x, wk_len, self.n_guard + 2, self.n_ctx))
 
     def off(self, off: np.ndarray) -> np.ndarray:
         """The offsets of a run's parameters followed by the structure's tail."""
@@ -519,7 +540,8 @@ GENERIC_STEPS = 300_000
 
 
 def choose(loop, settings) -> str:
-    """Which right-hand side a fixed-step run of ``loop`` uses: the structure's ``"own"`` where its
+    """Which right-hand side a run of ``loop`` uses (fixed-step or dopri5; a batch always runs the
+    structure's own): the structure's ``"own"`` where its
     code is ready (loaded in this process, or compiled in the kernel cache when the process first
     met the structure), where this run would take the structure past :data:`GENERIC_STEPS` in this
     process, or where :func:`covers` says no; else the ``"generic"`` one, which compiles only the

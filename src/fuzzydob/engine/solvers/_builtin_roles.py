@@ -2,7 +2,7 @@
 # (python -m fuzzydob.front.generated writes it; a test checks it is current); do not edit.  Each wrapper
 # compiles at its first use, for its role's signature, once per installation.  numba does not see an
 # edit to a kernel it calls, so the package uses this file only while DIGEST is that of FILES.
-DIGEST = 'f8e29aa6af4fd340'
+DIGEST = 'f871169de15d70bd'
 FILES = ('system/__init__.py', 'system/actuator.py', 'system/base.py', 'system/controller.py', 'system/differentiators.py', 'system/disturbances.py', 'system/dob/__init__.py', 'system/dob/base.py', 'system/dob/constant_gain.py', 'system/dob/eso.py', 'system/dob/none.py', 'system/dob/set_invariance.py', 'system/dob/state_gain.py', 'system/filtered_error.py', 'system/fuzzy.py', 'system/plants.py', 'system/references.py', 'system/sensing/__init__.py', 'system/sensing/base.py', 'system/sensing/high_gain.py', 'system/sensing/sampled.py', 'layout.py', 'engine/generic.py')
 
 from numba import carray, njit
@@ -18,30 +18,45 @@ from fuzzydob.system.disturbances import _one_branch as _k7
 from fuzzydob.system.disturbances import _dead_zone_d as _k8
 from fuzzydob.system.disturbances import _jump_d as _k9
 from fuzzydob.system.disturbances import _sinusoid_d as _k10
-from fuzzydob.system.disturbances import _no_eta_dot as _k11
-from fuzzydob.system.disturbances import _sinusoid_phi as _k12
-from fuzzydob.system.disturbances import _zero_phi_dot as _k13
-from fuzzydob.system.filtered_error import _e_f_Y_d as _k14
-from fuzzydob.system.dob.constant_gain import _constant_gain_d_hat as _k15
-from fuzzydob.system.dob.none import _none_d_hat as _k16
-from fuzzydob.system.dob.set_invariance import _set_invariance_d_hat as _k17
-from fuzzydob.system.dob.state_gain import _state_gain_d_hat as _k18
-from fuzzydob.system.dob.constant_gain import _constant_gain_gain as _k19
-from fuzzydob.system.dob.none import _none_gain as _k20
-from fuzzydob.system.dob.set_invariance import _set_invariance_gain as _k21
-from fuzzydob.system.dob.state_gain import _state_gain_gain as _k22
-from fuzzydob.system.dob.base import _exact_k_dot as _k23
-from fuzzydob.system.dob.state_gain import _levant_k_dot as _k24
-from fuzzydob.system.dob.base import _no_update as _k25
-from fuzzydob.system.dob.state_gain import _levant_update as _k26
-from fuzzydob.system.dob.constant_gain import _constant_gain_z_dot as _k27
-from fuzzydob.system.dob.none import _none_z_dot as _k28
-from fuzzydob.system.dob.set_invariance import _set_invariance_z_dot as _k29
-from fuzzydob.system.dob.state_gain import _state_gain_z_dot as _k30
-from fuzzydob.system.plants import _example1_f as _k31
-from fuzzydob.system.plants import _linear_f as _k32
-from fuzzydob.system.plants import _example1_g as _k33
-from fuzzydob.system.plants import _linear_g as _k34
+from fuzzydob.system.base import _no_held_d as _k11
+from fuzzydob.system.disturbances import _dead_zone_d_held as _k12
+from fuzzydob.system.disturbances import _jump_d_held as _k13
+from fuzzydob.system.disturbances import _no_eta_dot as _k14
+from fuzzydob.system.base import _no_held_rates as _k15
+from fuzzydob.system.base import _no_guards as _k16
+from fuzzydob.system.disturbances import _sinusoid_phi as _k17
+from fuzzydob.system.disturbances import _zero_phi_dot as _k18
+from fuzzydob.system.base import _no_held_phi as _k19
+from fuzzydob.system.base import _no_held_phi as _k20
+from fuzzydob.system.base import _no_regime as _k21
+from fuzzydob.system.disturbances import _dead_zone_regime as _k22
+from fuzzydob.system.disturbances import _jump_regime as _k23
+from fuzzydob.system.filtered_error import _e_f_Y_d as _k24
+from fuzzydob.system.dob.constant_gain import _constant_gain_d_hat as _k25
+from fuzzydob.system.dob.none import _none_d_hat as _k26
+from fuzzydob.system.dob.set_invariance import _set_invariance_d_hat as _k27
+from fuzzydob.system.dob.state_gain import _state_gain_d_hat as _k28
+from fuzzydob.system.dob.constant_gain import _constant_gain_gain as _k29
+from fuzzydob.system.dob.none import _none_gain as _k30
+from fuzzydob.system.dob.set_invariance import _set_invariance_gain as _k31
+from fuzzydob.system.dob.state_gain import _state_gain_gain as _k32
+from fuzzydob.system.dob.base import _exact_k_dot as _k33
+from fuzzydob.system.dob.state_gain import _levant_k_dot as _k34
+from fuzzydob.system.dob.base import _no_update as _k35
+from fuzzydob.system.dob.state_gain import _levant_update as _k36
+from fuzzydob.system.dob.constant_gain import _constant_gain_z_dot as _k37
+from fuzzydob.system.dob.none import _none_z_dot as _k38
+from fuzzydob.system.dob.set_invariance import _set_invariance_z_dot as _k39
+from fuzzydob.system.dob.state_gain import _state_gain_z_dot as _k40
+from fuzzydob.system.plants import _example1_f as _k41
+from fuzzydob.system.plants import _linear_f as _k42
+from fuzzydob.system.base import _no_plant_held as _k43
+from fuzzydob.system.plants import _example1_g as _k44
+from fuzzydob.system.plants import _linear_g as _k45
+from fuzzydob.system.base import _no_plant_held as _k46
+from fuzzydob.system.base import _no_plant_guards as _k47
+from fuzzydob.system.base import _no_reference_guards as _k48
+from fuzzydob.system.base import _no_reference_held as _k49
 
 _OPTIONS = {"cache": True, "nogil": True, "no_cpython_wrapper": True, "no_cfunc_wrapper": True}
 
@@ -102,124 +117,199 @@ def dist_d__disturbances_sinusoid_d(p0, n0, v1, p2, n2, p3, n3):
 
 
 @njit(**_OPTIONS)
+def dist_d_held__base_no_held_d(p0, n0, p1, n1, v2, p3, n3, p4, n4):
+    return float(_k11(carray(p0, (n0,)), carray(p1, (n1,)), v2, carray(p3, (n3,)), carray(p4, (n4,))))
+
+
+@njit(**_OPTIONS)
+def dist_d_held__disturbances_dead_zone_d_held(p0, n0, p1, n1, v2, p3, n3, p4, n4):
+    return float(_k12(carray(p0, (n0,)), carray(p1, (n1,)), v2, carray(p3, (n3,)), carray(p4, (n4,))))
+
+
+@njit(**_OPTIONS)
+def dist_d_held__disturbances_jump_d_held(p0, n0, p1, n1, v2, p3, n3, p4, n4):
+    return float(_k13(carray(p0, (n0,)), carray(p1, (n1,)), v2, carray(p3, (n3,)), carray(p4, (n4,))))
+
+
+@njit(**_OPTIONS)
 def dist_eta_dot__disturbances_no_eta_dot(p0, n0, v1, p2, n2, p3, n3, p4, n4):
-    _k11(carray(p0, (n0,)), v1, carray(p2, (n2,)), carray(p3, (n3,)), carray(p4, (n4,)))
+    _k14(carray(p0, (n0,)), v1, carray(p2, (n2,)), carray(p3, (n3,)), carray(p4, (n4,)))
+
+
+@njit(**_OPTIONS)
+def dist_eta_dot_held__base_no_held_rates(p0, n0, p1, n1, v2, p3, n3, p4, n4, p5, n5):
+    _k15(carray(p0, (n0,)), carray(p1, (n1,)), v2, carray(p3, (n3,)), carray(p4, (n4,)), carray(p5, (n5,)))
+
+
+@njit(**_OPTIONS)
+def dist_guards__base_no_guards(p0, n0, v1, p2, n2, p3, n3, p4, n4):
+    _k16(carray(p0, (n0,)), v1, carray(p2, (n2,)), carray(p3, (n3,)), carray(p4, (n4,)))
 
 
 @njit(**_OPTIONS)
 def dist_phi__disturbances_sinusoid_phi(p0, n0, p1, n1):
-    return float(_k12(carray(p0, (n0,)), carray(p1, (n1,))))
+    return float(_k17(carray(p0, (n0,)), carray(p1, (n1,))))
 
 
 @njit(**_OPTIONS)
 def dist_phi_dot__disturbances_zero_phi_dot(p0, n0, p1, n1):
-    return float(_k13(carray(p0, (n0,)), carray(p1, (n1,))))
+    return float(_k18(carray(p0, (n0,)), carray(p1, (n1,))))
+
+
+@njit(**_OPTIONS)
+def dist_phi_dot_held__base_no_held_phi(p0, n0, p1, n1, p2, n2):
+    return float(_k19(carray(p0, (n0,)), carray(p1, (n1,)), carray(p2, (n2,))))
+
+
+@njit(**_OPTIONS)
+def dist_phi_held__base_no_held_phi(p0, n0, p1, n1, p2, n2):
+    return float(_k20(carray(p0, (n0,)), carray(p1, (n1,)), carray(p2, (n2,))))
+
+
+@njit(**_OPTIONS)
+def dist_regime__base_no_regime(p0, n0, p1, n1):
+    return float(_k21(carray(p0, (n0,)), carray(p1, (n1,))))
+
+
+@njit(**_OPTIONS)
+def dist_regime__disturbances_dead_zone_regime(p0, n0, p1, n1):
+    return float(_k22(carray(p0, (n0,)), carray(p1, (n1,))))
+
+
+@njit(**_OPTIONS)
+def dist_regime__disturbances_jump_regime(p0, n0, p1, n1):
+    return float(_k23(carray(p0, (n0,)), carray(p1, (n1,))))
 
 
 @njit(**_OPTIONS)
 def filtered_error__filtered_error_e_f_Y_d(p0, n0, p1, n1, p2, n2):
-    a, b = _k14(carray(p0, (n0,)), carray(p1, (n1,)), carray(p2, (n2,)))
+    a, b = _k24(carray(p0, (n0,)), carray(p1, (n1,)), carray(p2, (n2,)))
     return float(a), float(b)
 
 
 @njit(**_OPTIONS)
 def obs_d_hat__constant_gain_constant_gain_d_hat(p0, n0, p1, n1, v2, v3, p4, n4):
-    return float(_k15(carray(p0, (n0,)), carray(p1, (n1,)), v2, v3, carray(p4, (n4,))))
+    return float(_k25(carray(p0, (n0,)), carray(p1, (n1,)), v2, v3, carray(p4, (n4,))))
 
 
 @njit(**_OPTIONS)
 def obs_d_hat__none_none_d_hat(p0, n0, p1, n1, v2, v3, p4, n4):
-    return float(_k16(carray(p0, (n0,)), carray(p1, (n1,)), v2, v3, carray(p4, (n4,))))
+    return float(_k26(carray(p0, (n0,)), carray(p1, (n1,)), v2, v3, carray(p4, (n4,))))
 
 
 @njit(**_OPTIONS)
 def obs_d_hat__set_invariance_set_invariance_d_hat(p0, n0, p1, n1, v2, v3, p4, n4):
-    return float(_k17(carray(p0, (n0,)), carray(p1, (n1,)), v2, v3, carray(p4, (n4,))))
+    return float(_k27(carray(p0, (n0,)), carray(p1, (n1,)), v2, v3, carray(p4, (n4,))))
 
 
 @njit(**_OPTIONS)
 def obs_d_hat__state_gain_state_gain_d_hat(p0, n0, p1, n1, v2, v3, p4, n4):
-    return float(_k18(carray(p0, (n0,)), carray(p1, (n1,)), v2, v3, carray(p4, (n4,))))
+    return float(_k28(carray(p0, (n0,)), carray(p1, (n1,)), v2, v3, carray(p4, (n4,))))
 
 
 @njit(**_OPTIONS)
 def obs_gain__constant_gain_constant_gain_gain(v0, p1, n1):
-    return float(_k19(v0, carray(p1, (n1,))))
+    return float(_k29(v0, carray(p1, (n1,))))
 
 
 @njit(**_OPTIONS)
 def obs_gain__none_none_gain(v0, p1, n1):
-    return float(_k20(v0, carray(p1, (n1,))))
+    return float(_k30(v0, carray(p1, (n1,))))
 
 
 @njit(**_OPTIONS)
 def obs_gain__set_invariance_set_invariance_gain(v0, p1, n1):
-    return float(_k21(v0, carray(p1, (n1,))))
+    return float(_k31(v0, carray(p1, (n1,))))
 
 
 @njit(**_OPTIONS)
 def obs_gain__state_gain_state_gain_gain(v0, p1, n1):
-    return float(_k22(v0, carray(p1, (n1,))))
+    return float(_k32(v0, carray(p1, (n1,))))
 
 
 @njit(**_OPTIONS)
 def obs_k_dot__base_exact_k_dot(p0, n0, v1, p2, n2):
-    return float(_k23(carray(p0, (n0,)), v1, carray(p2, (n2,))))
+    return float(_k33(carray(p0, (n0,)), v1, carray(p2, (n2,))))
 
 
 @njit(**_OPTIONS)
 def obs_k_dot__state_gain_levant_k_dot(p0, n0, v1, p2, n2):
-    return float(_k24(carray(p0, (n0,)), v1, carray(p2, (n2,))))
+    return float(_k34(carray(p0, (n0,)), v1, carray(p2, (n2,))))
 
 
 @njit(**_OPTIONS)
 def obs_update__base_no_update(p0, n0, v1, v2, v3, p4, n4):
-    _k25(carray(p0, (n0,)), v1, v2, v3, carray(p4, (n4,)))
+    _k35(carray(p0, (n0,)), v1, v2, v3, carray(p4, (n4,)))
 
 
 @njit(**_OPTIONS)
 def obs_update__state_gain_levant_update(p0, n0, v1, v2, v3, p4, n4):
-    _k26(carray(p0, (n0,)), v1, v2, v3, carray(p4, (n4,)))
+    _k36(carray(p0, (n0,)), v1, v2, v3, carray(p4, (n4,)))
 
 
 @njit(**_OPTIONS)
 def obs_z_dot__constant_gain_constant_gain_z_dot(p0, n0, p1, n1, v2, v3, v4, v5, v6, v7, p8, n8, p9, n9):
-    _k27(carray(p0, (n0,)), carray(p1, (n1,)), v2, v3, v4, v5, v6, v7, carray(p8, (n8,)), carray(p9, (n9,)))
+    _k37(carray(p0, (n0,)), carray(p1, (n1,)), v2, v3, v4, v5, v6, v7, carray(p8, (n8,)), carray(p9, (n9,)))
 
 
 @njit(**_OPTIONS)
 def obs_z_dot__none_none_z_dot(p0, n0, p1, n1, v2, v3, v4, v5, v6, v7, p8, n8, p9, n9):
-    _k28(carray(p0, (n0,)), carray(p1, (n1,)), v2, v3, v4, v5, v6, v7, carray(p8, (n8,)), carray(p9, (n9,)))
+    _k38(carray(p0, (n0,)), carray(p1, (n1,)), v2, v3, v4, v5, v6, v7, carray(p8, (n8,)), carray(p9, (n9,)))
 
 
 @njit(**_OPTIONS)
 def obs_z_dot__set_invariance_set_invariance_z_dot(p0, n0, p1, n1, v2, v3, v4, v5, v6, v7, p8, n8, p9, n9):
-    _k29(carray(p0, (n0,)), carray(p1, (n1,)), v2, v3, v4, v5, v6, v7, carray(p8, (n8,)), carray(p9, (n9,)))
+    _k39(carray(p0, (n0,)), carray(p1, (n1,)), v2, v3, v4, v5, v6, v7, carray(p8, (n8,)), carray(p9, (n9,)))
 
 
 @njit(**_OPTIONS)
 def obs_z_dot__state_gain_state_gain_z_dot(p0, n0, p1, n1, v2, v3, v4, v5, v6, v7, p8, n8, p9, n9):
-    _k30(carray(p0, (n0,)), carray(p1, (n1,)), v2, v3, v4, v5, v6, v7, carray(p8, (n8,)), carray(p9, (n9,)))
+    _k40(carray(p0, (n0,)), carray(p1, (n1,)), v2, v3, v4, v5, v6, v7, carray(p8, (n8,)), carray(p9, (n9,)))
 
 
 @njit(**_OPTIONS)
 def plant_f__plants_example1_f(p0, n0, p1, n1):
-    return float(_k31(carray(p0, (n0,)), carray(p1, (n1,))))
+    return float(_k41(carray(p0, (n0,)), carray(p1, (n1,))))
 
 
 @njit(**_OPTIONS)
 def plant_f__plants_linear_f(p0, n0, p1, n1):
-    return float(_k32(carray(p0, (n0,)), carray(p1, (n1,))))
+    return float(_k42(carray(p0, (n0,)), carray(p1, (n1,))))
+
+
+@njit(**_OPTIONS)
+def plant_f_held__base_no_plant_held(p0, n0, p1, n1, p2, n2):
+    return float(_k43(carray(p0, (n0,)), carray(p1, (n1,)), carray(p2, (n2,))))
 
 
 @njit(**_OPTIONS)
 def plant_g__plants_example1_g(p0, n0, p1, n1):
-    return float(_k33(carray(p0, (n0,)), carray(p1, (n1,))))
+    return float(_k44(carray(p0, (n0,)), carray(p1, (n1,))))
 
 
 @njit(**_OPTIONS)
 def plant_g__plants_linear_g(p0, n0, p1, n1):
-    return float(_k34(carray(p0, (n0,)), carray(p1, (n1,))))
+    return float(_k45(carray(p0, (n0,)), carray(p1, (n1,))))
+
+
+@njit(**_OPTIONS)
+def plant_g_held__base_no_plant_held(p0, n0, p1, n1, p2, n2):
+    return float(_k46(carray(p0, (n0,)), carray(p1, (n1,)), carray(p2, (n2,))))
+
+
+@njit(**_OPTIONS)
+def plant_guards__base_no_plant_guards(p0, n0, p1, n1, p2, n2):
+    _k47(carray(p0, (n0,)), carray(p1, (n1,)), carray(p2, (n2,)))
+
+
+@njit(**_OPTIONS)
+def reference_guards__base_no_reference_guards(v0, p1, n1, p2, n2):
+    _k48(v0, carray(p1, (n1,)), carray(p2, (n2,)))
+
+
+@njit(**_OPTIONS)
+def reference_held__base_no_reference_held(p0, n0, v1, p2, n2, p3, n3):
+    _k49(carray(p0, (n0,)), v1, carray(p2, (n2,)), carray(p3, (n3,)))
 
 
 #: (role, the kernel's module, its name) -> its wrapper
@@ -235,9 +325,19 @@ WRAPPERS = {
     ('dist_d', 'fuzzydob.system.disturbances', '_dead_zone_d'): dist_d__disturbances_dead_zone_d,
     ('dist_d', 'fuzzydob.system.disturbances', '_jump_d'): dist_d__disturbances_jump_d,
     ('dist_d', 'fuzzydob.system.disturbances', '_sinusoid_d'): dist_d__disturbances_sinusoid_d,
+    ('dist_d_held', 'fuzzydob.system.base', '_no_held_d'): dist_d_held__base_no_held_d,
+    ('dist_d_held', 'fuzzydob.system.disturbances', '_dead_zone_d_held'): dist_d_held__disturbances_dead_zone_d_held,
+    ('dist_d_held', 'fuzzydob.system.disturbances', '_jump_d_held'): dist_d_held__disturbances_jump_d_held,
     ('dist_eta_dot', 'fuzzydob.system.disturbances', '_no_eta_dot'): dist_eta_dot__disturbances_no_eta_dot,
+    ('dist_eta_dot_held', 'fuzzydob.system.base', '_no_held_rates'): dist_eta_dot_held__base_no_held_rates,
+    ('dist_guards', 'fuzzydob.system.base', '_no_guards'): dist_guards__base_no_guards,
     ('dist_phi', 'fuzzydob.system.disturbances', '_sinusoid_phi'): dist_phi__disturbances_sinusoid_phi,
     ('dist_phi_dot', 'fuzzydob.system.disturbances', '_zero_phi_dot'): dist_phi_dot__disturbances_zero_phi_dot,
+    ('dist_phi_dot_held', 'fuzzydob.system.base', '_no_held_phi'): dist_phi_dot_held__base_no_held_phi,
+    ('dist_phi_held', 'fuzzydob.system.base', '_no_held_phi'): dist_phi_held__base_no_held_phi,
+    ('dist_regime', 'fuzzydob.system.base', '_no_regime'): dist_regime__base_no_regime,
+    ('dist_regime', 'fuzzydob.system.disturbances', '_dead_zone_regime'): dist_regime__disturbances_dead_zone_regime,
+    ('dist_regime', 'fuzzydob.system.disturbances', '_jump_regime'): dist_regime__disturbances_jump_regime,
     ('filtered_error', 'fuzzydob.system.filtered_error', '_e_f_Y_d'): filtered_error__filtered_error_e_f_Y_d,
     ('obs_d_hat', 'fuzzydob.system.dob.constant_gain', '_constant_gain_d_hat'): obs_d_hat__constant_gain_constant_gain_d_hat,
     ('obs_d_hat', 'fuzzydob.system.dob.none', '_none_d_hat'): obs_d_hat__none_none_d_hat,
@@ -257,6 +357,11 @@ WRAPPERS = {
     ('obs_z_dot', 'fuzzydob.system.dob.state_gain', '_state_gain_z_dot'): obs_z_dot__state_gain_state_gain_z_dot,
     ('plant_f', 'fuzzydob.system.plants', '_example1_f'): plant_f__plants_example1_f,
     ('plant_f', 'fuzzydob.system.plants', '_linear_f'): plant_f__plants_linear_f,
+    ('plant_f_held', 'fuzzydob.system.base', '_no_plant_held'): plant_f_held__base_no_plant_held,
     ('plant_g', 'fuzzydob.system.plants', '_example1_g'): plant_g__plants_example1_g,
     ('plant_g', 'fuzzydob.system.plants', '_linear_g'): plant_g__plants_linear_g,
+    ('plant_g_held', 'fuzzydob.system.base', '_no_plant_held'): plant_g_held__base_no_plant_held,
+    ('plant_guards', 'fuzzydob.system.base', '_no_plant_guards'): plant_guards__base_no_plant_guards,
+    ('reference_guards', 'fuzzydob.system.base', '_no_reference_guards'): reference_guards__base_no_reference_guards,
+    ('reference_held', 'fuzzydob.system.base', '_no_reference_held'): reference_held__base_no_reference_held,
 }

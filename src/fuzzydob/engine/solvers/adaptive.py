@@ -18,7 +18,7 @@ import math
 import numpy as np
 
 from .. import codegen
-from .common import SOLVERS_COMPILE, RawRun, buffers, call, check_record, reused, structure_array
+from .common import SOLVERS_COMPILE, RawRun, buffers, call, check_record, entries, reused
 
 METHODS = ("dopri5",)
 
@@ -43,20 +43,21 @@ COUNTS = ("n_rhs", "n_steps", "n_rejected", "n_events")
 EVENT_KINDS = ("crossing", "sliding-entry", "sliding-exit", "at-step-start")
 
 
-def integrate(loop, settings, scratch: dict | None = None) -> RawRun:
+def integrate(loop, settings, scratch: dict | None = None, tier: str | None = None) -> RawRun:
     """Integrate ``loop`` from ``t = 0`` to ``settings.t_final`` with ``dopri5`` (``scratch``: see
-    :func:`.common.buffers`; the event log is kept there too)."""
+    :func:`.common.buffers`; the event log is kept there too), on the structure's own right-hand
+    side or the generic one (``tier``, as :func:`.fixed.integrate`'s)."""
     check_record(loop, settings)  # before compiling: a record too large is refused at once
-    module = codegen.load_solver(loop, "entries")
     solver = codegen.solvers()
+    module, lp, P, off = entries(loop, settings, tier, solver)
     s0, rec, s_fail, work, sample_every, noise = buffers(loop, settings, module, scratch)
     events = reused(scratch, "events", lambda: np.empty((EVENT_LOG, 6)))  # only the rows written are read: zeroing 4 MB cost a tenth of a run
     counts = np.zeros(4, dtype=np.int64)
     rtol = RTOL if settings.rtol is None else settings.rtol
     atol = ATOL if settings.atol is None else settings.atol
     h_max = math.inf if settings.max_step is None else settings.max_step
-    args = (structure_array(module, solver), s0, settings.n_steps, settings.record_every, rtol, atol, h_max, 0.0,
-            settings.state_bound, settings.g_min, *codegen.pack(loop), rec, s_fail, work, settings.dt, sample_every,
+    args = (lp, s0, settings.n_steps, settings.record_every, rtol, atol, h_max, 0.0,
+            settings.state_bound, settings.g_min, P, off, rec, s_fail, work, settings.dt, sample_every,
             noise, settings.events is not False, settings.sliding != "stop", MAX_STEPS, events, counts)
     status, n_rec, switches, t_fail, n_log = call(solver, args,
                                                    when=SOLVERS_COMPILE)

@@ -9,8 +9,8 @@ conditions are the solver's; the maths is the generated right-hand side's.
 
 from __future__ import annotations
 
-from .. import codegen, generic
-from .common import SOLVERS_COMPILE, RawRun, buffers, call, check_record, structure_array
+from .. import codegen
+from .common import SOLVERS_COMPILE, RawRun, buffers, call, check_record, entries
 
 METHODS = {"rk4": 0, "euler": 1}
 
@@ -20,21 +20,8 @@ def integrate(loop, settings, scratch: dict | None = None, tier: str | None = No
     (``scratch``: see :func:`.common.buffers`) on the structure's own right-hand side or on the
     generic one (``tier``: ``"own"`` or ``"generic"``; None: :func:`.generic.choose` decides)."""
     check_record(loop, settings)  # before compiling: a record too large is refused at once
-    if tier is None:
-        tier = generic.choose(loop, settings)
     solvers = codegen.solvers()
-    P, off = codegen.pack(loop)
-    if tier == "generic":
-        why = generic.covers(loop)
-        if why is not None:
-            raise ValueError(f"tier: the generic right-hand side does not cover a loop with {why}")
-        module = generic.structure(loop)
-        lp, off = module.lp, module.off(off)
-    elif tier == "own":
-        module = codegen.load_solver(loop, "entries")
-        lp = structure_array(module, solvers)
-    else:
-        raise ValueError(f"tier: 'own' or 'generic', got {tier!r}")
+    module, lp, P, off = entries(loop, settings, tier, solvers)
     s0, rec, s_fail, work, sample_every, noise = buffers(loop, settings, module, scratch, module.fixed_work_shape)
     args = (lp, s0, 0.0, settings.dt, settings.n_steps, settings.record_every,
             METHODS[settings.method], settings.state_bound, settings.g_min, P, off, rec, s_fail, work,
