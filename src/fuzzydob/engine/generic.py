@@ -233,7 +233,8 @@ def source() -> str:
     for node in functions.values():
         _Generic().visit(node)
         ast.fix_missing_locations(node)
-    folded = {name: specialise.fold(ast.unparse(ast.Module([node], [])), None) for name, node in functions.items()}
+    folded = {name: _unused_slices_dropped(specialise.fold(ast.unparse(ast.Module([node], [])), None))
+              for name, node in functions.items()}
     for name, text in folded.items():
         leftover = _unknown_names(ast.parse(text))
         if leftover:
@@ -263,6 +264,19 @@ _F, _I, _D = types.CPointer(types.float64), types.int64, types.float64
 {stubs}
 
 """ + "\n\n".join(_decorated(name, text) for name, text in folded.items()) + _ENTRIES
+
+
+def _unused_slices_dropped(text: str) -> str:
+    """A function's source without the parameter slices (``sp = P[off[8]:off[9]]``) that nothing
+    reads once the constants are folded (the state observer's guards, which no covered loop has)."""
+    tree = ast.parse(text)
+    fn = tree.body[0]
+    loaded = {n.id for n in ast.walk(fn) if isinstance(n, ast.Name) and isinstance(n.ctx, ast.Load)}
+    fn.body = [st for st in fn.body if not (
+        isinstance(st, ast.Assign) and len(st.targets) == 1 and isinstance(st.targets[0], ast.Name)
+        and st.targets[0].id not in loaded and isinstance(st.value, ast.Subscript)
+        and isinstance(st.value.value, ast.Name) and st.value.value.id == "P")] or [ast.Pass()]
+    return ast.unparse(tree)
 
 
 _EVALUATE_DOC = """The template's evaluate (fuzzydob/engine/_rhs_template.py) for the guards' signs mode (held) or the live

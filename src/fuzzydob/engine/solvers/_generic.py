@@ -4,7 +4,7 @@
 # from off (G_*) and every kernel called through its address (R_*): compiled once per installation, for every structure
 # fuzzydob.engine.generic.covers.  numba caches it by this file's own contents, so it imports nothing
 # compiled.
-DIGEST = '10723020d540590b'
+DIGEST = 'a49be8e9cbb3ab91'
 
 import math
 
@@ -468,7 +468,6 @@ def guards(t, s, P, off, out):
     pp = P[off[0]:off[1]]
     dp = P[off[1]:off[2]]
     rp = P[off[2]:off[3]]
-    sp = P[off[8]:off[9]]
     if off[27] > 0:
         dist_guards(off, s[off[14]:off[15]], t, s[off[16]:off[17]], dp, out[:off[27]])
     if off[28] > 0:
