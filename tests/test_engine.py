@@ -284,7 +284,8 @@ _COLD_START = textwrap.dedent("""
     from fuzzydob.engine.solvers import common
     from fuzzydob.front.cli import main
     print("heard at INFO:", common.log.isEnabledFor(logging.INFO))  # before the command line sets its own level
-    assert main(["run", "--example", "2", "--observer", "eso", "--t-final", "0.1", "--out", sys.argv[1]]) == 0
+    # 301 s: past generic.GENERIC_STEPS, so the run compiles the structure's own code
+    assert main(["run", "--example", "2", "--observer", "constant-gain", "--t-final", "301", "--out", sys.argv[1]]) == 0
     per_structure = [(key[1], m) for key, m in codegen._LOADED.items() if isinstance(key, tuple)]  # and "solvers"
     (entry,) = [m.evaluate_entry for family, m in per_structure if family == "entries"]
     (rhs,) = [m for what, m in per_structure if what == "rhs"]
@@ -315,10 +316,10 @@ def test_a_cold_start(tmp_path):
     test_concurrent_processes_on_an_empty_cache_compile_once, test_a_first_run_says_it_compiles_and_
     how_long_it_took, test_the_solver_runs_evaluate_inlined_not_called (here), test_cli's
     test_a_first_run_of_a_structure_says_it_compiles and test_simulate's
-    test_a_second_process_loads_the_compiled_loop_from_the_cache.  Its loop (Example 2 with the ESO)
-    is one the generic right-hand side does not cover, so the run compiles the structure's own code:
-    test_generic's test_a_cold_start_on_the_generic_right_hand_side is the same scenario for a loop
-    it covers."""
+    test_a_second_process_loads_the_compiled_loop_from_the_cache.  Its run is 301 s long, past what
+    a structure runs on the generic right-hand side (generic.GENERIC_STEPS), so it compiles the
+    structure's own code, and the later short run finds it in the cache: test_generic's
+    test_a_cold_start_on_the_generic_right_hand_side is the same scenario for a first short run."""
     fuzzydob.simulate(fuzzydob.paper_example(1), t_final=0.01)  # the package's solvers built: an installation's state
     env = {**os.environ, "FUZZYDOB_CACHE_DIR": str(tmp_path / "cache")}
     procs = [subprocess.Popen([sys.executable, "-c", _COLD_START, str(tmp_path / f"run{i}")], env=env,
@@ -343,7 +344,7 @@ def test_a_cold_start(tmp_path):
     assert all("compil" not in out for i, (_, out, _) in enumerate(done) if i != compiler)
     assert mentions > 0  # the symbol's environment is there: the check looks at the right name
     assert calls == 0
-    cmd = [sys.executable, "-m", "fuzzydob.front.cli", "run", "--example", "2", "--observer", "eso", "--t-final", "0.5"]
+    cmd = [sys.executable, "-m", "fuzzydob.front.cli", "run", "--example", "2", "--observer", "constant-gain", "--t-final", "0.5"]
     second = subprocess.run([*cmd, "--out", str(tmp_path / "later")], env=env, capture_output=True, text=True)
     assert second.returncode == 0 and second.stderr == ""
     assert (tmp_path / "later" / "trajectory.csv").exists()

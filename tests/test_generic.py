@@ -1,5 +1,5 @@
 """The generic right-hand side (fuzzydob.engine.generic) against each structure's own: the same
-records to the bit, on every catalogue loop it covers, with both fixed-step methods."""
+records to the bit, on every catalogue loop, with RK4, Euler and dopri5."""
 
 from __future__ import annotations
 
@@ -20,7 +20,7 @@ from fuzzydob.engine.solvers import adaptive, fixed
 
 from conftest import CATALOGUE, by_structure
 
-COVERED = sorted(name for name, loop in CATALOGUE.items() if generic.covers(loop) is None)
+COVERED = sorted(CATALOGUE)
 
 
 def _same(a, b) -> None:
@@ -42,10 +42,10 @@ def test_the_generated_package_files_are_current():
     assert generic.builtin_module() is not None and len(generic.builtin_module().WRAPPERS) >= 30
 
 
-def test_the_catalogue_has_loops_on_both_sides():
-    assert len(COVERED) >= 15
-    assert {generic.covers(loop) for loop in CATALOGUE.values()} >= {
-        None, "a state observer", "an observer that estimates the state"}
+def test_every_structure_flag_is_run_time_data_or_folded():
+    """The generic module reads every flag a structure declares (codegen.FLAGS) from off, or has it
+    folded; DISCRETE only the solvers read, from lp."""
+    assert set(codegen.FLAGS) <= set(generic.RUNTIME) | set(generic.FOLDED) | {"DISCRETE"}
 
 
 def _same_adaptive(a, b) -> None:
@@ -73,7 +73,7 @@ def test_guards_of_a_plant_and_a_reference_and_held_rates_alike(which):
     from test_adaptive import _expression_reference, _friction_in_the_plant
 
     loop, settings = (_friction_in_the_plant if which == "friction-in-the-plant" else _expression_reference)()
-    assert generic.covers(loop) is None and loop.n_guards > 0
+    assert loop.n_guards > 0
     settings = dataclasses.replace(settings, t_final=min(settings.t_final, 3.0))
     a, b = adaptive.integrate(loop, settings, tier="generic"), adaptive.integrate(loop, settings, tier="own")
     assert a.counts["n_events"] > 0
@@ -97,13 +97,24 @@ def test_sampled_data_runs_alike():
     _same(fixed.integrate(loop, settings, tier="generic"), fixed.integrate(loop, settings, tier="own"))
 
 
-def test_what_it_does_not_cover_is_named():
-    assert generic.covers(CATALOGUE["ex1-eso"]) == "an observer that estimates the state"
-    assert generic.covers(CATALOGUE["ex2-high-gain-saturated-full-model"]) == "a state observer"
-    actuated = dataclasses.replace(fuzzydob.paper_example(1), actuator=fuzzydob.Actuator(u_max=20.0))
-    assert generic.covers(actuated) == "an actuator"
+def test_an_unknown_tier_is_refused():
     with pytest.raises(ValueError, match="tier: 'own' or 'generic', got 'fast'"):
         fixed.integrate(fuzzydob.paper_example(1), Settings(t_final=0.1), tier="fast")
+
+
+@pytest.mark.parametrize("observer", ["state-gain", "eso"])
+def test_a_loop_behind_an_actuator_runs_alike(observer):
+    """Every stage of the actuator (saturation, dead zone, quantiser, a first-order lag with a rate
+    limit) and the anti-windup system, which no catalogue loop has; RK4 and dopri5."""
+    base = fuzzydob.paper_example(1, observer)
+    actuator = fuzzydob.Actuator(u_max=6.0, tau=0.05, rate_max=200.0, dead_zone=(-0.1, 0.1), quantum=0.01)
+    loop = dataclasses.replace(base, actuator=actuator, controller=dataclasses.replace(base.controller, anti_windup=True))
+    settings = Settings(t_final=1.5)
+    _same(fixed.integrate(loop, settings, tier="generic"), fixed.integrate(loop, settings, tier="own"))
+    settings = Settings(t_final=1.5, method="dopri5")
+    a = adaptive.integrate(loop, settings, tier="generic")
+    assert a.counts["n_events"] > 0
+    _same_adaptive(a, adaptive.integrate(loop, settings, tier="own"))
 
 
 def _fresh_structure(c1: float = 3.5) -> ClosedLoop:
@@ -113,15 +124,14 @@ def _fresh_structure(c1: float = 3.5) -> ClosedLoop:
                                                                           omegas=(1.0, 0.5, 0.25), phases=(0.0, 0.0, 0.0)))
 
 
-def test_a_structure_runs_generic_until_its_steps_would_pay_for_its_own_code():
+def test_a_structure_runs_generic_until_its_steps_would_pay_for_its_own_code(tmp_path, monkeypatch):
+    monkeypatch.setenv("FUZZYDOB_CACHE_DIR", str(tmp_path))  # an empty kernel cache: no structure's own code there
     loop = _fresh_structure()
-    if codegen.own_ready(loop):
-        pytest.skip("this structure's own code is in the kernel cache already")
+    assert not codegen.own_ready(loop)
     run = Settings(t_final=30.0)  # 30,001 evaluations of the right-hand side a run
     runs = generic.GENERIC_STEPS // (run.n_steps + 1)
     assert [generic.choose(loop, run) for _ in range(runs + 1)] == ["generic"] * runs + ["own"]
     assert generic.choose(loop, Settings(t_final=0.1)) == "generic"  # a short run still fits
-    assert generic.choose(CATALOGUE["ex1-eso"], Settings(t_final=0.1)) == "own"  # not covered
     long_run = Settings(t_final=generic.GENERIC_STEPS * 1e-3)
     assert generic.choose(fuzzydob.paper_example(1, basis="grid"), long_run) == "own"  # one run past it
 
@@ -179,22 +189,6 @@ def test_a_cold_start_on_the_generic_right_hand_side(tmp_path):
     later = subprocess.run([sys.executable, "-m", "fuzzydob.front.cli", "run", "--example", "1", "--t-final", "0.2",
                             "--out", str(tmp_path / "later")], env=env, capture_output=True, text=True)
     assert later.returncode == 0 and later.stderr == ""
-
-
-def test_asking_for_the_generic_side_where_it_does_not_cover_is_refused():
-    with pytest.raises(ValueError, match="tier: the generic right-hand side does not cover a loop with an observer "
-                                         "that estimates the state"):
-        fixed.integrate(CATALOGUE["ex1-eso"], Settings(t_final=0.1), tier="generic")
-
-
-def test_a_component_whose_flags_differ_from_the_folded_ones_is_not_covered():
-    class Odd(fuzzydob.ConstantGainObserver):
-        def structure_flags(self, n):
-            return {**super().structure_flags(n), "OBS_ESTIMATE": True}
-
-    loop = dataclasses.replace(fuzzydob.paper_example(1), observer=Odd(L=3.0))
-    assert generic.covers(loop) == "the structure flag OBS_ESTIMATE = True"
-    assert generic.choose(loop, Settings(t_final=0.1)) == "own"
 
 
 def _stale_copy(path, tmp_path, old: str, new: str):

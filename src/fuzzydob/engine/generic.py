@@ -1,5 +1,5 @@
-"""The generic right-hand side: one compiled assembly for every structure it covers, its sizes,
-flags and kernels read as data.
+"""The generic right-hand side: one compiled assembly for every structure, its sizes, flags and
+kernels read as data.
 
 A structure's own right-hand side (:mod:`.codegen`) is the fastest code the engine makes, but
 numba takes a second or more to compile it, once per structure: a first run of Example 1, or a
@@ -18,8 +18,7 @@ side is the same assembly (``_rhs_template.py``, rendered by :func:`source` into
   fixed-step solvers and dopri5 (its guards, its regimes held at the guards' signs).
 
 It performs the same operations in the same order as the structure's own code, so its numbers are
-the same to the bit (tests/test_generic.py runs both).  :func:`covers` says which structures it
-serves, :func:`choose` when a run uses it, :func:`build` compiles what it needs once per
+the same to the bit (tests/test_generic.py runs both).  :func:`choose` says when a run uses it, :func:`build` compiles what it needs once per
 installation (``fuzzydob warmup``).  Both package files are written by ``python -m
 fuzzydob.front.generated``; each carries a digest of what it is made from, and where that no longer
 matches (an edited template or kernel) the package does not use it.
@@ -76,6 +75,22 @@ ROLE_ABI = {
     "dist_guards": ("afaaa", "-"),
     "plant_guards": ("aaa", "-"),
     "reference_guards": ("faa", "-"),
+    # output feedback, the ESO's estimate, the actuator, the anti-windup state
+    "so_seen": ("aaa", "-"),
+    "so_seen_held": ("aaaa", "-"),
+    "so_dot": ("afffaa", "-"),
+    "so_guards": ("aaa", "-"),
+    "obs_seen": ("aaa", "-"),
+    "act_apply": ("fa", "f"),
+    "act_apply_held": ("afa", "f"),
+    "act_inverse": ("fa", "f"),
+    "act_observed": ("ffa", "f"),
+    "act_dead_zone": ("fa", "f"),
+    "act_rate": ("ffa", "f"),
+    "act_rate_held": ("affa", "f"),
+    "act_guards": ("fffaa", "-"),
+    "aux_error": ("ffa", "f"),
+    "aux_dot": ("fffa", "f"),
 }
 
 
@@ -95,17 +110,19 @@ ROLE_TYPES = {role: _role_type(role) for role in ROLE_ABI}
 
 #: The structure constants a covered structure may vary, read at run time from ``off``.  A block's
 #: bounds ``B_b`` take two places (start, stop).
-RUNTIME = ("N_S", "N_x", "N_W_hat", "B_x", "B_eta", "B_W_hat", "B_z", "MEASURED", "STATE_GAIN", "FUZZY",
-           "READS_OUTPUT", "N_GUARD", "N_GUARD_D", "N_GUARD_P", "N_GUARD_R", "HELD_RATES")
+RUNTIME = ("N_S", "N_x", "N_W_hat", "N_u_a", "N_chi", "N_SIG", "B_x", "B_eta", "B_W_hat", "B_z", "B_x_hat", "B_u_a",
+           "B_chi", "MEASURED", "STATE_GAIN", "FUZZY", "READS_OUTPUT", "STATE_OBSERVER", "OBS_ESTIMATE", "ESTIMATED",
+           "ACTUATED", "DZ_INVERSE", "HELD_RATES", "N_GUARD", "N_GUARD_D", "N_GUARD_P", "N_GUARD_R", "N_GUARD_S",
+           "N_GUARD_A", "G_S", "G_A")
 
-_FLAGS = ("MEASURED", "STATE_GAIN", "FUZZY", "READS_OUTPUT", "HELD_RATES")  # of RUNTIME, the booleans
+_FLAGS = ("MEASURED", "STATE_GAIN", "FUZZY", "READS_OUTPUT", "STATE_OBSERVER", "OBS_ESTIMATE", "ESTIMATED", "ACTUATED",
+          "DZ_INVERSE", "HELD_RATES")  # of RUNTIME, the booleans
 
 #: The structure constants every covered structure shares, folded into the assembly.
-FOLDED = {"PLANT": True, "STATE_OBSERVER": False, "OBS_ESTIMATE": False, "ESTIMATED": False, "ACTUATED": False,
-          "DZ_INVERSE": False, "N_chi": 0, "N_GUARD_S": 0, "N_GUARD_A": 0}
+FOLDED = {"PLANT": True}
 
 #: The functions of the template the generic module holds (``evaluate`` for a ``mode`` that is an array).
-FUNCTIONS = ("evaluate", "branch_at", "guards", "regime_of", "phi_sample", "discrete_update")
+FUNCTIONS = ("evaluate", "branch_at", "guards", "actuator_guards", "regime_of", "phi_sample", "discrete_update")
 
 #: The generic module in the package, compiled once per installation.
 MODULE = "fuzzydob.engine.solvers._generic"
@@ -128,27 +145,6 @@ def _indices() -> tuple[dict, dict, int]:
 
 
 G, R, N_OFF_G = _indices()
-
-
-def covers(loop) -> str | None:
-    """Why the generic right-hand side cannot run ``loop`` (None: it can).  It covers loops
-    without a state observer, an actuator, an auxiliary (anti-windup) state or an observer that
-    estimates the state; sampled-data control and a differentiator's discrete update are in.  A
-    component whose structure flags differ from what the generic side folds (:data:`FOLDED`) is
-    named by the flag."""
-    if loop.state_observer is not None:
-        return "a state observer"
-    if loop.actuator is not None:
-        return "an actuator"
-    if loop.sizes["chi"] > 0:
-        return "an auxiliary (anti-windup) state"
-    if loop.observer.estimates_state:
-        return "an observer that estimates the state"
-    from . import codegen
-
-    flags = codegen.flags(loop)
-    differ = [name for name, value in FOLDED.items() if name in flags and flags[name] != value]
-    return f"the structure flag {differ[0]} = {flags[differ[0]]!r}" if differ else None
 
 
 # --- the generic module's source -------------------------------------------------------------------
@@ -216,9 +212,8 @@ def _template_functions() -> dict[str, ast.FunctionDef]:
 
 def _layout_constants() -> dict:
     """The layout's constants a covered structure shares: the signals' indices and the codes."""
-    names = layout.signals(False)
+    names = layout.signals(True)  # u_applied after the others: an actuated loop's index, which only it writes
     out = {f"SIG_{s}": i for i, s in enumerate(names)}
-    out["N_SIG"] = len(names)
     out.update({layout._code(k): v for k, v in layout.STATUS.items()})
     out.update({f"SEES_{layout._code(k)}": v for k, v in layout.SEES.items()})
     return out
@@ -255,7 +250,6 @@ def source() -> str:
 {r}
 N_OFF_G = {N_OFF_G}
 N_OFF = {len(layout.PARAMS) + 1}
-N_SIG = {len(layout.signals(False))}
 
 _F, _I, _D = types.CPointer(types.float64), types.int64, types.float64
 {abi_types}
@@ -295,10 +289,12 @@ def _decorated(name: str, text: str) -> str:
 
 
 def _unknown_names(tree) -> set:
-    known_consts = set(_layout_constants()) | set(FOLDED) | {f"N_{b}" for b in layout.BLOCKS} | {
-        f"B_{b}" for b in layout.BLOCKS} | {"N_GUARD", "N_GUARD_D", "N_GUARD_P", "N_GUARD_R", "N_GUARD_S",
-                                            "N_GUARD_A", "G_S", "G_A", "DISCRETE", "MEASURED", "STATE_GAIN",
-                                            "FUZZY", "READS_OUTPUT", "N_S"}
+    """The structure constants (the flags of ``codegen.FLAGS``, the layout's sizes and bounds) a
+    function still names: each must have been folded or moved to ``off``."""
+    from . import codegen
+
+    known_consts = set(_layout_constants()) | set(codegen.FLAGS) | {f"N_{b}" for b in layout.BLOCKS} | {
+        f"B_{b}" for b in layout.BLOCKS} | {"N_S", "N_SIG"}
     return {n.id for n in ast.walk(tree) if isinstance(n, ast.Name) and n.id in known_consts}
 
 
@@ -306,8 +302,8 @@ _HEADER = """\
 # The generic right-hand side, generated by fuzzydob {version} from fuzzydob/engine/_rhs_template.py by
 # fuzzydob/engine/generic.py (python -m fuzzydob.front.generated writes it; a test checks it is current);
 # do not edit.  It is the template's assembly with the sizes and the flags a structure may vary read
-# from off (G_*) and every kernel called through its address (R_*): compiled once per installation, for every structure
-# fuzzydob.engine.generic.covers.  numba caches it by this file's own contents, so it imports nothing
+# from off (G_*) and every kernel called through its address (R_*): compiled once per installation, for every
+# structure.  numba caches it by this file's own contents, so it imports nothing
 # compiled.
 """
 
@@ -332,7 +328,7 @@ def evaluate_entry(t, s, P, off, wk, ds, sig, full, deriv, xm, tc, sees, u_held,
     ns = o[G_N_S]
     nx = o[G_N_x]
     return evaluate_generic(t, carray(s, (ns,)), carray(P, (n_P,)), o, carray(wk, (n_wk,)), carray(ds, (ns,)),
-                            carray(sig, (N_SIG + nx,)), full, deriv, carray(xm, (nx,)), tc, sees, u_held, g_min,
+                            carray(sig, (o[G_N_SIG] + nx,)), full, deriv, carray(xm, (nx,)), tc, sees, u_held, g_min,
                             carray(mode, (max(o[G_N_GUARD], 1),)), held)
 
 
@@ -366,9 +362,14 @@ def update_entry(s, phi_prev, phi_new, h, P, off, n_P):
     discrete_update(carray(s, (o[G_N_S],)), phi_prev, phi_new, h, carray(P, (n_P,)), o)
 
 
-#: In the order of the solvers' F_* indices; None: the actuator's guards, which no covered loop has
-#: (the solvers call them only where the structure has actuator guards).
-ENTRIES = (evaluate_entry, guards_entry, regime_entry, branch_entry, phi_entry, update_entry, None)
+@njit(ENTRY_TYPES[6], **_OPTIONS)
+def actuator_guards_entry(t, s, P, off, u, out, n_P):
+    o = carray(off, (N_OFF_G,))
+    actuator_guards(t, carray(s, (o[G_N_S],)), carray(P, (n_P,)), o, u, carray(out, (max(o[G_N_GUARD], 1),)))
+
+
+#: In the order of the solvers' F_* indices.
+ENTRIES = (evaluate_entry, guards_entry, regime_entry, branch_entry, phi_entry, update_entry, actuator_guards_entry)
 '''
 
 
@@ -473,9 +474,9 @@ def _pointer_of(dispatcher) -> int:
 
 
 class Structure:
-    """A structure on the generic right-hand side: what the fixed-step solvers read of it (``lp``),
-    the end of ``off`` after its parameters' offsets (sizes, flags and the kernels' addresses), and
-    the sizes of its workspace."""
+    """A structure on the generic right-hand side: what the solvers read of it (``lp``), the end of
+    ``off`` after its parameters' offsets (sizes, flags and the kernels' addresses), and the sizes
+    of its workspaces."""
 
     def __init__(self, loop):
         from . import codegen
@@ -485,28 +486,27 @@ class Structure:
         gm = module()
         flags = codegen.flags(loop)
         sizes, bounds = loop.sizes, layout.block_slices(loop.sizes)
-        self.n_s, self.n_x, self.n_w = sum(sizes.values()), loop.n, sizes["W_hat"]
+        names = layout.signals(loop.actuator is not None)
+        self.n_s, self.n_x, self.n_w, self.n_sig = sum(sizes.values()), loop.n, sizes["W_hat"], len(names)
         self.n_guard = loop.n_guards
-        names = layout.signals(False)
         lp = np.zeros(S.N_LP, dtype=np.int64)
-        for i, entry in enumerate(gm.ENTRIES):
-            if entry is not None:
-                lp[i] = _address(entry)
-        for index, value in ((S.S_NS, self.n_s), (S.S_NX, self.n_x), (S.S_NSIG, len(names)),
-                             (S.S_NGUARD, self.n_guard), (S.S_NGUARD_S, 0), (S.S_BX0, bounds["x"][0]),
+        lp[: len(gm.ENTRIES)] = [_address(entry) for entry in gm.ENTRIES]
+        for index, value in ((S.S_NS, self.n_s), (S.S_NX, self.n_x), (S.S_NSIG, self.n_sig),
+                             (S.S_NGUARD, self.n_guard), (S.S_NGUARD_S, flags["N_GUARD_S"]), (S.S_BX0, bounds["x"][0]),
                              (S.S_BETA1, bounds["eta"][1]), (S.S_MEASURED, flags["MEASURED"]),
                              (S.S_DISCRETE, flags["DISCRETE"]), (S.S_SIG_U, names.index("u")),
                              (S.S_SIG_G, names.index("g")), (S.S_SIG_BRANCH, names.index("branch")),
-                             (S.S_NGUARD_A, 0)):
+                             (S.S_NGUARD_A, flags["N_GUARD_A"])):
             lp[index] = int(value)
-        tail = np.zeros(N_OFF_G - (len(layout.PARAMS) + 1), dtype=np.int64)
         base = len(layout.PARAMS) + 1
-        values = {"N_S": self.n_s, "N_x": self.n_x, "N_W_hat": self.n_w, "N_GUARD": self.n_guard}
+        tail = np.zeros(N_OFF_G - base, dtype=np.int64)
+        values = {**flags, "N_S": self.n_s, "N_x": self.n_x, "N_W_hat": self.n_w, "N_u_a": sizes["u_a"],
+                  "N_chi": sizes["chi"], "N_SIG": self.n_sig, "N_GUARD": self.n_guard}
         for name in RUNTIME:
             if name.startswith("B_"):
                 tail[G[name] - base: G[name] - base + 2] = bounds[name[2:]]
             else:
-                tail[G[name] - base] = int(values[name] if name in values else flags[name])
+                tail[G[name] - base] = int(values[name])
         for role, pointer in _wrappers(loop).items():
             tail[R[role] - base] = pointer
         self.lp, self.tail = lp, tail
@@ -518,11 +518,11 @@ class Structure:
 
     def fixed_work_shape(self, wk_len: int) -> tuple[int, int]:
         """The fixed-step solvers' workspace, as the structure's own (``_entries_template.fixed_work_shape``)."""
-        return (self.fixed_work_rows, max(self.n_s, len(layout.signals(False)) + self.n_x, wk_len, max(self.n_guard, 1)))
+        return (self.fixed_work_rows, max(self.n_s, self.n_sig + self.n_x, wk_len, max(self.n_guard, 1)))
 
     def work_shape(self, wk_len: int) -> tuple[int, int]:
         """The adaptive solver's workspace, as the structure's own (``_entries_template.work_shape``)."""
-        return (self.work_rows, max(self.n_s, len(layout.signals(False)) + self.n_x, wk_len, self.n_guard + 2, self.n_ctx))
+        return (self.work_rows, max(self.n_s, self.n_sig + self.n_x, wk_len, self.n_guard + 2, self.n_ctx))
 
     def off(self, off: np.ndarray) -> np.ndarray:
         """The offsets of a run's parameters followed by the structure's tail."""
@@ -555,14 +555,12 @@ GENERIC_STEPS = 300_000
 
 def choose(loop, settings) -> str:
     """Which right-hand side a run of ``loop`` uses (fixed-step or dopri5; a batch always runs the
-    structure's own): the structure's ``"own"`` where its
-    code is ready (loaded in this process, or compiled in the kernel cache when the process first
-    met the structure), where this run would take the structure past :data:`GENERIC_STEPS` in this
-    process, or where :func:`covers` says no; else the ``"generic"`` one, which compiles only the
-    wrappers of the kernels it has not met.  The count is per process: a structure that only ever
-    runs in short processes (single ``fuzzydob run`` commands) stays on the generic side."""
-    if covers(loop) is not None:
-        return "own"
+    structure's own): the structure's ``"own"`` where its code is ready (loaded in this process, or
+    compiled in the kernel cache when the process first met the structure), or where this run would
+    take the structure past :data:`GENERIC_STEPS` in this process; else the ``"generic"`` one, which
+    compiles only the wrappers of the kernels it has not met.  The count is per process: a
+    structure that only ever runs in short processes (single ``fuzzydob run`` commands) stays on
+    the generic side."""
     from . import codegen
 
     key = codegen.structure_key(loop)
@@ -575,6 +573,26 @@ def choose(loop, settings) -> str:
             return "own"
         _RUNS[key] = steps
         return "generic"
+
+
+def entries(loop, settings, tier: str | None, solvers) -> tuple:
+    """What a solver calls for ``loop``: ``(module, lp, P, off)``, the structure's own entries
+    (``tier="own"``) or the generic right-hand side's (``"generic"``; None: as
+    :func:`choose` decides), with the run's numbers; ``module`` gives the workspace's
+    sizes (``wk_size``, ``work_shape``, ``fixed_work_shape``)."""
+    from . import codegen
+    from .solvers.common import structure_array
+
+    if tier is None:
+        tier = choose(loop, settings)
+    P, off = codegen.pack(loop)
+    if tier == "generic":
+        module = structure(loop)
+        return module, module.lp, P, module.off(off)
+    if tier == "own":
+        module = codegen.load_solver(loop, "entries")
+        return module, structure_array(module, solvers), P, off
+    raise ValueError(f"tier: 'own' or 'generic', got {tier!r}")
 
 
 # --- the built-in components' wrappers, compiled once per installation ----------------------------------

@@ -21,9 +21,11 @@ from ..engine.generic import BUILTIN_PATH, PATH, ROLE_ABI, _sources_digest, _wra
 from ..system.base import Sized
 from ..system.controller import AdaptiveFuzzyController
 from ..system.disturbances import SinusoidalDisturbance
-from ..system.dob import OBSERVERS
+from ..system.actuator import Actuator
+from ..system.dob import OBSERVERS, ExtendedStateObserver
 from ..system.filtered_error import FilteredError
 from ..system.plants import LinearPlant
+from ..system.sensing.high_gain import HighGainObserver
 
 
 def _canonical_loops() -> list:
@@ -38,6 +40,15 @@ def _canonical_loops() -> list:
                         filtered_error=FilteredError.from_q(1.5, 2))
     loops.append(smooth)
     loops.append(dataclasses.replace(smooth, controller=AdaptiveFuzzyController(c1=2.0, gamma=1.0, Gamma=2.0 * np.eye(5))))
+    # output feedback, the ESO both ways, an actuator with every stage and the anti-windup system
+    loops.append(paper.paper_example(1, observer="eso"))
+    loops.append(dataclasses.replace(paper.paper_example(2, observer="eso"),
+                                     observer=ExtendedStateObserver(omega_o=9.0, n=2, states="measured")))
+    loops += [dataclasses.replace(base, state_observer=HighGainObserver(epsilon=0.1, saturation=saturation))
+              for saturation in (None, 2.0)]
+    actuator = Actuator(u_max=20.0, tau=0.05, rate_max=200.0, dead_zone=(-0.1, 0.1), quantum=0.01)
+    loops.append(dataclasses.replace(base, actuator=actuator,
+                                     controller=dataclasses.replace(base.controller, anti_windup=True)))
     return loops
 
 

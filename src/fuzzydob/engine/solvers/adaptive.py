@@ -17,8 +17,8 @@ import math
 
 import numpy as np
 
-from .. import codegen
-from .common import SOLVERS_COMPILE, RawRun, buffers, call, check_record, entries, reused
+from .. import codegen, generic
+from .common import SOLVERS_COMPILE, RawRun, buffers, call, check_record, reused
 
 METHODS = ("dopri5",)
 
@@ -49,7 +49,7 @@ def integrate(loop, settings, scratch: dict | None = None, tier: str | None = No
     side or the generic one (``tier``, as :func:`.fixed.integrate`'s)."""
     check_record(loop, settings)  # before compiling: a record too large is refused at once
     solver = codegen.solvers()
-    module, lp, P, off = entries(loop, settings, tier, solver)
+    module, lp, P, off = generic.entries(loop, settings, tier, solver)
     s0, rec, s_fail, work, sample_every, noise = buffers(loop, settings, module, scratch)
     events = reused(scratch, "events", lambda: np.empty((EVENT_LOG, 6)))  # only the rows written are read: zeroing 4 MB cost a tenth of a run
     counts = np.zeros(4, dtype=np.int64)

@@ -187,24 +187,3 @@ def structure_array(module, solvers) -> np.ndarray:
         module._STRUCTURE_ARRAY = lp
     return lp
 
-
-def entries(loop, settings, tier: str | None, solvers) -> tuple:
-    """What a solver calls for ``loop``: ``(module, lp, P, off)``, the structure's own entries
-    (``tier="own"``) or the generic right-hand side's (``"generic"``; None: as
-    :func:`..generic.choose` decides), with the run's numbers; ``module`` gives the workspace's
-    sizes (``wk_size``, ``work_shape``, ``fixed_work_shape``)."""
-    from .. import codegen, generic
-
-    if tier is None:
-        tier = generic.choose(loop, settings)
-    P, off = codegen.pack(loop)
-    if tier == "generic":
-        why = generic.covers(loop)
-        if why is not None:
-            raise ValueError(f"tier: the generic right-hand side does not cover a loop with {why}")
-        module = generic.structure(loop)
-        return module, module.lp, P, module.off(off)
-    if tier == "own":
-        module = codegen.load_solver(loop, "entries")
-        return module, structure_array(module, solvers), P, off
-    raise ValueError(f"tier: 'own' or 'generic', got {tier!r}")

@@ -9,8 +9,8 @@ conditions are the solver's; the maths is the generated right-hand side's.
 
 from __future__ import annotations
 
-from .. import codegen
-from .common import SOLVERS_COMPILE, RawRun, buffers, call, check_record, entries
+from .. import codegen, generic
+from .common import SOLVERS_COMPILE, RawRun, buffers, call, check_record
 
 METHODS = {"rk4": 0, "euler": 1}
 
@@ -21,7 +21,7 @@ def integrate(loop, settings, scratch: dict | None = None, tier: str | None = No
     generic one (``tier``: ``"own"`` or ``"generic"``; None: :func:`.generic.choose` decides)."""
     check_record(loop, settings)  # before compiling: a record too large is refused at once
     solvers = codegen.solvers()
-    module, lp, P, off = entries(loop, settings, tier, solvers)
+    module, lp, P, off = generic.entries(loop, settings, tier, solvers)
     s0, rec, s_fail, work, sample_every, noise = buffers(loop, settings, module, scratch, module.fixed_work_shape)
     args = (lp, s0, 0.0, settings.dt, settings.n_steps, settings.record_every,
             METHODS[settings.method], settings.state_bound, settings.g_min, P, off, rec, s_fail, work,
