@@ -377,16 +377,16 @@ def _load_solver(key, loop, family: str) -> ModuleType:
     return _LOADED[key]
 
 
-def import_compiling(name: str, source: str) -> ModuleType:
+def import_compiling(name: str, source: str, what: str = "the first run of this structure on its own code") -> ModuleType:
     """Module ``name`` of ``source`` (:func:`.cache.write_and_import`), imported under the
     cache's lock: its functions compile on import, or load from numba's cache.  Its first import
-    writes its file and says that it compiles."""
+    writes its file and says that it compiles, for ``what``."""
     if name in sys.modules:
         return sys.modules[name]
     with cache.compile_lock(name):
         first = not (cache.cache_dir() / f"{name}.py").is_file()
         if first:
-            log.info("compiling %s (the first run of this structure; later runs load it from %s) ...", name, cache.cache_dir())
+            log.info("compiling %s (%s; later runs load it from %s) ...", name, what, cache.cache_dir())
         started = time.perf_counter()
         module = cache.write_and_import(name, source)
         if first:
@@ -439,7 +439,9 @@ def package_module(name: str, prefix: str, compiles_on_import: bool = False) -> 
                 log.info("compiled %s in %.1f s", name, time.perf_counter() - started)
         return module
     source = path.read_text(encoding="utf-8")
-    return (import_compiling if compiles_on_import else cache.write_and_import)(named(prefix, source), source)
+    if compiles_on_import:
+        return import_compiling(named(prefix, source), source, "once per cache folder, where the package's cannot be written")
+    return cache.write_and_import(named(prefix, source), source)
 
 
 def pack(loop) -> tuple[np.ndarray, np.ndarray]:

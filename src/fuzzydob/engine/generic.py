@@ -438,7 +438,8 @@ def module():
                 log.info("%s is older than the template (python -m fuzzydob.front.generated writes it): "
                          "the generic right-hand side compiles in the kernel cache", PATH.name)
                 text = source()
-                _LOADED["module"] = codegen.import_compiling(codegen.named("generic", text), text)
+                _LOADED["module"] = codegen.import_compiling(codegen.named("generic", text), text,
+                                                             "once per cache folder, while the package's is stale")
         return _LOADED["module"]
 
 
@@ -462,7 +463,8 @@ def _wrappers(loop) -> dict:
             by_slot.setdefault(codegen.ROLES[role], {})[role] = kernel
     for ks in by_slot.values():
         src = wrappers_source(ks)
-        mod = codegen.import_compiling(codegen.named("roles", src), src)
+        mod = codegen.import_compiling(codegen.named("roles", src), src,
+                                       "the first run of a structure with these kernels, on the generic right-hand side")
         out.update({role: _pointer_of(getattr(mod, role)) for role in ks})
     return out
 
