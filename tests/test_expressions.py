@@ -132,6 +132,11 @@ def test_filtered_error_from_q_and_basis_inputs_in_a_file():
         config.load(experiment_file(1), ["basis.inputs=[4]"])
 
 
+#: What the checks below bound is a hang, not a speed: exact arithmetic on these numbers would take
+#: minutes and gigabytes.  1 s, the bound before, was exceeded (1.5 s) by a loaded worker's first parse.
+HANG = 10.0
+
+
 @pytest.mark.parametrize("text, message", [
     ("9**9**9", "the constant 9**9**9 is too large (about 10^(3.7e8)); numbers must stay within the float range"),
     ("x1 + 10**400", "the constant 10**400 is too large (about 10^(400))"),
@@ -148,7 +153,7 @@ def test_numbers_beyond_the_float_range_are_refused_at_once(text, message):
     with pytest.raises(ValueError) as info:
         parse(text, X, "plant.f")
     assert str(info.value) == f"plant.f: {message}" or str(info.value).startswith(f"plant.f: {message}")
-    assert time.perf_counter() - started < 1.0
+    assert time.perf_counter() - started < HANG  # refused, or taken in floating point, before it explodes
 
 
 @pytest.mark.parametrize("text, value", [
@@ -159,7 +164,7 @@ def test_numbers_beyond_the_float_range_are_refused_at_once(text, message):
 def test_powers_of_numbers_are_taken_in_floating_point_when_exact_arithmetic_would_explode(text, value):
     started = time.perf_counter()
     expr = parse(text, X, "plant.f")
-    assert time.perf_counter() - started < 1.0
+    assert time.perf_counter() - started < HANG  # refused, or taken in floating point, before it explodes
     assert float(eval(code(expr))) == pytest.approx(value, rel=1e-12)
 
 
@@ -253,7 +258,7 @@ def test_an_always_true_regime_must_be_the_last(first, said):
 def test_the_zero_gain_check_expands_only_what_is_small():
     started = time.perf_counter()
     ExpressionPlant(n=2, f_expr="x1", g_expr="(x1 + x2 + 1)**300")  # would take a minute to expand
-    assert time.perf_counter() - started < 1.0
+    assert time.perf_counter() - started < HANG  # refused, or taken in floating point, before it explodes
     with pytest.raises(ValueError, match="plant.g: the control gain must not be identically zero"):
         ExpressionPlant(n=2, f_expr="x1", g_expr="(x1 + 1)**2 - x1**2 - 2*x1 - 1")
 
