@@ -549,7 +549,7 @@ def structure(loop) -> Structure:
 
 
 #: The steps a structure runs on the generic right-hand side in one process, its runs added up,
-#: before its own code compiles: the generic one costs about 0.6 times more per step (Example 1 on
+#: before its own code compiles: the generic one costs about 1.1 times more per step (Example 1 on
 #: RK4, bench/bench_example1.py), which over this many steps is a fraction of what compiling the
 #: structure's own code costs (about a second and a half), so a sweep of many runs pays little.
 GENERIC_STEPS = 300_000

@@ -4,7 +4,7 @@
 # from off (G_*) and every kernel called through its address (R_*): compiled once per installation, for every
 # structure.  numba caches it by this file's own contents, so it imports nothing
 # compiled.
-DIGEST = '56eebbb49297e60f'
+DIGEST = 'eaf9dd65274be346'
 
 import math
 
