@@ -12,7 +12,7 @@ import pytest
 
 import fuzzydob
 from fuzzydob import simulate
-from fuzzydob.engine import cache, codegen
+from fuzzydob.engine import cache, codegen, generic
 from fuzzydob.engine.solvers import common
 
 
@@ -46,8 +46,9 @@ print(sum(solver.stats.cache_hits.values()), sum(solver.stats.cache_misses.value
 
 
 def test_a_new_process_loads_the_solver_and_the_entries_without_compiling():
-    # built here: 301 s, past what a structure runs on the generic right-hand side, compiles its own entries
-    assert simulate(fuzzydob.paper_example(1, observer="state-gain"), t_final=301.0, method="dopri5").ok
+    # built here: past what a structure runs on the generic right-hand side, so it compiles its own entries
+    long = generic.GENERIC_STEPS * 1e-3 + 1.0
+    assert simulate(fuzzydob.paper_example(1, observer="state-gain"), t_final=long, method="dopri5").ok
     out = subprocess.run([sys.executable, "-c", _NEW_PROCESS], env=dict(os.environ), capture_output=True, text=True,
                          check=True).stdout.split()
     assert out == ["1", "0", "1", "0"]  # loaded from numba's cache, compiled neither
@@ -71,8 +72,10 @@ from fuzzydob.engine import cache
 if sys.argv[1] == "read-only":  # as where the package's folder cannot be written: the solver's copy in the cache
     cache.why_unwritable = lambda folder: "read-only file system"
 logging.basicConfig(level=logging.INFO)  # says what it compiles, as fuzzydob run does
-# 301 s: past what a structure runs on the generic right-hand side, so the run compiles its own entries
-assert fuzzydob.simulate(fuzzydob.paper_example(1, observer="state-gain"), t_final=301.0, method="dopri5").ok
+from fuzzydob.engine import generic
+# past what a structure runs on the generic right-hand side: the run compiles its own entries
+long = generic.GENERIC_STEPS * 1e-3 + 1.0
+assert fuzzydob.simulate(fuzzydob.paper_example(1, observer="state-gain"), t_final=long, method="dopri5").ok
 """
 
 

@@ -284,8 +284,9 @@ _COLD_START = textwrap.dedent("""
     from fuzzydob.engine.solvers import common
     from fuzzydob.front.cli import main
     print("heard at INFO:", common.log.isEnabledFor(logging.INFO))  # before the command line sets its own level
-    # 301 s: past generic.GENERIC_STEPS, so the run compiles the structure's own code
-    assert main(["run", "--example", "2", "--observer", "constant-gain", "--t-final", "301", "--out", sys.argv[1]]) == 0
+    from fuzzydob.engine import generic
+    long = str(generic.GENERIC_STEPS * 1e-3 + 1.0)  # past generic.GENERIC_STEPS: the run compiles the structure's own code
+    assert main(["run", "--example", "2", "--observer", "constant-gain", "--t-final", long, "--out", sys.argv[1]]) == 0
     per_structure = [(key[1], m) for key, m in codegen._LOADED.items() if isinstance(key, tuple)]  # and "solvers"
     (entry,) = [m.evaluate_entry for family, m in per_structure if family == "entries"]
     (rhs,) = [m for what, m in per_structure if what == "rhs"]
@@ -316,8 +317,8 @@ def test_a_cold_start(tmp_path):
     test_concurrent_processes_on_an_empty_cache_compile_once, test_a_first_run_says_it_compiles_and_
     how_long_it_took, test_the_solver_runs_evaluate_inlined_not_called (here), test_cli's
     test_a_first_run_of_a_structure_says_it_compiles and test_simulate's
-    test_a_second_process_loads_the_compiled_loop_from_the_cache.  Its run is 301 s long, past what
-    a structure runs on the generic right-hand side (generic.GENERIC_STEPS), so it compiles the
+    test_a_second_process_loads_the_compiled_loop_from_the_cache.  Its run is longer than what a
+    structure runs on the generic right-hand side (generic.GENERIC_STEPS), so it compiles the
     structure's own code, and the later short run finds it in the cache: test_generic's
     test_a_cold_start_on_the_generic_right_hand_side is the same scenario for a first short run."""
     fuzzydob.simulate(fuzzydob.paper_example(1), t_final=0.01)  # the package's solvers built: an installation's state

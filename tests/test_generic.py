@@ -17,6 +17,7 @@ import fuzzydob
 from fuzzydob import ClosedLoop, Settings
 from fuzzydob.engine import codegen, generic
 from fuzzydob.engine.solvers import adaptive, fixed
+from fuzzydob.system.base import Sized
 
 from conftest import CATALOGUE, by_structure
 
@@ -229,3 +230,23 @@ def test_a_stale_generic_module_is_compiled_afresh_in_the_cache(tmp_path, monkey
     loop = fuzzydob.paper_example(1, "none")
     settings = Settings(t_final=0.5)
     _same(fixed.integrate(loop, settings, tier="generic"), fixed.integrate(loop, settings, tier="own"))
+
+
+def test_every_built_in_kernel_without_a_shape_has_the_package_s_wrapper():
+    """A structure of built-in components compiles only the wrappers of its sized kernels: every
+    other kernel of fuzzydob.system that a catalogue loop, a loop behind an actuator with the
+    anti-windup system, or one with the projection of (9) uses is in _builtin_roles.py."""
+    base = fuzzydob.paper_example(1)
+    actuated = dataclasses.replace(base, actuator=fuzzydob.Actuator(u_max=6.0, tau=0.05, rate_max=200.0),
+                                   controller=dataclasses.replace(base.controller, anti_windup=True))
+    projected = [dataclasses.replace(base, controller=dataclasses.replace(base.controller, Gamma=G, W_max=1.0))
+                 for G in (1.5, (2.0 * np.eye(5)).tolist())]
+    wrappers = generic.builtin_module().WRAPPERS
+    missing = set()
+    for loop in [*CATALOGUE.values(), actuated, *projected]:
+        for role, kernel in codegen.structure(loop).items():
+            if role in generic.ROLE_ABI and not isinstance(kernel, Sized) and kernel.py_func.__module__.startswith("fuzzydob.system"):
+                key = (role, kernel.py_func.__module__, kernel.py_func.__name__)
+                if key not in wrappers:
+                    missing.add(key)
+    assert missing == set()

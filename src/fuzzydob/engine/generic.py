@@ -14,8 +14,8 @@ side is the same assembly (``_rhs_template.py``, rendered by :func:`source` into
   small wrapper of the kernel: a built-in kernel's is the package's (``solvers/_builtin_roles.py``,
   compiled at its first use, once per installation), the others' compile in the kernel cache, one
   module per slot, shared by every structure with the same kernels there (:func:`_wrappers`);
-* the flags a covered structure cannot vary (:data:`FOLDED`) are folded in.  It serves the
-  fixed-step solvers and dopri5 (its guards, its regimes held at the guards' signs).
+* the one flag no structure varies (:data:`FOLDED`: the plant's side on) is folded in.  It serves
+  the fixed-step solvers and dopri5 (its guards, its regimes held at the guards' signs).
 
 It performs the same operations in the same order as the structure's own code, so its numbers are
 the same to the bit (tests/test_generic.py runs both).  :func:`choose` says when a run uses it, :func:`build` compiles what it needs once per

@@ -40,6 +40,8 @@ def _canonical_loops() -> list:
                         filtered_error=FilteredError.from_q(1.5, 2))
     loops.append(smooth)
     loops.append(dataclasses.replace(smooth, controller=AdaptiveFuzzyController(c1=2.0, gamma=1.0, Gamma=2.0 * np.eye(5))))
+    for Gamma in (1.5, 2.0 * np.eye(5)):  # the projection of (9) onto a ball
+        loops.append(dataclasses.replace(smooth, controller=AdaptiveFuzzyController(c1=2.0, gamma=1.0, Gamma=Gamma, W_max=1.0)))
     # output feedback, the ESO both ways, an actuator with every stage and the anti-windup system
     loops.append(paper.paper_example(1, observer="eso"))
     loops.append(dataclasses.replace(paper.paper_example(2, observer="eso"),

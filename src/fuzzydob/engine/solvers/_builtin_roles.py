@@ -2,7 +2,7 @@
 # (python -m fuzzydob.front.generated writes it; a test checks it is current); do not edit.  Each wrapper
 # compiles at its first use, for its role's signature, once per installation.  numba does not see an
 # edit to a kernel it calls, so the package uses this file only while DIGEST is that of FILES.
-DIGEST = 'c00b4b3ce14343cf'
+DIGEST = 'd09362e87f431634'
 FILES = ('system/__init__.py', 'system/actuator.py', 'system/base.py', 'system/controller.py', 'system/differentiators.py', 'system/disturbances.py', 'system/dob/__init__.py', 'system/dob/base.py', 'system/dob/constant_gain.py', 'system/dob/eso.py', 'system/dob/none.py', 'system/dob/set_invariance.py', 'system/dob/state_gain.py', 'system/filtered_error.py', 'system/fuzzy.py', 'system/plants.py', 'system/references.py', 'system/sensing/__init__.py', 'system/sensing/base.py', 'system/sensing/high_gain.py', 'system/sensing/sampled.py', 'layout.py', 'engine/generic.py')
 
 from numba import carray, njit
@@ -24,70 +24,72 @@ from fuzzydob.system.actuator import _rate as _k13
 from fuzzydob.system.actuator import _no_rate_held as _k14
 from fuzzydob.system.actuator import _rate_held as _k15
 from fuzzydob.system.controller import _adaptation_matrix as _k16
-from fuzzydob.system.controller import _adaptation_scalar as _k17
-from fuzzydob.system.controller import _aux_dot as _k18
-from fuzzydob.system.controller import _aux_error as _k19
-from fuzzydob.system.controller import _control_u as _k20
-from fuzzydob.system.disturbances import _integral_D as _k21
-from fuzzydob.system.disturbances import _sinusoid_D as _k22
-from fuzzydob.system.disturbances import _dead_zone_branch as _k23
-from fuzzydob.system.disturbances import _jump_branch as _k24
-from fuzzydob.system.disturbances import _one_branch as _k25
-from fuzzydob.system.disturbances import _dead_zone_d as _k26
-from fuzzydob.system.disturbances import _jump_d as _k27
-from fuzzydob.system.disturbances import _sinusoid_d as _k28
-from fuzzydob.system.base import _no_held_d as _k29
-from fuzzydob.system.disturbances import _dead_zone_d_held as _k30
-from fuzzydob.system.disturbances import _jump_d_held as _k31
-from fuzzydob.system.disturbances import _no_eta_dot as _k32
-from fuzzydob.system.base import _no_held_rates as _k33
-from fuzzydob.system.base import _no_guards as _k34
-from fuzzydob.system.disturbances import _sinusoid_phi as _k35
-from fuzzydob.system.disturbances import _zero_phi_dot as _k36
-from fuzzydob.system.base import _no_held_phi as _k37
-from fuzzydob.system.base import _no_held_phi as _k38
-from fuzzydob.system.base import _no_regime as _k39
-from fuzzydob.system.disturbances import _dead_zone_regime as _k40
-from fuzzydob.system.disturbances import _jump_regime as _k41
-from fuzzydob.system.filtered_error import _e_f_Y_d as _k42
-from fuzzydob.system.dob.constant_gain import _constant_gain_d_hat as _k43
-from fuzzydob.system.dob.eso import _eso_d_hat as _k44
-from fuzzydob.system.dob.none import _none_d_hat as _k45
-from fuzzydob.system.dob.set_invariance import _set_invariance_d_hat as _k46
-from fuzzydob.system.dob.state_gain import _state_gain_d_hat as _k47
-from fuzzydob.system.dob.constant_gain import _constant_gain_gain as _k48
-from fuzzydob.system.dob.eso import _eso_gain as _k49
-from fuzzydob.system.dob.none import _none_gain as _k50
-from fuzzydob.system.dob.set_invariance import _set_invariance_gain as _k51
-from fuzzydob.system.dob.state_gain import _state_gain_gain as _k52
-from fuzzydob.system.dob.base import _exact_k_dot as _k53
-from fuzzydob.system.dob.state_gain import _levant_k_dot as _k54
-from fuzzydob.system.dob.base import _no_seen as _k55
-from fuzzydob.system.dob.eso import _eso_seen as _k56
-from fuzzydob.system.dob.base import _no_update as _k57
-from fuzzydob.system.dob.state_gain import _levant_update as _k58
-from fuzzydob.system.dob.constant_gain import _constant_gain_z_dot as _k59
-from fuzzydob.system.dob.eso import _eso_z_dot as _k60
-from fuzzydob.system.dob.none import _none_z_dot as _k61
-from fuzzydob.system.dob.set_invariance import _set_invariance_z_dot as _k62
-from fuzzydob.system.dob.state_gain import _state_gain_z_dot as _k63
-from fuzzydob.system.plants import _example1_f as _k64
-from fuzzydob.system.plants import _linear_f as _k65
-from fuzzydob.system.base import _no_plant_held as _k66
-from fuzzydob.system.plants import _example1_g as _k67
-from fuzzydob.system.plants import _linear_g as _k68
-from fuzzydob.system.base import _no_plant_held as _k69
-from fuzzydob.system.base import _no_plant_guards as _k70
-from fuzzydob.system.base import _no_reference_guards as _k71
-from fuzzydob.system.base import _no_reference_held as _k72
-from fuzzydob.system.sensing.base import _no_dot as _k73
-from fuzzydob.system.sensing.high_gain import _high_gain_dot as _k74
-from fuzzydob.system.sensing.base import _no_guards as _k75
-from fuzzydob.system.sensing.high_gain import _high_gain_guards as _k76
-from fuzzydob.system.sensing.base import _no_seen as _k77
-from fuzzydob.system.sensing.high_gain import _high_gain_seen as _k78
-from fuzzydob.system.sensing.base import _no_seen_held as _k79
-from fuzzydob.system.sensing.high_gain import _high_gain_seen_held as _k80
+from fuzzydob.system.controller import _adaptation_matrix_projected as _k17
+from fuzzydob.system.controller import _adaptation_scalar as _k18
+from fuzzydob.system.controller import _adaptation_scalar_projected as _k19
+from fuzzydob.system.controller import _aux_dot as _k20
+from fuzzydob.system.controller import _aux_error as _k21
+from fuzzydob.system.controller import _control_u as _k22
+from fuzzydob.system.disturbances import _integral_D as _k23
+from fuzzydob.system.disturbances import _sinusoid_D as _k24
+from fuzzydob.system.disturbances import _dead_zone_branch as _k25
+from fuzzydob.system.disturbances import _jump_branch as _k26
+from fuzzydob.system.disturbances import _one_branch as _k27
+from fuzzydob.system.disturbances import _dead_zone_d as _k28
+from fuzzydob.system.disturbances import _jump_d as _k29
+from fuzzydob.system.disturbances import _sinusoid_d as _k30
+from fuzzydob.system.base import _no_held_d as _k31
+from fuzzydob.system.disturbances import _dead_zone_d_held as _k32
+from fuzzydob.system.disturbances import _jump_d_held as _k33
+from fuzzydob.system.disturbances import _no_eta_dot as _k34
+from fuzzydob.system.base import _no_held_rates as _k35
+from fuzzydob.system.base import _no_guards as _k36
+from fuzzydob.system.disturbances import _sinusoid_phi as _k37
+from fuzzydob.system.disturbances import _zero_phi_dot as _k38
+from fuzzydob.system.base import _no_held_phi as _k39
+from fuzzydob.system.base import _no_held_phi as _k40
+from fuzzydob.system.base import _no_regime as _k41
+from fuzzydob.system.disturbances import _dead_zone_regime as _k42
+from fuzzydob.system.disturbances import _jump_regime as _k43
+from fuzzydob.system.filtered_error import _e_f_Y_d as _k44
+from fuzzydob.system.dob.constant_gain import _constant_gain_d_hat as _k45
+from fuzzydob.system.dob.eso import _eso_d_hat as _k46
+from fuzzydob.system.dob.none import _none_d_hat as _k47
+from fuzzydob.system.dob.set_invariance import _set_invariance_d_hat as _k48
+from fuzzydob.system.dob.state_gain import _state_gain_d_hat as _k49
+from fuzzydob.system.dob.constant_gain import _constant_gain_gain as _k50
+from fuzzydob.system.dob.eso import _eso_gain as _k51
+from fuzzydob.system.dob.none import _none_gain as _k52
+from fuzzydob.system.dob.set_invariance import _set_invariance_gain as _k53
+from fuzzydob.system.dob.state_gain import _state_gain_gain as _k54
+from fuzzydob.system.dob.base import _exact_k_dot as _k55
+from fuzzydob.system.dob.state_gain import _levant_k_dot as _k56
+from fuzzydob.system.dob.base import _no_seen as _k57
+from fuzzydob.system.dob.eso import _eso_seen as _k58
+from fuzzydob.system.dob.base import _no_update as _k59
+from fuzzydob.system.dob.state_gain import _levant_update as _k60
+from fuzzydob.system.dob.constant_gain import _constant_gain_z_dot as _k61
+from fuzzydob.system.dob.eso import _eso_z_dot as _k62
+from fuzzydob.system.dob.none import _none_z_dot as _k63
+from fuzzydob.system.dob.set_invariance import _set_invariance_z_dot as _k64
+from fuzzydob.system.dob.state_gain import _state_gain_z_dot as _k65
+from fuzzydob.system.plants import _example1_f as _k66
+from fuzzydob.system.plants import _linear_f as _k67
+from fuzzydob.system.base import _no_plant_held as _k68
+from fuzzydob.system.plants import _example1_g as _k69
+from fuzzydob.system.plants import _linear_g as _k70
+from fuzzydob.system.base import _no_plant_held as _k71
+from fuzzydob.system.base import _no_plant_guards as _k72
+from fuzzydob.system.base import _no_reference_guards as _k73
+from fuzzydob.system.base import _no_reference_held as _k74
+from fuzzydob.system.sensing.base import _no_dot as _k75
+from fuzzydob.system.sensing.high_gain import _high_gain_dot as _k76
+from fuzzydob.system.sensing.base import _no_guards as _k77
+from fuzzydob.system.sensing.high_gain import _high_gain_guards as _k78
+from fuzzydob.system.sensing.base import _no_seen as _k79
+from fuzzydob.system.sensing.high_gain import _high_gain_seen as _k80
+from fuzzydob.system.sensing.base import _no_seen_held as _k81
+from fuzzydob.system.sensing.high_gain import _high_gain_seen_held as _k82
 
 _OPTIONS = {"cache": True, "nogil": True, "no_cpython_wrapper": True, "no_cfunc_wrapper": True}
 
@@ -178,324 +180,334 @@ def adaptation__controller_adaptation_matrix(v0, p1, n1, p2, n2, p3, n3, p4, n4,
 
 
 @njit(**_OPTIONS)
-def adaptation__controller_adaptation_scalar(v0, p1, n1, p2, n2, p3, n3, p4, n4, p5, n5):
+def adaptation__controller_adaptation_matrix_projected(v0, p1, n1, p2, n2, p3, n3, p4, n4, p5, n5):
     _k17(v0, carray(p1, (n1,)), carray(p2, (n2,)), carray(p3, (n3,)), carray(p4, (n4,)), carray(p5, (n5,)))
 
 
 @njit(**_OPTIONS)
+def adaptation__controller_adaptation_scalar(v0, p1, n1, p2, n2, p3, n3, p4, n4, p5, n5):
+    _k18(v0, carray(p1, (n1,)), carray(p2, (n2,)), carray(p3, (n3,)), carray(p4, (n4,)), carray(p5, (n5,)))
+
+
+@njit(**_OPTIONS)
+def adaptation__controller_adaptation_scalar_projected(v0, p1, n1, p2, n2, p3, n3, p4, n4, p5, n5):
+    _k19(v0, carray(p1, (n1,)), carray(p2, (n2,)), carray(p3, (n3,)), carray(p4, (n4,)), carray(p5, (n5,)))
+
+
+@njit(**_OPTIONS)
 def aux_dot__controller_aux_dot(v0, v1, v2, p3, n3):
-    return float(_k18(v0, v1, v2, carray(p3, (n3,))))
+    return float(_k20(v0, v1, v2, carray(p3, (n3,))))
 
 
 @njit(**_OPTIONS)
 def aux_error__controller_aux_error(v0, v1, p2, n2):
-    return float(_k19(v0, v1, carray(p2, (n2,))))
+    return float(_k21(v0, v1, carray(p2, (n2,))))
 
 
 @njit(**_OPTIONS)
 def control__controller_control_u(v0, v1, v2, v3, v4, p5, n5):
-    return float(_k20(v0, v1, v2, v3, v4, carray(p5, (n5,))))
+    return float(_k22(v0, v1, v2, v3, v4, carray(p5, (n5,))))
 
 
 @njit(**_OPTIONS)
 def dist_D__disturbances_integral_D(p0, n0, v1, p2, n2, p3, n3):
-    return float(_k21(carray(p0, (n0,)), v1, carray(p2, (n2,)), carray(p3, (n3,))))
-
-
-@njit(**_OPTIONS)
-def dist_D__disturbances_sinusoid_D(p0, n0, v1, p2, n2, p3, n3):
-    return float(_k22(carray(p0, (n0,)), v1, carray(p2, (n2,)), carray(p3, (n3,))))
-
-
-@njit(**_OPTIONS)
-def dist_branch__disturbances_dead_zone_branch(p0, n0, v1, p2, n2, p3, n3):
     return float(_k23(carray(p0, (n0,)), v1, carray(p2, (n2,)), carray(p3, (n3,))))
 
 
 @njit(**_OPTIONS)
-def dist_branch__disturbances_jump_branch(p0, n0, v1, p2, n2, p3, n3):
+def dist_D__disturbances_sinusoid_D(p0, n0, v1, p2, n2, p3, n3):
     return float(_k24(carray(p0, (n0,)), v1, carray(p2, (n2,)), carray(p3, (n3,))))
 
 
 @njit(**_OPTIONS)
-def dist_branch__disturbances_one_branch(p0, n0, v1, p2, n2, p3, n3):
+def dist_branch__disturbances_dead_zone_branch(p0, n0, v1, p2, n2, p3, n3):
     return float(_k25(carray(p0, (n0,)), v1, carray(p2, (n2,)), carray(p3, (n3,))))
 
 
 @njit(**_OPTIONS)
-def dist_d__disturbances_dead_zone_d(p0, n0, v1, p2, n2, p3, n3):
+def dist_branch__disturbances_jump_branch(p0, n0, v1, p2, n2, p3, n3):
     return float(_k26(carray(p0, (n0,)), v1, carray(p2, (n2,)), carray(p3, (n3,))))
 
 
 @njit(**_OPTIONS)
-def dist_d__disturbances_jump_d(p0, n0, v1, p2, n2, p3, n3):
+def dist_branch__disturbances_one_branch(p0, n0, v1, p2, n2, p3, n3):
     return float(_k27(carray(p0, (n0,)), v1, carray(p2, (n2,)), carray(p3, (n3,))))
 
 
 @njit(**_OPTIONS)
-def dist_d__disturbances_sinusoid_d(p0, n0, v1, p2, n2, p3, n3):
+def dist_d__disturbances_dead_zone_d(p0, n0, v1, p2, n2, p3, n3):
     return float(_k28(carray(p0, (n0,)), v1, carray(p2, (n2,)), carray(p3, (n3,))))
 
 
 @njit(**_OPTIONS)
+def dist_d__disturbances_jump_d(p0, n0, v1, p2, n2, p3, n3):
+    return float(_k29(carray(p0, (n0,)), v1, carray(p2, (n2,)), carray(p3, (n3,))))
+
+
+@njit(**_OPTIONS)
+def dist_d__disturbances_sinusoid_d(p0, n0, v1, p2, n2, p3, n3):
+    return float(_k30(carray(p0, (n0,)), v1, carray(p2, (n2,)), carray(p3, (n3,))))
+
+
+@njit(**_OPTIONS)
 def dist_d_held__base_no_held_d(p0, n0, p1, n1, v2, p3, n3, p4, n4):
-    return float(_k29(carray(p0, (n0,)), carray(p1, (n1,)), v2, carray(p3, (n3,)), carray(p4, (n4,))))
-
-
-@njit(**_OPTIONS)
-def dist_d_held__disturbances_dead_zone_d_held(p0, n0, p1, n1, v2, p3, n3, p4, n4):
-    return float(_k30(carray(p0, (n0,)), carray(p1, (n1,)), v2, carray(p3, (n3,)), carray(p4, (n4,))))
-
-
-@njit(**_OPTIONS)
-def dist_d_held__disturbances_jump_d_held(p0, n0, p1, n1, v2, p3, n3, p4, n4):
     return float(_k31(carray(p0, (n0,)), carray(p1, (n1,)), v2, carray(p3, (n3,)), carray(p4, (n4,))))
 
 
 @njit(**_OPTIONS)
+def dist_d_held__disturbances_dead_zone_d_held(p0, n0, p1, n1, v2, p3, n3, p4, n4):
+    return float(_k32(carray(p0, (n0,)), carray(p1, (n1,)), v2, carray(p3, (n3,)), carray(p4, (n4,))))
+
+
+@njit(**_OPTIONS)
+def dist_d_held__disturbances_jump_d_held(p0, n0, p1, n1, v2, p3, n3, p4, n4):
+    return float(_k33(carray(p0, (n0,)), carray(p1, (n1,)), v2, carray(p3, (n3,)), carray(p4, (n4,))))
+
+
+@njit(**_OPTIONS)
 def dist_eta_dot__disturbances_no_eta_dot(p0, n0, v1, p2, n2, p3, n3, p4, n4):
-    _k32(carray(p0, (n0,)), v1, carray(p2, (n2,)), carray(p3, (n3,)), carray(p4, (n4,)))
-
-
-@njit(**_OPTIONS)
-def dist_eta_dot_held__base_no_held_rates(p0, n0, p1, n1, v2, p3, n3, p4, n4, p5, n5):
-    _k33(carray(p0, (n0,)), carray(p1, (n1,)), v2, carray(p3, (n3,)), carray(p4, (n4,)), carray(p5, (n5,)))
-
-
-@njit(**_OPTIONS)
-def dist_guards__base_no_guards(p0, n0, v1, p2, n2, p3, n3, p4, n4):
     _k34(carray(p0, (n0,)), v1, carray(p2, (n2,)), carray(p3, (n3,)), carray(p4, (n4,)))
 
 
 @njit(**_OPTIONS)
+def dist_eta_dot_held__base_no_held_rates(p0, n0, p1, n1, v2, p3, n3, p4, n4, p5, n5):
+    _k35(carray(p0, (n0,)), carray(p1, (n1,)), v2, carray(p3, (n3,)), carray(p4, (n4,)), carray(p5, (n5,)))
+
+
+@njit(**_OPTIONS)
+def dist_guards__base_no_guards(p0, n0, v1, p2, n2, p3, n3, p4, n4):
+    _k36(carray(p0, (n0,)), v1, carray(p2, (n2,)), carray(p3, (n3,)), carray(p4, (n4,)))
+
+
+@njit(**_OPTIONS)
 def dist_phi__disturbances_sinusoid_phi(p0, n0, p1, n1):
-    return float(_k35(carray(p0, (n0,)), carray(p1, (n1,))))
+    return float(_k37(carray(p0, (n0,)), carray(p1, (n1,))))
 
 
 @njit(**_OPTIONS)
 def dist_phi_dot__disturbances_zero_phi_dot(p0, n0, p1, n1):
-    return float(_k36(carray(p0, (n0,)), carray(p1, (n1,))))
+    return float(_k38(carray(p0, (n0,)), carray(p1, (n1,))))
 
 
 @njit(**_OPTIONS)
 def dist_phi_dot_held__base_no_held_phi(p0, n0, p1, n1, p2, n2):
-    return float(_k37(carray(p0, (n0,)), carray(p1, (n1,)), carray(p2, (n2,))))
+    return float(_k39(carray(p0, (n0,)), carray(p1, (n1,)), carray(p2, (n2,))))
 
 
 @njit(**_OPTIONS)
 def dist_phi_held__base_no_held_phi(p0, n0, p1, n1, p2, n2):
-    return float(_k38(carray(p0, (n0,)), carray(p1, (n1,)), carray(p2, (n2,))))
+    return float(_k40(carray(p0, (n0,)), carray(p1, (n1,)), carray(p2, (n2,))))
 
 
 @njit(**_OPTIONS)
 def dist_regime__base_no_regime(p0, n0, p1, n1):
-    return float(_k39(carray(p0, (n0,)), carray(p1, (n1,))))
-
-
-@njit(**_OPTIONS)
-def dist_regime__disturbances_dead_zone_regime(p0, n0, p1, n1):
-    return float(_k40(carray(p0, (n0,)), carray(p1, (n1,))))
-
-
-@njit(**_OPTIONS)
-def dist_regime__disturbances_jump_regime(p0, n0, p1, n1):
     return float(_k41(carray(p0, (n0,)), carray(p1, (n1,))))
 
 
 @njit(**_OPTIONS)
+def dist_regime__disturbances_dead_zone_regime(p0, n0, p1, n1):
+    return float(_k42(carray(p0, (n0,)), carray(p1, (n1,))))
+
+
+@njit(**_OPTIONS)
+def dist_regime__disturbances_jump_regime(p0, n0, p1, n1):
+    return float(_k43(carray(p0, (n0,)), carray(p1, (n1,))))
+
+
+@njit(**_OPTIONS)
 def filtered_error__filtered_error_e_f_Y_d(p0, n0, p1, n1, p2, n2):
-    a, b = _k42(carray(p0, (n0,)), carray(p1, (n1,)), carray(p2, (n2,)))
+    a, b = _k44(carray(p0, (n0,)), carray(p1, (n1,)), carray(p2, (n2,)))
     return float(a), float(b)
 
 
 @njit(**_OPTIONS)
 def obs_d_hat__constant_gain_constant_gain_d_hat(p0, n0, p1, n1, v2, v3, p4, n4):
-    return float(_k43(carray(p0, (n0,)), carray(p1, (n1,)), v2, v3, carray(p4, (n4,))))
-
-
-@njit(**_OPTIONS)
-def obs_d_hat__eso_eso_d_hat(p0, n0, p1, n1, v2, v3, p4, n4):
-    return float(_k44(carray(p0, (n0,)), carray(p1, (n1,)), v2, v3, carray(p4, (n4,))))
-
-
-@njit(**_OPTIONS)
-def obs_d_hat__none_none_d_hat(p0, n0, p1, n1, v2, v3, p4, n4):
     return float(_k45(carray(p0, (n0,)), carray(p1, (n1,)), v2, v3, carray(p4, (n4,))))
 
 
 @njit(**_OPTIONS)
-def obs_d_hat__set_invariance_set_invariance_d_hat(p0, n0, p1, n1, v2, v3, p4, n4):
+def obs_d_hat__eso_eso_d_hat(p0, n0, p1, n1, v2, v3, p4, n4):
     return float(_k46(carray(p0, (n0,)), carray(p1, (n1,)), v2, v3, carray(p4, (n4,))))
 
 
 @njit(**_OPTIONS)
-def obs_d_hat__state_gain_state_gain_d_hat(p0, n0, p1, n1, v2, v3, p4, n4):
+def obs_d_hat__none_none_d_hat(p0, n0, p1, n1, v2, v3, p4, n4):
     return float(_k47(carray(p0, (n0,)), carray(p1, (n1,)), v2, v3, carray(p4, (n4,))))
 
 
 @njit(**_OPTIONS)
+def obs_d_hat__set_invariance_set_invariance_d_hat(p0, n0, p1, n1, v2, v3, p4, n4):
+    return float(_k48(carray(p0, (n0,)), carray(p1, (n1,)), v2, v3, carray(p4, (n4,))))
+
+
+@njit(**_OPTIONS)
+def obs_d_hat__state_gain_state_gain_d_hat(p0, n0, p1, n1, v2, v3, p4, n4):
+    return float(_k49(carray(p0, (n0,)), carray(p1, (n1,)), v2, v3, carray(p4, (n4,))))
+
+
+@njit(**_OPTIONS)
 def obs_gain__constant_gain_constant_gain_gain(v0, p1, n1):
-    return float(_k48(v0, carray(p1, (n1,))))
-
-
-@njit(**_OPTIONS)
-def obs_gain__eso_eso_gain(v0, p1, n1):
-    return float(_k49(v0, carray(p1, (n1,))))
-
-
-@njit(**_OPTIONS)
-def obs_gain__none_none_gain(v0, p1, n1):
     return float(_k50(v0, carray(p1, (n1,))))
 
 
 @njit(**_OPTIONS)
-def obs_gain__set_invariance_set_invariance_gain(v0, p1, n1):
+def obs_gain__eso_eso_gain(v0, p1, n1):
     return float(_k51(v0, carray(p1, (n1,))))
 
 
 @njit(**_OPTIONS)
-def obs_gain__state_gain_state_gain_gain(v0, p1, n1):
+def obs_gain__none_none_gain(v0, p1, n1):
     return float(_k52(v0, carray(p1, (n1,))))
 
 
 @njit(**_OPTIONS)
+def obs_gain__set_invariance_set_invariance_gain(v0, p1, n1):
+    return float(_k53(v0, carray(p1, (n1,))))
+
+
+@njit(**_OPTIONS)
+def obs_gain__state_gain_state_gain_gain(v0, p1, n1):
+    return float(_k54(v0, carray(p1, (n1,))))
+
+
+@njit(**_OPTIONS)
 def obs_k_dot__base_exact_k_dot(p0, n0, v1, p2, n2):
-    return float(_k53(carray(p0, (n0,)), v1, carray(p2, (n2,))))
+    return float(_k55(carray(p0, (n0,)), v1, carray(p2, (n2,))))
 
 
 @njit(**_OPTIONS)
 def obs_k_dot__state_gain_levant_k_dot(p0, n0, v1, p2, n2):
-    return float(_k54(carray(p0, (n0,)), v1, carray(p2, (n2,))))
+    return float(_k56(carray(p0, (n0,)), v1, carray(p2, (n2,))))
 
 
 @njit(**_OPTIONS)
 def obs_seen__base_no_seen(p0, n0, p1, n1, p2, n2):
-    _k55(carray(p0, (n0,)), carray(p1, (n1,)), carray(p2, (n2,)))
+    _k57(carray(p0, (n0,)), carray(p1, (n1,)), carray(p2, (n2,)))
 
 
 @njit(**_OPTIONS)
 def obs_seen__eso_eso_seen(p0, n0, p1, n1, p2, n2):
-    _k56(carray(p0, (n0,)), carray(p1, (n1,)), carray(p2, (n2,)))
+    _k58(carray(p0, (n0,)), carray(p1, (n1,)), carray(p2, (n2,)))
 
 
 @njit(**_OPTIONS)
 def obs_update__base_no_update(p0, n0, v1, v2, v3, p4, n4):
-    _k57(carray(p0, (n0,)), v1, v2, v3, carray(p4, (n4,)))
+    _k59(carray(p0, (n0,)), v1, v2, v3, carray(p4, (n4,)))
 
 
 @njit(**_OPTIONS)
 def obs_update__state_gain_levant_update(p0, n0, v1, v2, v3, p4, n4):
-    _k58(carray(p0, (n0,)), v1, v2, v3, carray(p4, (n4,)))
+    _k60(carray(p0, (n0,)), v1, v2, v3, carray(p4, (n4,)))
 
 
 @njit(**_OPTIONS)
 def obs_z_dot__constant_gain_constant_gain_z_dot(p0, n0, p1, n1, v2, v3, v4, v5, v6, v7, p8, n8, p9, n9):
-    _k59(carray(p0, (n0,)), carray(p1, (n1,)), v2, v3, v4, v5, v6, v7, carray(p8, (n8,)), carray(p9, (n9,)))
-
-
-@njit(**_OPTIONS)
-def obs_z_dot__eso_eso_z_dot(p0, n0, p1, n1, v2, v3, v4, v5, v6, v7, p8, n8, p9, n9):
-    _k60(carray(p0, (n0,)), carray(p1, (n1,)), v2, v3, v4, v5, v6, v7, carray(p8, (n8,)), carray(p9, (n9,)))
-
-
-@njit(**_OPTIONS)
-def obs_z_dot__none_none_z_dot(p0, n0, p1, n1, v2, v3, v4, v5, v6, v7, p8, n8, p9, n9):
     _k61(carray(p0, (n0,)), carray(p1, (n1,)), v2, v3, v4, v5, v6, v7, carray(p8, (n8,)), carray(p9, (n9,)))
 
 
 @njit(**_OPTIONS)
-def obs_z_dot__set_invariance_set_invariance_z_dot(p0, n0, p1, n1, v2, v3, v4, v5, v6, v7, p8, n8, p9, n9):
+def obs_z_dot__eso_eso_z_dot(p0, n0, p1, n1, v2, v3, v4, v5, v6, v7, p8, n8, p9, n9):
     _k62(carray(p0, (n0,)), carray(p1, (n1,)), v2, v3, v4, v5, v6, v7, carray(p8, (n8,)), carray(p9, (n9,)))
 
 
 @njit(**_OPTIONS)
-def obs_z_dot__state_gain_state_gain_z_dot(p0, n0, p1, n1, v2, v3, v4, v5, v6, v7, p8, n8, p9, n9):
+def obs_z_dot__none_none_z_dot(p0, n0, p1, n1, v2, v3, v4, v5, v6, v7, p8, n8, p9, n9):
     _k63(carray(p0, (n0,)), carray(p1, (n1,)), v2, v3, v4, v5, v6, v7, carray(p8, (n8,)), carray(p9, (n9,)))
 
 
 @njit(**_OPTIONS)
+def obs_z_dot__set_invariance_set_invariance_z_dot(p0, n0, p1, n1, v2, v3, v4, v5, v6, v7, p8, n8, p9, n9):
+    _k64(carray(p0, (n0,)), carray(p1, (n1,)), v2, v3, v4, v5, v6, v7, carray(p8, (n8,)), carray(p9, (n9,)))
+
+
+@njit(**_OPTIONS)
+def obs_z_dot__state_gain_state_gain_z_dot(p0, n0, p1, n1, v2, v3, v4, v5, v6, v7, p8, n8, p9, n9):
+    _k65(carray(p0, (n0,)), carray(p1, (n1,)), v2, v3, v4, v5, v6, v7, carray(p8, (n8,)), carray(p9, (n9,)))
+
+
+@njit(**_OPTIONS)
 def plant_f__plants_example1_f(p0, n0, p1, n1):
-    return float(_k64(carray(p0, (n0,)), carray(p1, (n1,))))
+    return float(_k66(carray(p0, (n0,)), carray(p1, (n1,))))
 
 
 @njit(**_OPTIONS)
 def plant_f__plants_linear_f(p0, n0, p1, n1):
-    return float(_k65(carray(p0, (n0,)), carray(p1, (n1,))))
-
-
-@njit(**_OPTIONS)
-def plant_f_held__base_no_plant_held(p0, n0, p1, n1, p2, n2):
-    return float(_k66(carray(p0, (n0,)), carray(p1, (n1,)), carray(p2, (n2,))))
-
-
-@njit(**_OPTIONS)
-def plant_g__plants_example1_g(p0, n0, p1, n1):
     return float(_k67(carray(p0, (n0,)), carray(p1, (n1,))))
 
 
 @njit(**_OPTIONS)
+def plant_f_held__base_no_plant_held(p0, n0, p1, n1, p2, n2):
+    return float(_k68(carray(p0, (n0,)), carray(p1, (n1,)), carray(p2, (n2,))))
+
+
+@njit(**_OPTIONS)
+def plant_g__plants_example1_g(p0, n0, p1, n1):
+    return float(_k69(carray(p0, (n0,)), carray(p1, (n1,))))
+
+
+@njit(**_OPTIONS)
 def plant_g__plants_linear_g(p0, n0, p1, n1):
-    return float(_k68(carray(p0, (n0,)), carray(p1, (n1,))))
+    return float(_k70(carray(p0, (n0,)), carray(p1, (n1,))))
 
 
 @njit(**_OPTIONS)
 def plant_g_held__base_no_plant_held(p0, n0, p1, n1, p2, n2):
-    return float(_k69(carray(p0, (n0,)), carray(p1, (n1,)), carray(p2, (n2,))))
+    return float(_k71(carray(p0, (n0,)), carray(p1, (n1,)), carray(p2, (n2,))))
 
 
 @njit(**_OPTIONS)
 def plant_guards__base_no_plant_guards(p0, n0, p1, n1, p2, n2):
-    _k70(carray(p0, (n0,)), carray(p1, (n1,)), carray(p2, (n2,)))
+    _k72(carray(p0, (n0,)), carray(p1, (n1,)), carray(p2, (n2,)))
 
 
 @njit(**_OPTIONS)
 def reference_guards__base_no_reference_guards(v0, p1, n1, p2, n2):
-    _k71(v0, carray(p1, (n1,)), carray(p2, (n2,)))
+    _k73(v0, carray(p1, (n1,)), carray(p2, (n2,)))
 
 
 @njit(**_OPTIONS)
 def reference_held__base_no_reference_held(p0, n0, v1, p2, n2, p3, n3):
-    _k72(carray(p0, (n0,)), v1, carray(p2, (n2,)), carray(p3, (n3,)))
+    _k74(carray(p0, (n0,)), v1, carray(p2, (n2,)), carray(p3, (n3,)))
 
 
 @njit(**_OPTIONS)
 def so_dot__base_no_dot(p0, n0, v1, v2, v3, p4, n4, p5, n5):
-    _k73(carray(p0, (n0,)), v1, v2, v3, carray(p4, (n4,)), carray(p5, (n5,)))
+    _k75(carray(p0, (n0,)), v1, v2, v3, carray(p4, (n4,)), carray(p5, (n5,)))
 
 
 @njit(**_OPTIONS)
 def so_dot__high_gain_high_gain_dot(p0, n0, v1, v2, v3, p4, n4, p5, n5):
-    _k74(carray(p0, (n0,)), v1, v2, v3, carray(p4, (n4,)), carray(p5, (n5,)))
+    _k76(carray(p0, (n0,)), v1, v2, v3, carray(p4, (n4,)), carray(p5, (n5,)))
 
 
 @njit(**_OPTIONS)
 def so_guards__base_no_guards(p0, n0, p1, n1, p2, n2):
-    _k75(carray(p0, (n0,)), carray(p1, (n1,)), carray(p2, (n2,)))
-
-
-@njit(**_OPTIONS)
-def so_guards__high_gain_high_gain_guards(p0, n0, p1, n1, p2, n2):
-    _k76(carray(p0, (n0,)), carray(p1, (n1,)), carray(p2, (n2,)))
-
-
-@njit(**_OPTIONS)
-def so_seen__base_no_seen(p0, n0, p1, n1, p2, n2):
     _k77(carray(p0, (n0,)), carray(p1, (n1,)), carray(p2, (n2,)))
 
 
 @njit(**_OPTIONS)
-def so_seen__high_gain_high_gain_seen(p0, n0, p1, n1, p2, n2):
+def so_guards__high_gain_high_gain_guards(p0, n0, p1, n1, p2, n2):
     _k78(carray(p0, (n0,)), carray(p1, (n1,)), carray(p2, (n2,)))
 
 
 @njit(**_OPTIONS)
+def so_seen__base_no_seen(p0, n0, p1, n1, p2, n2):
+    _k79(carray(p0, (n0,)), carray(p1, (n1,)), carray(p2, (n2,)))
+
+
+@njit(**_OPTIONS)
+def so_seen__high_gain_high_gain_seen(p0, n0, p1, n1, p2, n2):
+    _k80(carray(p0, (n0,)), carray(p1, (n1,)), carray(p2, (n2,)))
+
+
+@njit(**_OPTIONS)
 def so_seen_held__base_no_seen_held(p0, n0, p1, n1, p2, n2, p3, n3):
-    _k79(carray(p0, (n0,)), carray(p1, (n1,)), carray(p2, (n2,)), carray(p3, (n3,)))
+    _k81(carray(p0, (n0,)), carray(p1, (n1,)), carray(p2, (n2,)), carray(p3, (n3,)))
 
 
 @njit(**_OPTIONS)
 def so_seen_held__high_gain_high_gain_seen_held(p0, n0, p1, n1, p2, n2, p3, n3):
-    _k80(carray(p0, (n0,)), carray(p1, (n1,)), carray(p2, (n2,)), carray(p3, (n3,)))
+    _k82(carray(p0, (n0,)), carray(p1, (n1,)), carray(p2, (n2,)), carray(p3, (n3,)))
 
 
 #: (role, the kernel's module, its name) -> its wrapper
@@ -517,7 +529,9 @@ WRAPPERS = {
     ('act_rate_held', 'fuzzydob.system.actuator', '_no_rate_held'): act_rate_held__actuator_no_rate_held,
     ('act_rate_held', 'fuzzydob.system.actuator', '_rate_held'): act_rate_held__actuator_rate_held,
     ('adaptation', 'fuzzydob.system.controller', '_adaptation_matrix'): adaptation__controller_adaptation_matrix,
+    ('adaptation', 'fuzzydob.system.controller', '_adaptation_matrix_projected'): adaptation__controller_adaptation_matrix_projected,
     ('adaptation', 'fuzzydob.system.controller', '_adaptation_scalar'): adaptation__controller_adaptation_scalar,
+    ('adaptation', 'fuzzydob.system.controller', '_adaptation_scalar_projected'): adaptation__controller_adaptation_scalar_projected,
     ('aux_dot', 'fuzzydob.system.controller', '_aux_dot'): aux_dot__controller_aux_dot,
     ('aux_error', 'fuzzydob.system.controller', '_aux_error'): aux_error__controller_aux_error,
     ('control', 'fuzzydob.system.controller', '_control_u'): control__controller_control_u,

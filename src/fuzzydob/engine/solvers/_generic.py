@@ -4,7 +4,7 @@
 # from off (G_*) and every kernel called through its address (R_*): compiled once per installation, for every
 # structure.  numba caches it by this file's own contents, so it imports nothing
 # compiled.
-DIGEST = 'eaf9dd65274be346'
+DIGEST = 'f4919c5124cd2285'
 
 import math
 
