@@ -448,24 +448,42 @@ def _wrappers(loop) -> dict:
     once per installation), the others' from one module per slot in the kernel cache (shared by
     every structure whose component in that slot has the same kernels)."""
     from . import codegen
-    from .solvers.common import address
 
     kernels = codegen.structure(loop)
     builtin = builtin_module()
-    out, by_slot = {}, {}
+    packaged, by_slot = {}, {}
     for role in ROLE_ABI:
         kernel = kernels[role]
         fn = None if isinstance(kernel, Sized) else kernel.py_func
         wrapper = None if builtin is None or fn is None else builtin.WRAPPERS.get((role, fn.__module__, fn.__name__))
         if wrapper is not None:
-            out[role] = address(wrapper, ROLE_TYPES[role])
+            packaged[role] = wrapper
         else:
             by_slot.setdefault(codegen.ROLES[role], {})[role] = kernel
+    out = dict(zip(packaged, _packaged_addresses(list(packaged.items()))))
     for ks in by_slot.values():
         src = wrappers_source(ks)
         mod = codegen.import_compiling(codegen.named("roles", src), src,
                                        "the first run of a structure with these kernels, on the generic right-hand side")
         out.update({role: _pointer_of(getattr(mod, role)) for role in ks})
+    return out
+
+
+def _packaged_addresses(wrappers: list) -> list:
+    """The addresses of the package's wrappers, ``(role, wrapper)`` pairs; those not compiled yet
+    compile now, once per installation, with one note for all of them."""
+    import time
+
+    from .solvers.common import _cached, address
+
+    new = sum(1 for _, w in wrappers if not w.overloads and not _cached(w))
+    if new:
+        log.info("compiling the wrappers of %d built-in kernels (once per installation; later runs load them from "
+                 "numba's cache) ...", new)
+    started = time.perf_counter()
+    out = [address(w, ROLE_TYPES[role], say=False) for role, w in wrappers]
+    if new:
+        log.info("compiled the wrappers of %d built-in kernels in %.1f s", new, time.perf_counter() - started)
     return out
 
 
@@ -675,6 +693,6 @@ def build() -> float:
         common.address(fn, fntype)
     module()
     builtin = builtin_module()
-    for (role, _, _), wrapper in ({} if builtin is None else builtin.WRAPPERS).items():
-        common.address(wrapper, ROLE_TYPES[role])
+    if builtin is not None:
+        _packaged_addresses([(role, wrapper) for (role, _, _), wrapper in builtin.WRAPPERS.items()])
     return time.perf_counter() - started

@@ -4,7 +4,7 @@
 # from off (G_*) and every kernel called through its address (R_*): compiled once per installation, for every
 # structure.  numba caches it by this file's own contents, so it imports nothing
 # compiled.
-DIGEST = 'f4919c5124cd2285'
+DIGEST = 'c24a60b71d094dfd'
 
 import math
 

@@ -110,11 +110,11 @@ def reused(scratch: dict | None, key, allocate):
 
 
 @contextlib.contextmanager
-def compiling(lock: str, dispatcher, name: str, when: str):
+def compiling(lock: str, dispatcher, name: str, when: str, say: bool = True):
     """Hold the cache's lock ``lock`` while ``dispatcher`` compiles (or loads from numba's cache)
-    in the block, and say so when it compiles: ``name``, and ``when`` (which runs compile it)."""
+    in the block, and (``say``) say so when it compiles: ``name``, and ``when`` (which runs compile it)."""
     with cache.compile_lock(lock):
-        first = not _cached(dispatcher)
+        first = say and not _cached(dispatcher)
         if first:
             log.info("compiling %s (%s) ...", name, when)
         started = time.perf_counter()
@@ -137,16 +137,16 @@ def call(module, args, entry: str = "integrate", when: str | None = None):
         return fn(*args)
 
 
-def address(dispatcher, fntype) -> int:
+def address(dispatcher, fntype, say: bool = True) -> int:
     """The address of the machine code of the compiled function ``dispatcher`` for the signature
     ``fntype`` (numba's calling convention): compiled, or loaded from numba's cache, for exactly
     those argument types under the cache's lock of its module's first call (:func:`call`); a return
     type other than ``fntype``'s is refused, since a call through the address would then read the
-    wrong value."""
+    wrong value.  ``say``: whether to say that it compiles (the caller may say it for many at once)."""
     args = fntype.args
     if args not in dispatcher.overloads:
         module = dispatcher.__module__
-        with compiling(module, dispatcher, f"{module}.{dispatcher.__name__}", SOLVERS_COMPILE):
+        with compiling(module, dispatcher, f"{module}.{dispatcher.__name__}", SOLVERS_COMPILE, say):
             dispatcher.compile(args)
     compiled = dispatcher.overloads[args]
     if compiled.signature.return_type != fntype.return_type:
