@@ -448,6 +448,7 @@ def _wrappers(loop) -> dict:
     once per installation), the others' from one module per slot in the kernel cache (shared by
     every structure whose component in that slot has the same kernels)."""
     from . import codegen
+    from .solvers.common import _address
 
     kernels = codegen.structure(loop)
     builtin = builtin_module()
@@ -465,7 +466,7 @@ def _wrappers(loop) -> dict:
         src = wrappers_source(ks)
         mod = codegen.import_compiling(codegen.named("roles", src), src,
                                        "the first run of a structure with these kernels, on the generic right-hand side")
-        out.update({role: _pointer_of(getattr(mod, role)) for role in ks})
+        out.update({role: _address(getattr(mod, role)) for role in ks})
     return out
 
 
@@ -485,12 +486,6 @@ def _packaged_addresses(wrappers: list) -> list:
     if new:
         log.info("compiled the wrappers of %d built-in kernels in %.1f s", new, time.perf_counter() - started)
     return out
-
-
-def _pointer_of(dispatcher) -> int:
-    from .solvers.common import _address
-
-    return _address(dispatcher)
 
 
 class Structure:

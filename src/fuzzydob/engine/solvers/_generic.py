@@ -4,7 +4,7 @@
 # from off (G_*) and every kernel called through its address (R_*): compiled once per installation, for every
 # structure.  numba caches it by this file's own contents, so it imports nothing
 # compiled.
-DIGEST = 'c24a60b71d094dfd'
+DIGEST = '648c23f9ff99c00f'
 
 import math
 

@@ -186,4 +186,3 @@ def structure_array(module, solvers) -> np.ndarray:
             lp[index] = int(value)
         module._STRUCTURE_ARRAY = lp
     return lp
-
