@@ -78,7 +78,9 @@ def test_the_compiled_stages_are_their_numpy_twins(a, u, u_a, signs):
     applied = a.applied(u, [u_a])
     if a.u_max is not None and a.dead_zone is None and a.quantum is None:
         assert abs(applied) <= a.u_max
-    if a.dead_zone is not None and a.quantum is None and a.dead_zone[0] < v < a.dead_zone[1]:
+    # the dead zone acts on the saturated input (Actuator.applied: saturation, dead zone, quantiser)
+    saturated = v if a.u_max is None else min(max(v, -a.u_max), a.u_max)
+    if a.dead_zone is not None and a.quantum is None and a.dead_zone[0] < saturated < a.dead_zone[1]:
         assert applied == 0.0
 
 
