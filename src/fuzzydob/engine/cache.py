@@ -15,10 +15,12 @@ import hashlib
 import importlib.util
 import inspect
 import linecache
+import logging
 import os
 import stat
 import sys
 import tempfile
+import time
 import tokenize
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -28,6 +30,8 @@ import numba
 import numpy as np
 
 from .._version import __version__
+
+log = logging.getLogger("fuzzydob")
 
 _ENV = "FUZZYDOB_CACHE_DIR"
 
@@ -199,3 +203,15 @@ def compile_lock(name: str) -> Iterator[None]:
             yield
         finally:
             fcntl.flock(fh, fcntl.LOCK_UN)
+
+
+@contextlib.contextmanager
+def compile_note(name: str, when: str, first: bool = True) -> Iterator[None]:
+    """Where ``first``, say that ``name`` compiles in the block (``when``: which runs compile it,
+    and where later ones find it), and then how long it took: every compile note of the engine."""
+    if first:
+        log.info("compiling %s (%s) ...", name, when)
+    started = time.perf_counter()
+    yield
+    if first:
+        log.info("compiled %s in %.1f s", name, time.perf_counter() - started)

@@ -30,11 +30,9 @@ import hashlib
 import importlib
 import importlib.util
 import inspect
-import logging
 import re
 import sys
 import threading
-import time
 import weakref
 from importlib import resources
 from pathlib import Path
@@ -49,7 +47,6 @@ from ..system.base import Sized
 from ..system.sensing.base import AbstractSensor, AbstractStateObserver, no_state_observer_kernels
 from . import cache, inline, specialise
 
-log = logging.getLogger("fuzzydob")
 
 #: The kernels a loop needs, by role, and the slot of the loop that provides each.
 ROLES = {
@@ -385,13 +382,8 @@ def import_compiling(name: str, source: str, what: str = "the first run of this 
         return sys.modules[name]
     with cache.compile_lock(name):
         first = not (cache.cache_dir() / f"{name}.py").is_file()
-        if first:
-            log.info("compiling %s (%s; later runs load it from %s) ...", name, what, cache.cache_dir())
-        started = time.perf_counter()
-        module = cache.write_and_import(name, source)
-        if first:
-            log.info("compiled %s in %.1f s", name, time.perf_counter() - started)
-    return module
+        with cache.compile_note(name, f"{what}; later runs load it from {cache.cache_dir()}", first):
+            return cache.write_and_import(name, source)
 
 
 #: The solvers' module in the package: compiled once per installation (:func:`solvers`).
@@ -431,13 +423,8 @@ def package_module(name: str, prefix: str, compiles_on_import: bool = False) -> 
             return sys.modules[name]
         with cache.compile_lock(name):
             first = not any((path.parent / "__pycache__").glob(f"{path.stem}.*.nbi"))
-            if first:
-                log.info("compiling %s (once per installation; later runs load it from numba's cache) ...", name)
-            started = time.perf_counter()
-            module = importlib.import_module(name)
-            if first:
-                log.info("compiled %s in %.1f s", name, time.perf_counter() - started)
-        return module
+            with cache.compile_note(name, "once per installation; later runs load it from numba's cache", first):
+                return importlib.import_module(name)
     source = path.read_text(encoding="utf-8")
     if compiles_on_import:
         return import_compiling(named(prefix, source), source, "once per cache folder, where the package's cannot be written")

@@ -94,15 +94,25 @@ ROLE_ABI = {
 }
 
 
+#: The generic module's names for the types of a role's signature: an array's address and length, a float.
+_TYPE_NAMES = "_F, _I, _D = types.CPointer(types.float64), types.int64, types.float64"
+
+
+def _abi_type(role: str) -> str:
+    """Role ``role``'s signature as the generic module spells it (in :data:`_TYPE_NAMES`)."""
+    args, result = ROLE_ABI[role]
+    parts = [("_F, _I" if a == "a" else "_D") for a in args]
+    res = {"f": "_D", "ff": "types.UniTuple(_D, 2)", "-": "types.none"}[result]
+    return f"{res}({', '.join(parts)})"
+
+
 def _role_type(role: str):
+    """Role ``role``'s signature as numba's type: the text the generic module compiles, evaluated."""
     from numba import types
 
-    args, result = ROLE_ABI[role]
-    parts = []
-    for a in args:
-        parts += [types.CPointer(types.float64), types.int64] if a == "a" else [types.float64]
-    res = {"f": types.float64, "ff": types.UniTuple(types.float64, 2), "-": types.none}[result]
-    return res(*parts)
+    names = {"types": types}
+    exec(_TYPE_NAMES, names)
+    return eval(_abi_type(role), names)
 
 
 #: Each role's signature, from :data:`ROLE_ABI`.
@@ -148,13 +158,6 @@ G, R, N_OFF_G = _indices()
 
 
 # --- the generic module's source -------------------------------------------------------------------
-
-def _abi_type(role: str) -> str:
-    args, result = ROLE_ABI[role]
-    parts = [("_F, _I" if a == "a" else "_D") for a in args]
-    res = {"f": "_D", "ff": "types.UniTuple(_D, 2)", "-": "types.none"}[result]
-    return f"{res}({', '.join(parts)})"
-
 
 def _stub(role: str) -> str:
     """The role's function in the generic module: the kernel at its address in ``off``."""
@@ -251,7 +254,7 @@ def source() -> str:
 N_OFF_G = {N_OFF_G}
 N_OFF = {len(layout.PARAMS) + 1}
 
-_F, _I, _D = types.CPointer(types.float64), types.int64, types.float64
+{_TYPE_NAMES}
 {abi_types}
 
 
@@ -473,19 +476,12 @@ def _wrappers(loop) -> dict:
 def _packaged_addresses(wrappers: list) -> list:
     """The addresses of the package's wrappers, ``(role, wrapper)`` pairs; those not compiled yet
     compile now, once per installation, with one note for all of them."""
-    import time
-
     from .solvers.common import _cached, address
 
     new = sum(1 for _, w in wrappers if not w.overloads and not _cached(w))
-    if new:
-        log.info("compiling the wrappers of %d built-in kernels (once per installation; later runs load them from "
-                 "numba's cache) ...", new)
-    started = time.perf_counter()
-    out = [address(w, ROLE_TYPES[role], say=False) for role, w in wrappers]
-    if new:
-        log.info("compiled the wrappers of %d built-in kernels in %.1f s", new, time.perf_counter() - started)
-    return out
+    with cache.compile_note(f"the wrappers of {new} built-in kernels",
+                            "once per installation; later runs load them from numba's cache", new > 0):
+        return [address(w, ROLE_TYPES[role], say=False) for role, w in wrappers]
 
 
 class Structure:

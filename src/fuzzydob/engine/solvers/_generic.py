@@ -4,7 +4,7 @@
 # from off (G_*) and every kernel called through its address (R_*): compiled once per installation, for every
 # structure.  numba caches it by this file's own contents, so it imports nothing
 # compiled.
-DIGEST = '648c23f9ff99c00f'
+DIGEST = 'cb6569fe7508081f'
 
 import math
 

@@ -4,8 +4,6 @@ call of a compiled solver (under the cache's lock, so that one process compiles 
 from __future__ import annotations
 
 import contextlib
-import logging
-import time
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -15,7 +13,8 @@ from numba.core.errors import NumbaExperimentalFeatureWarning
 
 from .. import cache
 
-log = logging.getLogger("fuzzydob")
+log = cache.log  # the logger of the engine's notes, which cache.compile_note writes
+
 
 #: The most a run may record (the record is allocated before the run): 4 GiB.
 RECORD_LIMIT = 4 * 2**30
@@ -113,14 +112,8 @@ def reused(scratch: dict | None, key, allocate):
 def compiling(lock: str, dispatcher, name: str, when: str, say: bool = True):
     """Hold the cache's lock ``lock`` while ``dispatcher`` compiles (or loads from numba's cache)
     in the block, and (``say``) say so when it compiles: ``name``, and ``when`` (which runs compile it)."""
-    with cache.compile_lock(lock):
-        first = say and not _cached(dispatcher)
-        if first:
-            log.info("compiling %s (%s) ...", name, when)
-        started = time.perf_counter()
+    with cache.compile_lock(lock), cache.compile_note(name, when, say and not _cached(dispatcher)):
         yield
-        if first:
-            log.info("compiled %s in %.1f s", name, time.perf_counter() - started)
 
 
 def call(module, args, entry: str = "integrate", when: str | None = None):
