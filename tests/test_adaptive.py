@@ -547,8 +547,8 @@ def test_run_folder_has_events_and_counts(tmp_path, capsys):
 
 @pytest.mark.parametrize("name", [by_structure("ex2-state-gain-levant-explicit"), by_structure("ex2-sampled-noisy")])
 def test_other_components_run_with_dopri5_close_to_rk4(name):
-    """Each structure compiles the adaptive solver once (tens of seconds), so two: a
-    differentiator (time events every dt) and sampled-data control with noise."""
+    """Two components the paper's examples and the friction mass do not have: a differentiator
+    (time events every dt) and sampled-data control with noise."""
     any_loop = CATALOGUE[name]
     rk4 = simulate(any_loop, t_final=2.0, dt=2e-4, record_dt=0.01)
     d5 = simulate(any_loop, t_final=2.0, dt=2e-4 if any_loop.observer.discrete else 1e-3, record_dt=0.01,
@@ -561,8 +561,7 @@ def test_other_components_run_with_dopri5_close_to_rk4(name):
 
 @pytest.mark.xdist_group("friction-mass")
 def test_a_study_may_choose_the_method_and_its_rows_are_the_single_runs(tmp_path, capsys):
-    """On the friction mass, whose loop the tests above compile (it ran on Example 2's file form,
-    a structure compiled for this test alone)."""
+    """On the friction mass, the structure of the sliding tests above (their xdist group)."""
     import pandas as pd
 
     out = tmp_path / "S"
