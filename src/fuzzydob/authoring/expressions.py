@@ -653,6 +653,7 @@ class ExpressionDisturbance(_Picklable, AbstractDisturbance):
     parameters: dict[str, float] = field(default_factory=dict)
 
     kind: ClassVar[str] = "expression"
+    n_from_plant: ClassVar[bool] = True
 
     def __post_init__(self):
         if isinstance(self.n, bool) or not isinstance(self.n, int) or self.n < 1:

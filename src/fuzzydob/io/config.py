@@ -204,6 +204,12 @@ def _type_hints(cls: type) -> dict[str, Any]:
     return typing.get_type_hints(cls)
 
 
+def _class_of(slot: str, table: dict) -> type | None:
+    """The class that ``table`` names in ``slot`` by its ``type``, if it names one."""
+    kind = table.get("type")
+    return SLOTS[slot].get(kind) if isinstance(kind, str) else None
+
+
 def component_from_dict(path: str, table: Any, classes: dict[str, type]):
     """Build the component that ``table`` describes; ``path`` names it in error messages.
 
@@ -279,10 +285,8 @@ def from_dict(data: dict[str, Any], memo: dict | None = None) -> tuple[ClosedLoo
             continue
         table = data[slot]
         n = getattr(parts.get("plant"), "n", len(x0))
-        if slot == "disturbance" and isinstance(table, dict) and table.get("type") == "expression" and "n" not in table:
-            table = {**table, "n": n}
-        if slot == "observer" and isinstance(table, dict) and table.get("type") == "eso" and "n" not in table:
-            table = {**table, "n": n}  # the extended state observer's order follows the plant's
+        if isinstance(table, dict) and "n" not in table and getattr(_class_of(slot, table), "n_from_plant", False):
+            table = {**table, "n": n}  # an expression disturbance's size, the extended state observer's order
         if slot == "filtered_error" and isinstance(table, dict) and "q" in table:
             # the binomial form of (4), (d/dt + q)^(n-1) e_1: written back resolved, as lambdas
             if "lambdas" in table:

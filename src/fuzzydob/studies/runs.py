@@ -92,10 +92,11 @@ def _observer(study: Study, name: Any) -> dict:
     if m:
         return config.component_to_dict(paper.observer_for(int(m.group(1)), name))
     own = study.base_data.get("observer", {})
-    gain = next((own[k] for k in ("k0", "c2", "L") if isinstance(own, dict) and k in own), None)
+    keys = [cls.gain_key for cls in OBSERVERS.values() if cls.gain_key is not None]
+    gain = next((own[k] for k in keys if isinstance(own, dict) and k in own), None)
     table: dict[str, Any] = {"type": name}
-    if gain is not None:
-        table.update({"state-gain": {"k0": gain}, "set-invariance": {"c2": gain}, "constant-gain": {"L": gain}}.get(name, {}))
+    if gain is not None and OBSERVERS[name].gain_key is not None:
+        table[OBSERVERS[name].gain_key] = gain
     return table
 
 

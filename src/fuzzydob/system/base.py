@@ -113,6 +113,8 @@ class AbstractComponent(abc.ABC):
 
     #: The component's name in experiment files (``type = "..."``).
     kind: ClassVar[str]
+    #: Whether an experiment file may leave out the component's ``n``, which then is the plant's order.
+    n_from_plant: ClassVar[bool] = False
 
     @abc.abstractmethod
     def kernels(self) -> dict:

@@ -52,6 +52,9 @@ class AbstractDisturbanceObserver(AbstractComponent):
     #: Whether ``z_dot`` reads the measured output (its ``x`` argument is then the measurement,
     #: not the controller's view of the state).
     reads_output: ClassVar[bool] = False
+    #: The field of the observer's one design gain (``k0``, ``c2``, ``L``: the paper gives the three
+    #: observers one value), which a study carries over when it changes the observer; none here.
+    gain_key: ClassVar[str | None] = None
 
     @property
     def estimates_state(self) -> bool:

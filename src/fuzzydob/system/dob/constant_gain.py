@@ -28,6 +28,7 @@ class ConstantGainObserver(AbstractDisturbanceObserver):
     z0: float = 10.0
 
     kind: ClassVar[str] = "constant-gain"
+    gain_key: ClassVar[str] = "L"
     n_z: ClassVar[int] = 1
     state_names: ClassVar[tuple[str, ...]] = ("z",)
 

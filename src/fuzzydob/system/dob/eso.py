@@ -60,6 +60,7 @@ class ExtendedStateObserver(AbstractDisturbanceObserver):
     z0: tuple[float, ...] | None = None
 
     kind: ClassVar[str] = "eso"
+    n_from_plant: ClassVar[bool] = True
     #: The total-disturbance estimate replaces the fuzzy system's.
     replaces_fuzzy: ClassVar[bool] = True
     #: It reads the output ``y`` (the measurement), not the controller's view of the state.

@@ -28,6 +28,7 @@ class SetInvarianceObserver(AbstractDisturbanceObserver):
     zeta_hat0: float = 10.0
 
     kind: ClassVar[str] = "set-invariance"
+    gain_key: ClassVar[str] = "c2"
     n_z: ClassVar[int] = 1
     state_names: ClassVar[tuple[str, ...]] = ("zeta_hat",)
 

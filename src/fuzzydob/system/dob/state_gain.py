@@ -33,6 +33,7 @@ class StateGainObserver(AbstractDisturbanceObserver):
     kdot: LevantDifferentiator | None = None
 
     kind: ClassVar[str] = "state-gain"
+    gain_key: ClassVar[str] = "k0"
     uses_phi: ClassVar[bool] = True
 
     def __post_init__(self):
