@@ -43,6 +43,7 @@ def test_bad_file_gives_its_message_and_exit_2(path, tmp_path, capsys):
     ('plant.f="x1 + 1e999"', "plant.f: the number 1e999 is too large (about 10^(999))"),
     ('plant.g="2 + 1/(x1 - x1)"', "plant.g: the expression is undefined or not finite (2 + 1/(x1 - x1) reduces to zoo)"),
     ('disturbance.regimes=[{when = "true", d = "0"}, {d = "1"}]', 'disturbance.regimes[0].when: "true" may only be the last regime'),
+    ('observer.kdot={type = {name = "levant"}, L = 10.0}', "observer.kdot.type: must be one of levant, got {'name': 'levant'}"),
 ])
 def test_bad_overrides(override, expected, tmp_path, capsys):
     assert main(["run", "--example", "1", "--set", override, "--out", str(tmp_path / "o")]) == 2

@@ -218,7 +218,7 @@ def component_from_dict(path: str, table: Any, classes: dict[str, type]):
     if not isinstance(table, dict):
         raise ValueError(f"{path}: must be a table, got {_fmt(table)}")
     kind = table.get("type", next(iter(classes)) if len(classes) == 1 else None)
-    if kind not in classes:
+    if not isinstance(kind, str) or kind not in classes:  # a list or a table is no type (nor hashable)
         raise ValueError(f"{path}.type: must be one of {', '.join(classes)}, got {_fmt(kind)}")
     cls = classes[kind]
     if kind == "python":
@@ -286,7 +286,7 @@ def from_dict(data: dict[str, Any], memo: dict | None = None) -> tuple[ClosedLoo
         table = data[slot]
         n = getattr(parts.get("plant"), "n", len(x0))
         if isinstance(table, dict) and "n" not in table and getattr(_class_of(slot, table), "n_from_plant", False):
-            table = {**table, "n": n}  # an expression disturbance's size, the extended state observer's order
+            table = {**table, "n": n}  # the component's n_from_plant: its n is the plant's order
         if slot == "filtered_error" and isinstance(table, dict) and "q" in table:
             # the binomial form of (4), (d/dt + q)^(n-1) e_1: written back resolved, as lambdas
             if "lambdas" in table:
