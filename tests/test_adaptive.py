@@ -547,8 +547,8 @@ def test_run_folder_has_events_and_counts(tmp_path, capsys):
 
 @pytest.mark.parametrize("name", [by_structure("ex2-state-gain-levant-explicit"), by_structure("ex2-sampled-noisy")])
 def test_other_components_run_with_dopri5_close_to_rk4(name):
-    """Two components the paper's examples and the friction mass do not have: a differentiator
-    (time events every dt) and sampled-data control with noise."""
+    """Example 2 with two things the other dopri5 tests here do not use: a differentiator (time
+    events every dt) and sampled-data control with noise."""
     any_loop = CATALOGUE[name]
     rk4 = simulate(any_loop, t_final=2.0, dt=2e-4, record_dt=0.01)
     d5 = simulate(any_loop, t_final=2.0, dt=2e-4 if any_loop.observer.discrete else 1e-3, record_dt=0.01,

@@ -91,17 +91,22 @@ def test_observer_by_name_takes_the_papers_gains():
     assert obs[0].L == 7.5 and obs[1].c2 == 7.5
 
 
-def test_observer_by_name_carries_over_the_gain_of_the_files_observer():
-    """The fourth-order example's observer is state-gain with k0 = 6: each observer named in its
-    place takes 6 as its own gain (its class's gain_key); an ESO's table leaves out its order,
-    which is then the plant's."""
-    base = str(Path(__file__).resolve().parents[1] / "examples" / "fourth_order.toml")
+def test_observer_by_name_carries_over_the_gain_of_the_files_observer(tmp_path):
+    """The fourth-order example's observer is state-gain with k0 = 6: each observer with a gain
+    (its class's gain_key) named in its place takes 6 as that gain, and one given as L = 3 gives
+    3; an ESO's table leaves out its order, which is then the plant's."""
+    base = Path(__file__).resolve().parents[1] / "examples" / "fourth_order.toml"
     names = ["set-invariance", "constant-gain", "state-gain", "none", {"type": "eso", "omega_o": 10.0}]
-    st = load({"study": {"base": base, "vary": [{"key": "observer", "values": names}]}})
+    st = load({"study": {"base": str(base), "vary": [{"key": "observer", "values": names}]}})
     obs = [build(st, r)[0].observer for r in spec.runs(st, noise=False)]
     assert [o.kind for o in obs] == ["set-invariance", "constant-gain", "state-gain", "none", "eso"]
     assert (obs[0].c2, obs[1].L, obs[2].k0) == (6.0, 6.0, 6.0)
     assert obs[4].n == 4
+    other = tmp_path / "constant_gain.toml"
+    other.write_text(base.read_text().replace('type = "state-gain"\nk0 = 6.0', 'type = "constant-gain"\nL = 3.0'))
+    st = load({"study": {"base": str(other), "vary": [{"key": "observer", "values": ["state-gain", "set-invariance"]}]}})
+    obs = [build(st, r)[0].observer for r in spec.runs(st, noise=False)]
+    assert (obs[0].k0, obs[1].c2) == (3.0, 3.0)
 
 
 # --- a row is the single run --------------------------------------------------------------

@@ -209,9 +209,9 @@ def compile_lock(name: str) -> Iterator[None]:
 def compile_note(name: str, when: str, first: bool = True) -> Iterator[None]:
     """Where ``first``, say that ``name`` compiles in the block (``when``: which runs compile it,
     and where later ones find it), and then how long it took: every compile note of the engine."""
-    if first:
-        log.info("compiling %s (%s) ...", name, when)
+    if first:  # stacklevel: the record names the code that compiles, not this note
+        log.info("compiling %s (%s) ...", name, when, stacklevel=3)
     started = time.perf_counter()
     yield
     if first:
-        log.info("compiled %s in %.1f s", name, time.perf_counter() - started)
+        log.info("compiled %s in %.1f s", name, time.perf_counter() - started, stacklevel=3)
