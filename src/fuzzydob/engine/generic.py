@@ -320,10 +320,12 @@ from numba.extending import intrinsic
 from fuzzydob.engine.solvers._solvers import ENTRY_TYPES
 """
 
+#: The options of every compiled entry and wrapper the generated files define.
+OPTIONS_LINE = '_OPTIONS = {"cache": True, "nogil": True, "no_cpython_wrapper": True, "no_cfunc_wrapper": True}\n'
+
 _ENTRIES = '''
 
-_OPTIONS = {"cache": True, "nogil": True, "no_cpython_wrapper": True, "no_cfunc_wrapper": True}
-
+''' + OPTIONS_LINE + '''
 
 @njit(ENTRY_TYPES[0], **_OPTIONS)
 def evaluate_entry(t, s, P, off, wk, ds, sig, full, deriv, xm, tc, sees, u_held, g_min, mode, held, n_P, n_wk):
@@ -376,21 +378,24 @@ ENTRIES = (evaluate_entry, guards_entry, regime_entry, branch_entry, phi_entry, 
 '''
 
 
+def abi_arguments(role: str) -> tuple[list[str], list[str]]:
+    """A wrapper's parameters for ``role``'s binary interface (an array as its address ``p`` and
+    length ``n``, a float ``v``) and the arguments it passes its kernel (an array made one again)."""
+    params, passed = [], []
+    for i, a in enumerate(ROLE_ABI[role][0]):
+        params += [f"p{i}", f"n{i}"] if a == "a" else [f"v{i}"]
+        passed.append(f"carray(p{i}, (n{i},))" if a == "a" else f"v{i}")
+    return params, passed
+
+
 def _wrapper(role: str, kernel) -> tuple[str, str]:
     """The import of ``kernel`` and its wrapper for ``role``'s binary interface (an array arrives
     as its address and length and is made an array again)."""
     from . import codegen
 
     line = codegen._import_line(role, kernel).rsplit(" as ", 1)[0] + f" as _k_{role}"
-    args, result = ROLE_ABI[role]
-    params, passed = [], []
-    for i, a in enumerate(args):
-        if a == "a":
-            params += [f"p{i}", f"n{i}"]
-            passed.append(f"carray(p{i}, (n{i},))")
-        else:
-            params.append(f"v{i}")
-            passed.append(f"v{i}")
+    result = ROLE_ABI[role][1]
+    params, passed = abi_arguments(role)
     if isinstance(kernel, Sized):
         passed.append(repr(kernel.shape))
     call = f"_k_{role}({', '.join(passed)})"
@@ -408,8 +413,7 @@ def wrappers_source(kernels: dict) -> str:
             "(fuzzydob/engine/generic.py); do not edit.\n"
             "from numba import carray, njit\n\n"
             f"from {__name__} import ROLE_TYPES\n{imports}\n\n"
-            '_OPTIONS = {"cache": True, "nogil": True, "no_cpython_wrapper": True, "no_cfunc_wrapper": True}\n\n\n'
-            f"{defs}")
+            f"{OPTIONS_LINE}\n\n{defs}")
 
 
 _LOCK = threading.RLock()
@@ -558,9 +562,10 @@ def structure(loop) -> Structure:
 
 
 #: The steps a structure runs on the generic right-hand side in one process, its runs added up,
-#: before its own code compiles: the generic one costs about 1.1 times more per step (Example 1 on
-#: RK4, bench/bench_example1.py), which over this many steps is a fraction of what compiling the
-#: structure's own code costs (about a second and a half), so a sweep of many runs pays little.
+#: before its own code compiles: a run there takes about twice as long (2.07x for Example 1 on RK4,
+#: 14 ms more for its 30,000 steps: bench/bench_example1.py), so this many steps cost about 0.15 s
+#: more, a tenth of compiling the structure's own code (about a second and a half): a sweep of many
+#: runs pays little.
 GENERIC_STEPS = 300_000
 
 

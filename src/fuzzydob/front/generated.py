@@ -17,7 +17,8 @@ from .. import paper
 from .._version import __version__
 from ..closed_loop import ClosedLoop
 from ..engine import cache, codegen
-from ..engine.generic import BUILTIN_PATH, PATH, ROLE_ABI, _sources_digest, _wrapper_name, source
+from ..engine.generic import (BUILTIN_PATH, OPTIONS_LINE, PATH, ROLE_ABI, _sources_digest, _wrapper_name,
+                              abi_arguments, source)
 from ..system.base import Sized
 from ..system.controller import AdaptiveFuzzyController
 from ..system.disturbances import SinusoidalDisturbance
@@ -75,11 +76,8 @@ def builtin_source() -> str:
     imports, defs, table = [], [], []
     for i, ((role, module, name), kernel) in enumerate(kernels.items()):
         imports.append(f"from {module} import {name} as _k{i}")
-        args, result = ROLE_ABI[role]
-        params, passed = [], []
-        for j, a in enumerate(args):
-            params += [f"p{j}", f"n{j}"] if a == "a" else [f"v{j}"]
-            passed.append(f"carray(p{j}, (n{j},))" if a == "a" else f"v{j}")
+        result = ROLE_ABI[role][1]
+        params, passed = abi_arguments(role)
         call = f"_k{i}({', '.join(passed)})"
         body = {"-": f"    {call}", "f": f"    return float({call})",
                 "ff": f"    a, b = {call}\n    return float(a), float(b)"}[result]
@@ -93,8 +91,7 @@ def builtin_source() -> str:
             f"DIGEST = {_sources_digest(files)!r}\n"
             f"FILES = {tuple(files)!r}\n\n"
             "from numba import carray, njit\n\n" + "\n".join(imports) + "\n\n"
-            '_OPTIONS = {"cache": True, "nogil": True, "no_cpython_wrapper": True, "no_cfunc_wrapper": True}\n\n\n'
-            + "\n\n".join(defs) + "\n\n#: (role, the kernel's module, its name) -> its wrapper\nWRAPPERS = {\n"
+            + OPTIONS_LINE + "\n\n" + "\n\n".join(defs) + "\n\n#: (role, the kernel's module, its name) -> its wrapper\nWRAPPERS = {\n"
             + "".join(table) + "}\n")
 
 

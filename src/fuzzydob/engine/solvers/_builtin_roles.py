@@ -2,7 +2,7 @@
 # (python -m fuzzydob.front.generated writes it; a test checks it is current); do not edit.  Each wrapper
 # compiles at its first use, for its role's signature, once per installation.  numba does not see an
 # edit to a kernel it calls, so the package uses this file only while DIGEST is that of FILES.
-DIGEST = '43fc49c447eadb8e'
+DIGEST = 'cb8fa3e4b7cbe6d5'
 FILES = ('system/__init__.py', 'system/actuator.py', 'system/base.py', 'system/controller.py', 'system/differentiators.py', 'system/disturbances.py', 'system/dob/__init__.py', 'system/dob/base.py', 'system/dob/constant_gain.py', 'system/dob/eso.py', 'system/dob/none.py', 'system/dob/set_invariance.py', 'system/dob/state_gain.py', 'system/filtered_error.py', 'system/fuzzy.py', 'system/plants.py', 'system/references.py', 'system/sensing/__init__.py', 'system/sensing/base.py', 'system/sensing/high_gain.py', 'system/sensing/sampled.py', 'layout.py', 'engine/generic.py')
 
 from numba import carray, njit

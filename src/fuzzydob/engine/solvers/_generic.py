@@ -4,7 +4,7 @@
 # from off (G_*) and every kernel called through its address (R_*): compiled once per installation, for every
 # structure.  numba caches it by this file's own contents, so it imports nothing
 # compiled.
-DIGEST = 'cb6569fe7508081f'
+DIGEST = '5c2f4b127488eb88'
 
 import math
 
