@@ -2,8 +2,9 @@
 
 ``fuzzydob study --example 1 --vary observer=state-gain,set-invariance,constant-gain,none`` (four
 structures, one 30 s RK4 run each, two workers), as a new process: first on an empty kernel cache
-(``FUZZYDOB_CACHE_DIR``; the package's compiled code built beforehand, as by ``fuzzydob warmup``), then ``--repeat`` times on the cache it filled (the best is kept), each into a fresh output
-folder.  With ``--against OTHER/src`` the same for another checkout, the rounds alternating
+(``FUZZYDOB_CACHE_DIR``; the package's compiled code built beforehand, as by ``fuzzydob
+warmup``), then ``--repeat`` times on the cache it filled (the best is kept), each into a fresh
+output folder.  With ``--against OTHER/src`` the same for another checkout, the rounds alternating
 between the two, so the ratios compare on the same machine.  Wall time of each process.
 Run:  python bench/bench_cold_study.py [--against OTHER/src] [--rounds 2] [--repeat 3] [--json FILE]
 """
